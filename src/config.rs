@@ -1,0 +1,484 @@
+//! TOML configuration of a system: dynamics, action set, time step, horizon, grids.
+//!
+//! Files use degrees for angles (steering angle for the bicycle, turn rate in deg/s for Dubins)
+//! and raw units for the random walk's y velocity; everything inside the crate is radians. A
+//! [`SystemConfig`] is the file's literal content (it is embedded verbatim in output files);
+//! [`System`] is the validated, ready-to-use form.
+
+use crate::dynamics::{Dubins, KinematicBicycle, Model, RandomWalk};
+use crate::error::{Error, Result};
+use crate::grid::Grid;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The literal content of a system config file. See `configs/*.toml` for documented examples.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SystemConfig {
+    /// Which model and its physical parameters.
+    pub dynamics: DynamicsConfig,
+    /// The discrete action set.
+    pub actions: ActionsConfig,
+    /// Time step and horizon.
+    pub time: TimeConfig,
+    /// The level-set grid.
+    pub grid: GridConfig,
+    /// How level sets are computed.
+    #[serde(default)]
+    pub levelset: LevelSetConfig,
+    /// The grid the trajectory-based uniformity metric assigns states to (defaults to `grid`).
+    #[serde(default)]
+    pub analysis: Option<GridConfig>,
+}
+
+/// Model selection and parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DynamicsConfig {
+    /// `bicycle`, `dubins` or `random_walk`.
+    pub model: String,
+    /// Constant forward speed (m/s; x velocity for the random walk).
+    pub speed: f64,
+    /// Wheelbase in m (bicycle only).
+    #[serde(default)]
+    pub wheelbase: Option<f64>,
+}
+
+/// Evenly spaced actions `linspace(min, max, count)`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ActionsConfig {
+    /// Smallest action (degrees, deg/s, or raw for the random walk).
+    pub min: f64,
+    /// Largest action.
+    pub max: f64,
+    /// Number of actions (>= 1).
+    pub count: usize,
+    /// Round each action (after the degree conversion) to the nearest `f32`, as the reference
+    /// code's float32 action arrays do. This only matters for exact grid ties: with the default
+    /// Dubins set, +-22.5 deg/s x 0.2 s is exactly half a 9 degree bin, and the f32 rounding of
+    /// pi/8 (slightly larger) sends those transitions to the outer bin, which reproduces the
+    /// reference level-set sizes. Off by default.
+    #[serde(default)]
+    pub single_precision: bool,
+}
+
+/// Discrete time.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TimeConfig {
+    /// Step length in seconds.
+    pub dt: f64,
+    /// Horizon in seconds; the number of steps is `floor(horizon / dt)` (with a 1e-9 tolerance),
+    /// so 3.0 s at 0.2 s gives 15 steps and 16 level sets L_0..L_15.
+    pub horizon: f64,
+}
+
+/// A grid: cell sizes and an integer number of heading bins.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GridConfig {
+    /// Cell size in x (m).
+    pub cell_x: f64,
+    /// Cell size in y (m).
+    pub cell_y: f64,
+    /// Heading bins over 360 degrees (required for the bicycle and Dubins, ignored otherwise).
+    #[serde(default)]
+    pub heading_bins: Option<u32>,
+}
+
+/// Level-set construction mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum LevelSetMode {
+    /// L_t = every cell reached at step t (sets may overlap across t).
+    Overlapping,
+    /// First-hitting sets: L_t holds only cells never reached before step t.
+    #[default]
+    Disjoint,
+}
+
+/// How level sets are propagated.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LevelSetConfig {
+    /// Overlapping or disjoint (first-hitting) level sets.
+    #[serde(default)]
+    pub mode: LevelSetMode,
+    /// Sub-cell samples at `+-cell / divisor` per dimension (27 in 3-D); 0 propagates centres only.
+    #[serde(default = "default_divisor")]
+    pub subcell_divisor: f64,
+}
+
+fn default_divisor() -> f64 {
+    2.01
+}
+
+impl Default for LevelSetConfig {
+    fn default() -> Self {
+        Self {
+            mode: LevelSetMode::Disjoint,
+            subcell_divisor: default_divisor(),
+        }
+    }
+}
+
+/// A validated system, ready for level sets, samplers and metrics.
+#[derive(Debug, Clone, PartialEq)]
+pub struct System {
+    /// The dynamics model.
+    pub model: Model,
+    /// Actions in internal units (radians, rad/s, or raw).
+    pub actions: Vec<f64>,
+    /// Step length (s).
+    pub dt: f64,
+    /// Number of steps T (level sets L_0..L_T).
+    pub steps: usize,
+    /// Level-set grid.
+    pub grid: Grid,
+    /// Grid for the trajectory-based metric.
+    pub analysis_grid: Grid,
+    /// Level-set mode.
+    pub mode: LevelSetMode,
+    /// Sub-cell sample divisor (0 = centres only).
+    pub subcell_divisor: f64,
+    /// The config this system was built from (embedded in output files).
+    pub config: SystemConfig,
+}
+
+impl SystemConfig {
+    /// Parse a config from TOML text; `origin` names the source in errors.
+    pub fn from_toml(text: &str, origin: &Path) -> Result<Self> {
+        toml::from_str(text).map_err(|e| Error::Parse {
+            path: origin.to_path_buf(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Read and parse a config file. Files that are not `.toml` are rejected by name.
+    pub fn load(path: &Path) -> Result<Self> {
+        if path.extension().and_then(|e| e.to_str()) != Some("toml") {
+            return Err(Error::format(path, "a system config must be a .toml file"));
+        }
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Serialise back to TOML (used to embed the config in binary files).
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("config serialises")
+    }
+
+    /// Validate every field and build the [`System`].
+    pub fn build(&self) -> Result<System> {
+        let d = &self.dynamics;
+        finite_positive("dynamics.speed", d.speed)?;
+        let angular = d.model != "random_walk";
+        let model = match d.model.as_str() {
+            "bicycle" => {
+                let l = d.wheelbase.ok_or_else(|| {
+                    Error::config("dynamics.wheelbase", "required for the bicycle model")
+                })?;
+                finite_positive("dynamics.wheelbase", l)?;
+                Model::Bicycle(KinematicBicycle::new(d.speed, l))
+            }
+            "dubins" => Model::Dubins(Dubins::new(d.speed)),
+            "random_walk" => Model::RandomWalk(RandomWalk::new(d.speed)),
+            other => {
+                return Err(Error::config(
+                    "dynamics.model",
+                    format!("unknown model `{other}` (expected bicycle, dubins or random_walk)"),
+                ))
+            }
+        };
+        if d.wheelbase.is_some() && d.model != "bicycle" {
+            return Err(Error::config(
+                "dynamics.wheelbase",
+                "only the bicycle model has a wheelbase",
+            ));
+        }
+
+        let a = &self.actions;
+        finite("actions.min", a.min)?;
+        finite("actions.max", a.max)?;
+        if a.count == 0 {
+            return Err(Error::config("actions.count", "must be at least 1"));
+        }
+        if a.min > a.max {
+            return Err(Error::config(
+                "actions.min",
+                format!("min {} exceeds max {}", a.min, a.max),
+            ));
+        }
+        if d.model == "bicycle" && (a.min <= -90.0 || a.max >= 90.0) {
+            return Err(Error::config(
+                "actions.max",
+                "steering angles must lie strictly within +-90 degrees",
+            ));
+        }
+        let actions: Vec<f64> = linspace(a.min, a.max, a.count)
+            .into_iter()
+            .map(|v| if angular { v.to_radians() } else { v })
+            .map(|v| {
+                if a.single_precision {
+                    v as f32 as f64
+                } else {
+                    v
+                }
+            })
+            .collect();
+
+        let t = &self.time;
+        finite_positive("time.dt", t.dt)?;
+        finite_positive("time.horizon", t.horizon)?;
+        let steps = steps_for(t.horizon, t.dt);
+        if steps == 0 {
+            return Err(Error::config(
+                "time.horizon",
+                format!(
+                    "horizon {} s is shorter than one step of {} s",
+                    t.horizon, t.dt
+                ),
+            ));
+        }
+        if steps > 10_000 {
+            return Err(Error::config("time.horizon", "more than 10 000 steps"));
+        }
+
+        let grid = build_grid("grid", &self.grid, angular)?;
+        let analysis_grid = match &self.analysis {
+            Some(g) => build_grid("analysis", g, angular)?,
+            None => grid.clone(),
+        };
+        let ls = &self.levelset;
+        if !ls.subcell_divisor.is_finite()
+            || (ls.subcell_divisor != 0.0 && ls.subcell_divisor < 2.0)
+        {
+            return Err(Error::config(
+                "levelset.subcell_divisor",
+                "must be 0 (centres only) or >= 2 (samples inside the cell)",
+            ));
+        }
+        Ok(System {
+            model,
+            actions,
+            dt: t.dt,
+            steps,
+            grid,
+            analysis_grid,
+            mode: ls.mode,
+            subcell_divisor: ls.subcell_divisor,
+            config: self.clone(),
+        })
+    }
+}
+
+impl System {
+    /// Load and validate a config file in one go.
+    pub fn load(path: &Path) -> Result<Self> {
+        SystemConfig::load(path)?.build()
+    }
+
+    /// Parse and validate TOML text in one go.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        SystemConfig::from_toml(text, Path::new("<string>"))?.build()
+    }
+
+    /// The same system with a different number of steps (used for horizon extrapolation).
+    pub fn with_steps(&self, steps: usize) -> Self {
+        let mut s = self.clone();
+        s.steps = steps;
+        s.config.time.horizon = steps as f64 * self.dt;
+        s
+    }
+}
+
+/// Number of whole steps of `dt` in `horizon` (tolerant to float noise: 3.0 / 0.2 gives 15).
+pub fn steps_for(horizon: f64, dt: f64) -> usize {
+    (horizon / dt + 1e-9).floor().max(0.0) as usize
+}
+
+/// `count` evenly spaced values from `min` to `max` inclusive (the midpoint when `count == 1`).
+pub fn linspace(min: f64, max: f64, count: usize) -> Vec<f64> {
+    if count == 1 {
+        return vec![0.5 * (min + max)];
+    }
+    let step = (max - min) / (count - 1) as f64;
+    (0..count)
+        .map(|i| {
+            if i + 1 == count {
+                max
+            } else {
+                min + step * i as f64
+            }
+        })
+        .collect()
+}
+
+fn build_grid(section: &str, g: &GridConfig, angular: bool) -> Result<Grid> {
+    finite_positive(&format!("{section}.cell_x"), g.cell_x)?;
+    finite_positive(&format!("{section}.cell_y"), g.cell_y)?;
+    let bins = if angular {
+        match g.heading_bins {
+            Some(0) => {
+                return Err(Error::config(
+                    format!("{section}.heading_bins"),
+                    "must be at least 1",
+                ))
+            }
+            Some(n) => Some(n),
+            None => {
+                return Err(Error::config(
+                    format!("{section}.heading_bins"),
+                    "required for models with a heading",
+                ))
+            }
+        }
+    } else {
+        None
+    };
+    Grid::new(g.cell_x, g.cell_y, bins)
+}
+
+fn finite(field: &str, v: f64) -> Result<()> {
+    if v.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::config(field, format!("must be finite, got {v}")))
+    }
+}
+
+fn finite_positive(field: &str, v: f64) -> Result<()> {
+    finite(field, v)?;
+    if v > 0.0 {
+        Ok(())
+    } else {
+        Err(Error::config(field, format!("must be positive, got {v}")))
+    }
+}
+
+/// Built-in configs shipped in `configs/`, usable by name (`ks`, `ks-coarse`, `dubins`,
+/// `random-walk`) so the CLI works without a path.
+pub fn builtin(name: &str) -> Option<&'static str> {
+    match name {
+        "ks" => Some(include_str!("../configs/ks.toml")),
+        "ks-coarse" => Some(include_str!("../configs/ks-coarse.toml")),
+        "dubins" => Some(include_str!("../configs/dubins.toml")),
+        "dubins-disjoint" => Some(include_str!("../configs/dubins-disjoint.toml")),
+        "random-walk" => Some(include_str!("../configs/random-walk.toml")),
+        _ => None,
+    }
+}
+
+/// Resolve a `--config` argument: a built-in name or a path to a `.toml` file.
+pub fn resolve(arg: &str) -> Result<System> {
+    match builtin(arg) {
+        Some(text) => SystemConfig::from_toml(text, Path::new(arg))?.build(),
+        None => System::load(Path::new(arg)),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtins_parse() {
+        for name in [
+            "ks",
+            "ks-coarse",
+            "dubins",
+            "dubins-disjoint",
+            "random-walk",
+        ] {
+            let s = resolve(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert!(s.steps > 0);
+        }
+        let ks = resolve("ks").unwrap();
+        assert_eq!(ks.steps, 15);
+        assert_eq!(ks.actions.len(), 13);
+        assert!((ks.actions[0] + 30f64.to_radians()).abs() < 1e-12);
+        let d = resolve("dubins").unwrap();
+        assert_eq!(d.steps, 10);
+        assert_eq!(d.actions.len(), 5);
+    }
+
+    #[test]
+    fn steps_tolerate_float_noise() {
+        assert_eq!(steps_for(3.0, 0.2), 15);
+        assert_eq!(steps_for(3.01, 0.2), 15);
+        assert_eq!(steps_for(4.0, 0.2), 20);
+        assert_eq!(steps_for(4.5, 0.2), 22);
+        assert_eq!(steps_for(10.0, 1.0), 10);
+    }
+
+    #[test]
+    fn linspace_endpoints() {
+        let v = linspace(-1.0, 1.0, 101);
+        assert_eq!(v.len(), 101);
+        assert_eq!(v[0], -1.0);
+        assert_eq!(v[100], 1.0);
+        assert!((v[50]).abs() < 1e-15);
+        assert_eq!(linspace(2.0, 4.0, 1), vec![3.0]);
+    }
+
+    fn with(edit: impl Fn(&mut SystemConfig)) -> Result<System> {
+        let mut c = SystemConfig::from_toml(builtin("ks-coarse").unwrap(), Path::new("x")).unwrap();
+        edit(&mut c);
+        c.build()
+    }
+
+    fn field_of(r: Result<System>) -> String {
+        match r {
+            Err(Error::Config { field, .. }) => field,
+            other => panic!("expected a config error, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn bad_fields_are_named() {
+        assert_eq!(field_of(with(|c| c.time.dt = -0.2)), "time.dt");
+        assert_eq!(field_of(with(|c| c.time.dt = f64::NAN)), "time.dt");
+        assert_eq!(
+            field_of(with(|c| c.grid.heading_bins = Some(0))),
+            "grid.heading_bins"
+        );
+        assert_eq!(
+            field_of(with(|c| c.grid.heading_bins = None)),
+            "grid.heading_bins"
+        );
+        assert_eq!(field_of(with(|c| c.actions.max = 95.0)), "actions.max");
+        assert_eq!(field_of(with(|c| c.actions.count = 0)), "actions.count");
+        assert_eq!(
+            field_of(with(|c| c.dynamics.model = "tank".into())),
+            "dynamics.model"
+        );
+        assert_eq!(field_of(with(|c| c.grid.cell_x = 0.0)), "grid.cell_x");
+        assert_eq!(field_of(with(|c| c.time.horizon = 0.1)), "time.horizon");
+        assert_eq!(
+            field_of(with(|c| c.levelset.subcell_divisor = 1.0)),
+            "levelset.subcell_divisor"
+        );
+    }
+
+    #[test]
+    fn unknown_and_malformed_fields_fail_to_parse() {
+        let text = builtin("ks")
+            .unwrap()
+            .replace("[grid]", "[grid]\nbogus = 1");
+        assert!(matches!(
+            SystemConfig::from_toml(&text, Path::new("x")),
+            Err(Error::Parse { .. })
+        ));
+        let text = builtin("ks").unwrap().replace("dt = 0.2", "dt = \"fast\"");
+        let e = SystemConfig::from_toml(&text, Path::new("x")).unwrap_err();
+        assert!(e.to_string().contains("dt"), "{e}");
+    }
+
+    #[test]
+    fn roundtrip_through_toml() {
+        let c = SystemConfig::from_toml(builtin("ks").unwrap(), Path::new("x")).unwrap();
+        let back = SystemConfig::from_toml(&c.to_toml(), Path::new("y")).unwrap();
+        assert_eq!(c, back);
+    }
+}

@@ -1,0 +1,26 @@
+//! # cuniform
+//!
+//! C-Uniform trajectory sampling and the CU-MPPI family of sampling-based model predictive
+//! controllers for car-like robots.
+//!
+//! Data flows through the modules in this order:
+//!
+//! [`dynamics`] → [`grid`] → [`levelset`] → samplers ([`flow`], [`sampler`]) → [`metrics`] →
+//! [`plot`] / [`report`], with [`config`] describing a system and [`cli`] wiring it to the
+//! command line.
+
+pub mod cli;
+pub mod config;
+pub mod dynamics;
+pub mod error;
+pub mod fileio;
+pub mod flow;
+pub mod grid;
+pub mod levelset;
+pub mod metrics;
+pub mod plot;
+pub mod progress;
+pub mod report;
+pub mod sampler;
+
+pub use error::{Error, Result};

@@ -1,0 +1,82 @@
+//! Trajectory samplers and the common trajectory container.
+//!
+//! A [`Sampler`] draws N trajectories of T steps from the origin. A [`Policy`] exposes the action
+//! distribution p(u|x) that the one-step uniformity metric weights actions by. The uniform-action
+//! baseline lives here; the flow-network sampler is in [`crate::flow`].
+
+mod uniform;
+
+pub use uniform::UniformSampler;
+
+use crate::dynamics::State;
+use crate::error::Result;
+
+/// N trajectories of T steps, stored flat (trajectory-major) for cache-friendly access.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectories {
+    /// Number of trajectories N.
+    pub n: usize,
+    /// Number of steps T (each trajectory has T + 1 states and T actions).
+    pub steps: usize,
+    /// `states[i * (T + 1) + t]` is the state of trajectory i at step t.
+    pub states: Vec<State>,
+    /// `actions[i * T + t]` is the action (internal units) applied at step t.
+    pub actions: Vec<f64>,
+}
+
+impl Trajectories {
+    /// An all-zero container for `n` trajectories of `steps` steps.
+    pub fn zeros(n: usize, steps: usize) -> Self {
+        Self {
+            n,
+            steps,
+            states: vec![[0.0; 3]; n * (steps + 1)],
+            actions: vec![0.0; n * steps],
+        }
+    }
+
+    /// The T + 1 states of trajectory `i`.
+    pub fn states_of(&self, i: usize) -> &[State] {
+        let w = self.steps + 1;
+        &self.states[i * w..(i + 1) * w]
+    }
+
+    /// The T actions of trajectory `i`.
+    pub fn actions_of(&self, i: usize) -> &[f64] {
+        &self.actions[i * self.steps..(i + 1) * self.steps]
+    }
+
+    /// State of trajectory `i` at step `t`.
+    #[inline]
+    pub fn state(&self, i: usize, t: usize) -> State {
+        self.states[i * (self.steps + 1) + t]
+    }
+}
+
+/// Something that draws trajectories from the origin.
+pub trait Sampler: Sync {
+    /// Short name used in reports (`uniform`, `flow`, `neural`, ...).
+    fn name(&self) -> &str;
+
+    /// Draw `n` trajectories of `steps` steps, reproducibly from `seed`.
+    fn sample(&self, n: usize, steps: usize, seed: u64) -> Result<Trajectories>;
+}
+
+/// A state-feedback action distribution p(u|x) over the system's discrete action set.
+pub trait Policy: Sync {
+    /// Write p(u_a | state) for every action a into `out` (which sums to one). `level` is the
+    /// level set `state` belongs to, for policies that depend on it.
+    fn probs(&self, level: usize, state: &State, out: &mut [f64]);
+}
+
+/// Number of trajectories per seeded block: each block gets its own RNG stream, so results do
+/// not depend on how rayon splits the work.
+pub const BLOCK: usize = 1024;
+
+/// A ChaCha8 stream for block `block` of a run seeded with `seed`.
+pub fn block_rng(seed: u64, block: usize) -> rand_chacha::ChaCha8Rng {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(block as u64);
+    rng
+}
