@@ -5,7 +5,7 @@
 //! [`SystemConfig`] is the file's literal content (it is embedded verbatim in output files);
 //! [`System`] is the validated, ready-to-use form.
 
-use crate::dynamics::{Dubins, KinematicBicycle, Model, RandomWalk};
+use crate::dynamics::{Dubins, KinematicBicycle, Model, Propagator, RandomWalk};
 use crate::error::{Error, Result};
 use crate::grid::Grid;
 use serde::{Deserialize, Serialize};
@@ -282,6 +282,11 @@ impl System {
     /// Parse and validate TOML text in one go.
     pub fn from_toml(text: &str) -> Result<Self> {
         SystemConfig::from_toml(text, Path::new("<string>"))?.build()
+    }
+
+    /// A [`Propagator`] for this system's model, actions and time step.
+    pub fn propagator(&self) -> Propagator {
+        Propagator::new(&self.model, &self.actions, self.dt)
     }
 
     /// The same system with a different number of steps (used for horizon extrapolation).

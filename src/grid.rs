@@ -29,6 +29,22 @@ pub struct Grid {
     pub cell_y: f64,
     /// Number of heading bins over the full circle; `None` for planar systems.
     pub heading_bins: Option<u32>,
+    /// Heading cell size `2 pi / bins` (0 for planar grids), cached for the hot path.
+    cell_h: f64,
+}
+
+/// Round half to even without a libm call: adding and subtracting 1.5 * 2^52 rounds to the
+/// nearest integer, ties to even, under the default floating-point rounding mode. Exact for
+/// |x| < 2^51; larger values fall back to `round_ties_even`. (Baseline x86-64 has no SSE4.1
+/// `roundsd`, so `f64::round_ties_even` compiles to a function call in the innermost loop.)
+#[inline(always)]
+pub fn round_half_even(x: f64) -> f64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0;
+    if x.abs() < 2_251_799_813_685_248.0 {
+        (x + MAGIC) - MAGIC
+    } else {
+        x.round_ties_even()
+    }
 }
 
 impl Grid {
@@ -49,6 +65,7 @@ impl Grid {
             cell_x,
             cell_y,
             heading_bins,
+            cell_h: heading_bins.map_or(0.0, |n| 2.0 * PI / n as f64),
         })
     }
 
@@ -63,23 +80,31 @@ impl Grid {
 
     /// Heading cell size in radians (`2 pi / bins`), or `None` for planar grids.
     pub fn cell_heading(&self) -> Option<f64> {
-        self.heading_bins.map(|n| 2.0 * PI / n as f64)
+        self.heading_bins.map(|_| self.cell_h)
     }
 
     /// Integer cell index of a state. Ties round half to even; the heading index is wrapped.
     #[inline]
     pub fn index(&self, s: &State) -> [i64; 3] {
-        let ix = (s[0] / self.cell_x).round_ties_even() as i64;
-        let iy = (s[1] / self.cell_y).round_ties_even() as i64;
+        let ix = round_half_even(s[0] / self.cell_x) as i64;
+        let iy = round_half_even(s[1] / self.cell_y) as i64;
         let ih = match self.heading_bins {
-            Some(n) => {
-                let n = n as i64;
-                let raw = (s[2] / (2.0 * PI / n as f64)).round_ties_even() as i64;
-                wrap_index(raw, n)
-            }
+            Some(n) => wrap_index(round_half_even(s[2] / self.cell_h) as i64, n as i64),
             None => 0,
         };
         [ix, iy, ih]
+    }
+
+    /// Packed key of the cell containing `s`, or `None` if an index does not fit the key
+    /// (|index| > [`MAX_INDEX`], or a non-finite state).
+    #[inline]
+    pub fn try_key(&self, s: &State) -> Option<CellKey> {
+        let i = self.index(s);
+        if i[0].abs() <= MAX_INDEX && i[1].abs() <= MAX_INDEX && s[2].is_finite() {
+            Some(pack(i))
+        } else {
+            None
+        }
     }
 
     /// Packed key of the cell containing `s`.
@@ -88,10 +113,38 @@ impl Grid {
         pack(self.index(s))
     }
 
-    /// Whether every index of `s` fits the packed key (|index| <= [`MAX_INDEX`]).
-    pub fn in_range(&self, s: &State) -> bool {
-        let [ix, iy, _] = self.index(s);
-        ix.abs() <= MAX_INDEX && iy.abs() <= MAX_INDEX
+    /// Append the keys of `states` to `out`, skipping a key equal to the last one appended.
+    /// Consecutive states with the same position (the bicycle's actions only change the
+    /// heading) share the x/y part of the index. Returns `false` if a state is out of range.
+    #[inline]
+    pub fn push_keys(&self, states: &[State], out: &mut Vec<CellKey>) -> bool {
+        let mut last_xy = [f64::NAN; 2];
+        let mut xy_part = 0u64;
+        for s in states {
+            if s[0] != last_xy[0] || s[1] != last_xy[1] {
+                let ix = round_half_even(s[0] / self.cell_x) as i64;
+                let iy = round_half_even(s[1] / self.cell_y) as i64;
+                if ix.abs() > MAX_INDEX || iy.abs() > MAX_INDEX {
+                    return false;
+                }
+                xy_part = pack([ix, iy, 0]) & !MASK;
+                last_xy = [s[0], s[1]];
+            }
+            let ih = match self.heading_bins {
+                Some(n) => {
+                    if !s[2].is_finite() {
+                        return false;
+                    }
+                    wrap_index(round_half_even(s[2] / self.cell_h) as i64, n as i64)
+                }
+                None => 0,
+            };
+            let key = xy_part | (((ih + OFFSET) as u64) & MASK);
+            if out.last() != Some(&key) {
+                out.push(key);
+            }
+        }
+        true
     }
 
     /// Centre of a cell: the cell's representative state.
@@ -135,6 +188,18 @@ impl Grid {
 /// Wrap a heading index into `(-n/2, n/2]` (period `n`).
 #[inline]
 pub fn wrap_index(i: i64, n: i64) -> i64 {
+    // Headings are rarely more than a turn or two out of range: a few subtractions beat an
+    // integer division in the innermost loop.
+    if i.abs() <= 4 * n {
+        let mut m = i;
+        while 2 * m > n {
+            m -= n;
+        }
+        while 2 * m <= -n {
+            m += n;
+        }
+        return m;
+    }
     let m = i.rem_euclid(n);
     if 2 * m > n {
         m - n
@@ -238,6 +303,33 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn magic_rounding_matches_std(x in -1e12f64..1e12, k in -100000i64..100000) {
+            prop_assert_eq!(round_half_even(x), x.round_ties_even());
+            let tie = k as f64 + 0.5;
+            prop_assert_eq!(round_half_even(tie), tie.round_ties_even());
+        }
+
+        #[test]
+        fn push_keys_matches_key(xs in proptest::collection::vec((-3.0f64..3.0, -3.0f64..3.0, -7.0f64..7.0), 1..40)) {
+            let g = Grid::new(0.03, 0.05, Some(60)).unwrap();
+            let states: Vec<State> = xs.iter().map(|&(x, y, h)| [x, y, h]).collect();
+            // Repeat positions so the shared-xy path is exercised.
+            let states: Vec<State> = states.iter().flat_map(|s| [*s, [s[0], s[1], s[2] + 0.3]]).collect();
+            let mut got = Vec::new();
+            prop_assert!(g.push_keys(&states, &mut got));
+            let mut want: Vec<CellKey> = states.iter().map(|s| g.key(s)).collect();
+            want.dedup();
+            prop_assert_eq!(got, want);
+        }
+
+        #[test]
+        fn wrap_index_matches_rem_euclid(i in -100_000i64..100_000, n in 1i64..400) {
+            let m = i.rem_euclid(n);
+            let want = if 2 * m > n { m - n } else { m };
+            prop_assert_eq!(wrap_index(i, n), want);
+        }
+
         #[test]
         fn pack_roundtrip(ix in -MAX_INDEX..=MAX_INDEX, iy in -MAX_INDEX..=MAX_INDEX, ih in -1000i64..1000) {
             prop_assert_eq!(unpack(pack([ix, iy, ih])), [ix, iy, ih]);

@@ -13,6 +13,7 @@ pub mod cli;
 pub mod config;
 pub mod dynamics;
 pub mod error;
+pub mod experiment;
 pub mod fileio;
 pub mod flow;
 pub mod grid;

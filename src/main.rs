@@ -1,1 +1,5 @@
-fn main() {}
+//! The `cuniform` binary: parses arguments and calls the library (see [`cuniform::cli`]).
+
+fn main() -> std::process::ExitCode {
+    cuniform::cli::main()
+}

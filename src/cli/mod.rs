@@ -1,1 +1,58 @@
-//! placeholder
+//! The `cuniform` command line: argument parsing and dispatch only; the work is in the library.
+//!
+//! Every subcommand has `--help`. With `--json` a subcommand prints exactly one JSON object on
+//! stdout. Errors print `error: ...` on stderr and exit with code 2.
+
+mod common;
+pub mod demo;
+pub mod levelsets;
+pub mod plot;
+pub mod sample;
+pub mod uniformity;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// C-Uniform trajectory sampling and CU-MPPI controllers.
+#[derive(Parser, Debug)]
+#[command(name = "cuniform", version, about, long_about = None)]
+pub struct Cli {
+    /// The subcommand to run.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// All subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// The main job on built-in defaults: level sets, flow C-Uniform and uniformity, with pictures.
+    Demo(demo::DemoArgs),
+    /// Compute reachable level sets and save them.
+    Levelsets(levelsets::LevelsetsArgs),
+    /// Sample trajectories and write them as CSV.
+    Sample(sample::SampleArgs),
+    /// One-step and trajectory-based uniformity of a sampler.
+    Uniformity(uniformity::UniformityArgs),
+    /// Figures.
+    #[command(subcommand)]
+    Plot(plot::PlotCommand),
+}
+
+/// Parse the process arguments, run, and map errors to exit code 2.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Command::Demo(a) => demo::run(a),
+        Command::Levelsets(a) => levelsets::run(a),
+        Command::Sample(a) => sample::run(a),
+        Command::Uniformity(a) => uniformity::run(a),
+        Command::Plot(p) => plot::run(p),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}

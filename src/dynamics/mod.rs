@@ -45,6 +45,74 @@ pub trait Dynamics: Send + Sync {
     }
 }
 
+/// A model bound to an action set and a time step, with the per-action constants precomputed
+/// (the bicycle's `v / L * tan(delta) * dt`), for the hot loops that propagate many states by
+/// every action. Results are bit-identical to [`Dynamics::step`].
+#[derive(Debug, Clone)]
+pub struct Propagator {
+    model: Model,
+    dt: f64,
+    /// Per-action heading (or y) increment.
+    incs: Vec<f64>,
+}
+
+impl Propagator {
+    /// Bind `model` to `actions` and `dt`.
+    pub fn new(model: &Model, actions: &[f64], dt: f64) -> Self {
+        let incs = actions
+            .iter()
+            .map(|&u| match model {
+                Model::Bicycle(m) => m.speed / m.wheelbase * u.tan() * dt,
+                Model::Dubins(_) | Model::RandomWalk(_) => u * dt,
+            })
+            .collect();
+        Self {
+            model: model.clone(),
+            dt,
+            incs,
+        }
+    }
+
+    /// Number of actions.
+    pub fn len(&self) -> usize {
+        self.incs.len()
+    }
+
+    /// Whether the action set is empty.
+    pub fn is_empty(&self) -> bool {
+        self.incs.is_empty()
+    }
+
+    /// Next state under every action (`out.len()` must equal [`Propagator::len`]).
+    #[inline]
+    pub fn step_all(&self, s: &State, out: &mut [State]) {
+        let dt = self.dt;
+        match &self.model {
+            Model::Bicycle(m) => {
+                let (sin, cos) = s[2].sin_cos();
+                let x = s[0] + m.speed * cos * dt;
+                let y = s[1] + m.speed * sin * dt;
+                for (o, &inc) in out.iter_mut().zip(&self.incs) {
+                    *o = [x, y, s[2] + inc];
+                }
+            }
+            Model::Dubins(m) => {
+                for (o, &inc) in out.iter_mut().zip(&self.incs) {
+                    let th = s[2] + inc;
+                    let (sin, cos) = th.sin_cos();
+                    *o = [s[0] + m.speed * cos * dt, s[1] + m.speed * sin * dt, th];
+                }
+            }
+            Model::RandomWalk(m) => {
+                let x = s[0] + m.speed * dt;
+                for (o, &inc) in out.iter_mut().zip(&self.incs) {
+                    *o = [x, s[1] + inc, 0.0];
+                }
+            }
+        }
+    }
+}
+
 /// The closed set of models, so configs and files can name one and the hot loops stay static.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Model {
@@ -154,6 +222,29 @@ mod tests {
                 let e = model.step(&s0, u, 0.2);
                 for d in 0..3 {
                     assert!((o[d] - e[d]).abs() < 1e-12, "{}", model.name());
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn propagator_is_bit_identical_to_step() {
+        let actions = [-0.5, -0.123, 0.0, 0.3, 0.52];
+        for model in [
+            Model::Bicycle(KinematicBicycle::new(1.0, 0.324)),
+            Model::Dubins(Dubins::new(1.0)),
+            Model::RandomWalk(RandomWalk::new(1.0)),
+        ] {
+            let p = Propagator::new(&model, &actions, 0.2);
+            let mut out = [[0.0; 3]; 5];
+            for s0 in [[0.3, -0.2, 1.1], [0.0; 3], [-4.0, 2.0, -3.0]] {
+                p.step_all(&s0, &mut out);
+                for (o, &u) in out.iter().zip(&actions) {
+                    let mut e = model.step(&s0, u, 0.2);
+                    if model.dims() == 2 {
+                        e[2] = 0.0;
+                    }
+                    assert_eq!(*o, e, "{}", model.name());
                 }
             }
         }

@@ -15,7 +15,7 @@ mod io;
 pub use io::{read_levelsets, write_levelsets};
 
 use crate::config::{LevelSetMode, System};
-use crate::dynamics::{Dynamics, State};
+use crate::dynamics::State;
 use crate::error::{Error, Result};
 use crate::grid::{CellKey, Grid};
 use crate::progress;
@@ -98,7 +98,8 @@ impl LevelSets {
 
 /// All distinct cells reached from `frontier` in one step, sorted.
 fn propagate(system: &System, grid: &Grid, frontier: &[CellKey]) -> Result<Vec<CellKey>> {
-    let na = system.actions.len();
+    let prop = system.propagator();
+    let na = prop.len();
     let chunks: Vec<Vec<CellKey>> = frontier
         .par_chunks(256)
         .map(|chunk| {
@@ -108,16 +109,11 @@ fn propagate(system: &System, grid: &Grid, frontier: &[CellKey]) -> Result<Vec<C
             for &cell in chunk {
                 local.clear();
                 for s in grid.subcell_samples(&grid.center(cell), system.subcell_divisor) {
-                    system
-                        .model
-                        .step_all(&s, &system.actions, system.dt, &mut next);
-                    for y in &next {
-                        if !grid.in_range(y) {
-                            return Err(Error::Input(
-                                "a reachable state lies outside the grid's index range".into(),
-                            ));
-                        }
-                        local.push(grid.key(y));
+                    prop.step_all(&s, &mut next);
+                    if !grid.push_keys(&next, &mut local) {
+                        return Err(Error::Input(
+                            "a reachable state lies outside the grid's index range".into(),
+                        ));
                     }
                 }
                 local.sort_unstable();

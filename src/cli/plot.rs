@@ -1,0 +1,51 @@
+//! `cuniform plot ...`: figures.
+
+use super::common::SamplerArgs;
+use crate::error::{Error, Result};
+use clap::{Args, Subcommand};
+use std::path::PathBuf;
+
+/// Plot subcommands.
+#[derive(Subcommand, Debug)]
+pub enum PlotCommand {
+    /// The paper's Fig. 1 view: reachable area, sampled states, heading as colour.
+    Samples(PlotSamplesArgs),
+}
+
+/// Arguments of `cuniform plot samples`.
+#[derive(Args, Debug)]
+pub struct PlotSamplesArgs {
+    /// Sampler, system, horizon and seed.
+    #[command(flatten)]
+    pub sampler: SamplerArgs,
+    /// Number of trajectories drawn.
+    #[arg(long, default_value_t = 10_000)]
+    pub n: usize,
+    /// Output PNG.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// Run a plot subcommand.
+pub fn run(c: &PlotCommand) -> Result<()> {
+    match c {
+        PlotCommand::Samples(a) => {
+            if a.n == 0 {
+                return Err(Error::Input("--n must be at least 1".into()));
+            }
+            let p = a.sampler.prepare()?;
+            let ls = &p.levelsets;
+            let trajs = p.sampler.sample(a.n, ls.steps(), a.sampler.seed)?;
+            let reachable: Vec<_> = (0..=ls.steps()).flat_map(|t| ls.centers(t)).collect();
+            let title = format!(
+                "{} samples ({}, {} s)",
+                p.sampler.name(),
+                ls.system.model.name(),
+                ls.steps() as f64 * ls.system.dt
+            );
+            crate::plot::samples(&a.out, &title, &reachable, &trajs, a.n)?;
+            println!("wrote {}", a.out.display());
+            Ok(())
+        }
+    }
+}
