@@ -116,7 +116,7 @@ pub fn samples(
             .draw_series(
                 reachable
                     .iter()
-                    .map(|s| Circle::new((s[0], s[1]), 1, grey.filled())),
+                    .map(|s| Circle::new((s[0], s[1]), 2, grey.filled())),
             )
             .map_err(|e| draw_err(path, e))?
             .label("reachable area (level-set cells)")
@@ -154,7 +154,7 @@ pub fn bars(
             .margin(12)
             .x_label_area_size(40)
             .y_label_area_size(55)
-            .build_cartesian_2d(0.0..groups, 0.0..1.05)
+            .build_cartesian_2d(-0.5..groups - 0.5, 0.0..1.05)
             .map_err(|e| draw_err(path, e))?;
         let labels = levels.to_vec();
         chart
@@ -163,7 +163,7 @@ pub fn bars(
             .y_desc(y_label)
             .x_labels(levels.len().min(25))
             .x_label_formatter(&|x| {
-                let i = x.floor() as usize;
+                let i = x.round().max(0.0) as usize;
                 labels.get(i).map(|l| l.to_string()).unwrap_or_default()
             })
             .draw()
@@ -181,7 +181,7 @@ pub fn bars(
             let colour = palette[si % palette.len()];
             chart
                 .draw_series(values.iter().enumerate().map(|(g, &v)| {
-                    let x0 = g as f64 + 0.1 + si as f64 * width;
+                    let x0 = g as f64 - 0.4 + si as f64 * width;
                     Rectangle::new(
                         [(x0, 0.0), (x0 + width, v.clamp(0.0, 1.05))],
                         colour.filled(),

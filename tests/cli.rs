@@ -1,0 +1,234 @@
+//! End-to-end tests of the `cuniform` binary: JSON outputs, files, and bad-input handling.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn cuniform(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_cuniform"))
+        .args(args)
+        .output()
+        .expect("binary runs")
+}
+
+fn json(out: &Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("stdout is one JSON object")
+}
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn levelsets_json_and_file() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("rw.bin");
+    let o = cuniform(&[
+        "levelsets",
+        "--config",
+        "random-walk",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
+    let v = json(&o);
+    let sizes: Vec<u64> = serde_json::from_value(v["sizes"].clone()).unwrap();
+    assert_eq!(sizes, (0..=10).map(|t| 100 * t + 1).collect::<Vec<_>>());
+    assert!(v["seconds"].as_f64().unwrap() >= 0.0);
+    assert!(out.exists());
+
+    // The saved file feeds the uniformity command.
+    let o = cuniform(&[
+        "uniformity",
+        "--levelsets",
+        out.to_str().unwrap(),
+        "--n",
+        "2000",
+        "--json",
+    ]);
+    let v = json(&o);
+    for key in [
+        "one_step",
+        "trajectory",
+        "mean_one_step",
+        "mean_trajectory",
+        "coverage",
+        "in_set",
+    ] {
+        assert!(!v[key].is_null(), "missing {key}");
+    }
+    assert_eq!(v["one_step"].as_array().unwrap().len(), 10);
+}
+
+#[test]
+fn bad_config_names_the_field_and_keeps_existing_output() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("bad.toml");
+    let text = include_str!("../configs/ks-coarse.toml").replace("dt = 0.2", "dt = -0.2");
+    std::fs::write(&cfg, text).unwrap();
+    let out = dir.path().join("ls.bin");
+    std::fs::write(&out, b"previous result").unwrap();
+    let o = cuniform(&[
+        "levelsets",
+        "--config",
+        cfg.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("time.dt"), "{}", stderr(&o));
+    assert_eq!(std::fs::read(&out).unwrap(), b"previous result");
+    // No temporary files are left behind.
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 2);
+}
+
+#[test]
+fn bad_inputs_exit_with_code_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = |name: &str| dir.path().join(name);
+    let write = |name: &str, body: &str| {
+        std::fs::write(p(name), body).unwrap();
+        p(name).to_str().unwrap().to_string()
+    };
+    let base = include_str!("../configs/ks-coarse.toml");
+    let cases: Vec<(String, &str)> = vec![
+        (
+            write(
+                "zero.toml",
+                &base.replace(
+                    "heading_bins = 40\n\n[levelset]",
+                    "heading_bins = 0\n\n[levelset]",
+                ),
+            ),
+            "grid.heading_bins",
+        ),
+        (
+            write("nan.toml", &base.replace("speed = 1.0", "speed = nan")),
+            "dynamics.speed",
+        ),
+        (
+            write("steer.toml", &base.replace("max = 30.0", "max = 95.0")),
+            "actions.max",
+        ),
+        (write("cfg.json", "{}"), ".toml"),
+        (
+            write("garbage.toml", "this is = = not toml"),
+            "cannot parse",
+        ),
+        ("no-such-config.toml".to_string(), "no-such-config"),
+    ];
+    for (cfg, needle) in cases {
+        let out = p("out.bin");
+        let o = cuniform(&[
+            "levelsets",
+            "--config",
+            &cfg,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{cfg}");
+        assert!(stderr(&o).contains(needle), "{cfg}: {}", stderr(&o));
+        assert!(!out.exists(), "{cfg} left an output file");
+    }
+
+    // A file that is not a level-set file.
+    let fake = write("fake.bin", "definitely not level sets");
+    let o = cuniform(&["uniformity", "--levelsets", &fake, "--n", "10"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("not a cuniform level-set file"),
+        "{}",
+        stderr(&o)
+    );
+
+    // Impossible parameters.
+    let o = cuniform(&["uniformity", "--config", "dubins", "--n", "0"]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = cuniform(&["uniformity", "--config", "dubins", "--horizon", "-1"]);
+    assert_eq!(o.status.code(), Some(2));
+    let o = cuniform(&[
+        "plot",
+        "samples",
+        "--config",
+        "dubins",
+        "--out",
+        p("x.jpg").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+}
+
+#[test]
+fn sample_and_plot_write_files() {
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("s.csv");
+    let o = cuniform(&[
+        "sample",
+        "--config",
+        "dubins",
+        "--n",
+        "50",
+        "--out",
+        csv.to_str().unwrap(),
+        "--json",
+    ]);
+    let v = json(&o);
+    assert_eq!(v["n"], 50);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(text.lines().count(), 1 + 50 * 11);
+    assert!(text.starts_with("trajectory,step,x,y,heading,action"));
+
+    let png = dir.path().join("fig.png");
+    let o = cuniform(&[
+        "plot",
+        "samples",
+        "--config",
+        "dubins",
+        "--n",
+        "200",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
+}
+
+#[test]
+fn demo_writes_report_and_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("demo");
+    let o = cuniform(&[
+        "demo",
+        "--config",
+        "dubins-disjoint",
+        "--n",
+        "5000",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in ["report.json", "report.md", "uniformity.png"] {
+        assert!(Path::new(&out.join(f)).exists(), "{f}");
+    }
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(md.contains("| 10 |"));
+}
+
+#[test]
+fn every_subcommand_has_help() {
+    for sub in [
+        vec!["--help"],
+        vec!["demo", "--help"],
+        vec!["levelsets", "--help"],
+        vec!["sample", "--help"],
+        vec!["uniformity", "--help"],
+        vec!["plot", "samples", "--help"],
+    ] {
+        let o = cuniform(&sub);
+        assert!(o.status.success(), "{sub:?}");
+        assert!(String::from_utf8_lossy(&o.stdout).contains("Usage"));
+    }
+}
