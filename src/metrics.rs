@@ -74,7 +74,10 @@ impl OneStep {
 pub fn policy_mass(ls: &LevelSets, policy: &dyn Policy, k: usize) -> (Vec<f64>, f64) {
     let sys = &ls.system;
     let n_next = ls.levels[k + 1].len();
-    let prop = sys.propagator();
+    let prop = match policy.actions() {
+        Some(actions) => crate::dynamics::Propagator::new(&sys.model, actions, sys.dt),
+        None => sys.propagator(),
+    };
     let na = prop.len();
     let (mass, esc) = ls.levels[k]
         .par_chunks(512)

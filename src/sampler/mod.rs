@@ -62,8 +62,14 @@ pub trait Sampler: Sync {
     fn sample(&self, n: usize, steps: usize, seed: u64) -> Result<Trajectories>;
 }
 
-/// A state-feedback action distribution p(u|x) over the system's discrete action set.
+/// A state-feedback action distribution p(u|x) over a discrete action set.
 pub trait Policy: Sync {
+    /// The policy's own action set (internal units), if it differs from the system's (the
+    /// neural policy uses 45 steering values where the level sets use 13).
+    fn actions(&self) -> Option<&[f64]> {
+        None
+    }
+
     /// Write p(u_a | state) for every action a into `out` (which sums to one). `level` is the
     /// level set `state` belongs to, for policies that depend on it.
     fn probs(&self, level: usize, state: &State, out: &mut [f64]);
