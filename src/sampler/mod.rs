@@ -4,8 +4,10 @@
 //! distribution p(u|x) that the one-step uniformity metric weights actions by. The uniform-action
 //! baseline lives here; the flow-network sampler is in [`crate::flow`].
 
+mod io;
 mod uniform;
 
+pub use io::{read_trajectories, write_trajectories, TrajectoryFile};
 pub use uniform::UniformSampler;
 
 use crate::dynamics::State;
