@@ -22,6 +22,10 @@ pub fn write_flow(net: &FlowNetwork, path: &Path) -> Result<()> {
             w.u32(1);
             w.u32(iters);
         }
+        SpreadMode::Balanced { sweeps } => {
+            w.u32(2);
+            w.u32(sweeps);
+        }
     }
     w.u64(ls.levels.len() as u64);
     for level in &ls.levels {
@@ -90,6 +94,7 @@ pub fn read_flow(path: &Path) -> Result<FlowNetwork> {
     let spread = match (r.u32()?, r.u32()?) {
         (0, _) => SpreadMode::None,
         (1, iters) => SpreadMode::Proportional { iters },
+        (2, sweeps) => SpreadMode::Balanced { sweeps },
         (m, _) => return Err(r.error(format!("unknown spread mode {m}"))),
     };
     let nl = r.count(8)?;
@@ -163,14 +168,18 @@ pub fn read_flow(path: &Path) -> Result<FlowNetwork> {
             action_offsets,
             action_ids,
             action_counts,
+            value,
             ..Default::default()
         };
         tr.refresh(n_to);
-        let tol = 1e-9 * value.abs().max(1.0);
-        if (tr.value - value).abs() > tol {
+        let sum: f64 = tr.flow.iter().sum();
+        if !value.is_finite()
+            || value < 0.0
+            || value > tr.live_from as f64 * tr.live_to as f64
+            || (spread == SpreadMode::None && sum != value)
+        {
             return Err(r.error(format!(
-                "transition {t}: stored flow value {value} but the arcs sum to {}",
-                tr.value
+                "transition {t}: stored flow value {value} does not fit the arcs (sum {sum})"
             )));
         }
         transitions.push(tr);
@@ -199,6 +208,13 @@ mod tests {
         write_flow(&net, &p).unwrap();
         let back = read_flow(&p).unwrap();
         assert_eq!(back, net);
+        let options = FlowOptions {
+            spread: crate::flow::SpreadMode::Balanced { sweeps: 3 },
+        };
+        let balanced = FlowNetwork::build(&ls, &options, false).unwrap();
+        write_flow(&balanced, &p).unwrap();
+        assert_eq!(read_flow(&p).unwrap(), balanced);
+        write_flow(&net, &p).unwrap();
 
         let good = std::fs::read(&p).unwrap();
         let mut bytes = good.clone();
@@ -222,6 +238,23 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("not a cuniform flow"));
+
+        // Well-formed files with inconsistent contents are rejected by name.
+        let mut bad = net.clone();
+        bad.transitions[1].targets[0] = 1_000_000;
+        write_flow(&bad, &p).unwrap();
+        let e = read_flow(&p).unwrap_err().to_string();
+        assert!(e.contains("outside the next level"), "{e}");
+        let mut bad = net.clone();
+        bad.transitions[2].action_ids[0] = 500;
+        write_flow(&bad, &p).unwrap();
+        let e = read_flow(&p).unwrap_err().to_string();
+        assert!(e.contains("action index"), "{e}");
+        let mut bad = net.clone();
+        bad.transitions[2].value += 1.0;
+        write_flow(&bad, &p).unwrap();
+        let e = read_flow(&p).unwrap_err().to_string();
+        assert!(e.contains("flow value"), "{e}");
 
         // A wrong version is named.
         let mut bytes = good.clone();

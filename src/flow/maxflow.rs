@@ -111,8 +111,8 @@ pub fn max_flow(offsets: &[u32], targets: &[u32], src_cap: &[u32], sink_cap: &[u
                 continue;
             }
             if x < nl {
-                for e in offsets[x] as usize..offsets[x + 1] as usize {
-                    let y = nl + targets[e] as usize;
+                for &t in &targets[offsets[x] as usize..offsets[x + 1] as usize] {
+                    let y = nl + t as usize;
                     if level[y] == INF {
                         level[y] = lx + 1;
                         let v = y - nl;
@@ -124,8 +124,8 @@ pub fn max_flow(offsets: &[u32], targets: &[u32], src_cap: &[u32], sink_cap: &[u
                 }
             } else {
                 let v = x - nl;
-                for k in in_off[v] as usize..in_off[v + 1] as usize {
-                    let e = in_arc[k] as usize;
+                for &e in &in_arc[in_off[v] as usize..in_off[v + 1] as usize] {
+                    let e = e as usize;
                     if flow[e] > 0 {
                         let u = arc_src[e] as usize;
                         if level[u] == INF {
@@ -142,12 +142,8 @@ pub fn max_flow(offsets: &[u32], targets: &[u32], src_cap: &[u32], sink_cap: &[u
 
         // Blocking flow by DFS with current-arc pointers, restarting from the root after each
         // augmentation.
-        for u in 0..nl {
-            cur[u] = offsets[u];
-        }
-        for v in 0..nr {
-            cur[nl + v] = in_off[v];
-        }
+        cur[..nl].copy_from_slice(&offsets[..nl]);
+        cur[nl..].copy_from_slice(&in_off[..nr]);
         for root in 0..nl {
             if level[root] != 0 {
                 continue;

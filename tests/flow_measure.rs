@@ -1,0 +1,106 @@
+//! Measurements of the flow sampler, run by hand (`--ignored --nocapture`): flow ratios,
+//! trajectory uniformity per level with and without spreading, and timings.
+
+use cuniform::config::resolve;
+use cuniform::flow::{FlowNetwork, FlowOptions, FlowSampler, SpreadMode};
+use cuniform::levelset::LevelSets;
+use cuniform::sampler::Sampler;
+use std::time::Instant;
+
+/// H(counts) / ln(min(N, n)).
+fn entropy_ratio(counts: &[usize], n_cells: usize) -> f64 {
+    let total: usize = counts.iter().sum();
+    let h: f64 = counts
+        .iter()
+        .filter(|&&c| c > 0)
+        .map(|&c| {
+            let p = c as f64 / total as f64;
+            -p * p.ln()
+        })
+        .sum();
+    let cap = (total.min(n_cells) as f64).ln();
+    if cap == 0.0 {
+        1.0
+    } else {
+        h / cap
+    }
+}
+
+fn uniformity(net: &FlowNetwork, n: usize, seed: u64) -> Vec<f64> {
+    let steps = net.steps();
+    let trajs = FlowSampler::new(net).sample(n, steps, seed).unwrap();
+    let ls = &net.levelsets;
+    (0..=steps)
+        .map(|t| {
+            let mut counts = vec![0usize; ls.levels[t].len()];
+            for i in 0..n {
+                let pos = ls
+                    .position(t, ls.system.grid.key(&trajs.state(i, t)))
+                    .unwrap();
+                counts[pos] += 1;
+            }
+            entropy_ratio(&counts, ls.levels[t].len())
+        })
+        .collect()
+}
+
+fn fmt(v: &[f64]) -> String {
+    v.iter()
+        .map(|x| format!("{x:.3}"))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+fn report(name: &str, n: usize) {
+    let ls = LevelSets::compute(&resolve(name).unwrap(), false).unwrap();
+    println!("{name}: sizes {:?}", ls.sizes());
+    for spread in [
+        SpreadMode::None,
+        SpreadMode::Proportional { iters: 50 },
+        SpreadMode::Balanced { sweeps: 1 },
+        SpreadMode::Balanced { sweeps: 5 },
+        SpreadMode::Balanced { sweeps: 30 },
+    ] {
+        let t0 = Instant::now();
+        let net = FlowNetwork::build(&ls, &FlowOptions { spread }, false).unwrap();
+        let secs = t0.elapsed().as_secs_f64();
+        println!("  {spread:?}: build {secs:.2} s");
+        println!("    flow ratios  {}", fmt(&net.flow_ratios()));
+        println!("    zero-outflow {:?}", net.zero_outflow_counts());
+        println!("    traj entropy {}", fmt(&uniformity(&net, n, 1)));
+    }
+}
+
+#[test]
+#[ignore]
+fn measure_dubins() {
+    report("dubins-disjoint", 20_000);
+}
+
+#[test]
+#[ignore]
+fn measure_ks_coarse() {
+    report("ks-coarse", 20_000);
+}
+
+#[test]
+#[ignore]
+fn bench_ks_paper() {
+    let sys = resolve("ks").unwrap();
+    let t0 = Instant::now();
+    let ls = LevelSets::compute(&sys, false).unwrap();
+    let t_ls = t0.elapsed().as_secs_f64();
+    let sizes = ls.sizes();
+    println!(
+        "ks: level sets {t_ls:.2} s, {} cells, sizes {sizes:?}",
+        sizes.iter().sum::<usize>()
+    );
+    let t1 = Instant::now();
+    let (net, times) = FlowNetwork::build_timed(&ls, &FlowOptions::default(), false).unwrap();
+    let t_flow = t1.elapsed().as_secs_f64();
+    println!("ks: {times:?}");
+    let arcs: usize = net.transitions.iter().map(|t| t.arcs()).sum();
+    println!("ks: graph + max flow {t_flow:.2} s, {arcs} arcs");
+    println!("ks: flow ratios {}", fmt(&net.flow_ratios()));
+    println!("ks: zero-outflow {:?}", net.zero_outflow_counts());
+}
