@@ -104,3 +104,34 @@ fn bench_ks_paper() {
     println!("ks: flow ratios {}", fmt(&net.flow_ratios()));
     println!("ks: zero-outflow {:?}", net.zero_outflow_counts());
 }
+
+#[test]
+#[ignore]
+fn profile_ks_paper_max_flow() {
+    let steps: usize = std::env::var("KS_STEPS").map_or(15, |s| s.parse().unwrap());
+    let sys = resolve("ks").unwrap().with_steps(steps);
+    let ls = LevelSets::compute(&sys, false).unwrap();
+    let net = FlowNetwork::build(&ls, &FlowOptions::default(), false).unwrap();
+    for (t, tr) in net.transitions.iter().enumerate() {
+        let src: Vec<u32> = (0..tr.cells())
+            .map(|u| {
+                if tr.arcs_of(u).is_empty() {
+                    0
+                } else {
+                    tr.live_to as u32
+                }
+            })
+            .collect();
+        let sink = vec![tr.live_from as u32; ls.levels[t + 1].len()];
+        let t0 = Instant::now();
+        let mf = cuniform::flow::maxflow::max_flow(&tr.offsets, &tr.targets, &src, &sink);
+        println!(
+            "t={t} arcs={} secs={:.3} phases={} greedy={:.4} final={:.4}",
+            tr.arcs(),
+            t0.elapsed().as_secs_f64(),
+            mf.phases,
+            mf.greedy_value as f64 / mf.value as f64,
+            tr.flow_ratio()
+        );
+    }
+}

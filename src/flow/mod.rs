@@ -378,43 +378,31 @@ fn build_arcs(ls: &LevelSets, t: usize) -> Result<Transition> {
                 counts: Vec::new(),
             };
             let mut next = vec![[0.0; 3]; na];
-            let mut pairs: Vec<(CellKey, u16)> = Vec::with_capacity(27 * na);
+            let samples = ls.samples_of(from[0]).len();
+            let mut counter = Counter::new(samples * na, na);
             for &cell in cells {
-                pairs.clear();
+                counter.clear();
                 for s in ls.samples_of(cell) {
                     sys.model.step_all(&s, &sys.actions, sys.dt, &mut next);
                     for (a, y) in next.iter().enumerate() {
-                        pairs.push((sys.grid.key(y), a as u16));
+                        counter.add(sys.grid.key(y), a);
                     }
                 }
-                pairs.sort_unstable();
                 let mut deg = 0u32;
-                let mut i = 0;
-                while i < pairs.len() {
-                    let key = pairs[i].0;
-                    let mut j = i;
-                    while j < pairs.len() && pairs[j].0 == key {
-                        j += 1;
-                    }
+                for (key, counts) in counter.sorted() {
                     if let Ok(v) = to.binary_search(&key) {
                         deg += 1;
                         c.targets.push(v as u32);
                         let mut n = 0u32;
-                        let mut k = i;
-                        while k < j {
-                            let a = pairs[k].1;
-                            let mut l = k;
-                            while l < j && pairs[l].1 == a {
-                                l += 1;
+                        for (a, &k) in counts.iter().enumerate() {
+                            if k > 0 {
+                                c.ids.push(a as u16);
+                                c.counts.push(k);
+                                n += 1;
                             }
-                            c.ids.push(a);
-                            c.counts.push((l - k) as u16);
-                            n += 1;
-                            k = l;
                         }
                         c.entries.push(n);
                     }
-                    i = j;
                 }
                 c.degree.push(deg);
             }
@@ -457,6 +445,80 @@ fn build_arcs(ls: &LevelSets, t: usize) -> Result<Transition> {
     tr.flow = vec![0.0; arcs];
     tr.refresh(to.len());
     Ok(tr)
+}
+
+/// Per-cell tally of (target cell, action) pairs: a small open-addressing table keyed by cell,
+/// with a dense count row per distinct cell. Much cheaper than sorting every pair.
+struct Counter {
+    na: usize,
+    mask: usize,
+    slots: Vec<u32>,
+    used: Vec<usize>,
+    keys: Vec<CellKey>,
+    counts: Vec<u16>,
+    order: Vec<u32>,
+}
+
+const EMPTY: u32 = u32::MAX;
+
+impl Counter {
+    /// A tally for at most `pairs` distinct cells and `na` actions.
+    fn new(pairs: usize, na: usize) -> Self {
+        let size = (2 * pairs.max(1)).next_power_of_two();
+        Self {
+            na,
+            mask: size - 1,
+            slots: vec![EMPTY; size],
+            used: Vec::with_capacity(pairs),
+            keys: Vec::with_capacity(pairs),
+            counts: Vec::with_capacity(pairs * na),
+            order: Vec::with_capacity(pairs),
+        }
+    }
+
+    fn clear(&mut self) {
+        for &i in &self.used {
+            self.slots[i] = EMPTY;
+        }
+        self.used.clear();
+        self.keys.clear();
+        self.counts.clear();
+    }
+
+    #[inline]
+    fn add(&mut self, key: CellKey, action: usize) {
+        let mut i = (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 40) as usize & self.mask;
+        loop {
+            let s = self.slots[i];
+            if s == EMPTY {
+                let idx = self.keys.len();
+                self.slots[i] = idx as u32;
+                self.used.push(i);
+                self.keys.push(key);
+                self.counts.resize(self.counts.len() + self.na, 0);
+                self.counts[idx * self.na + action] += 1;
+                return;
+            }
+            if self.keys[s as usize] == key {
+                self.counts[s as usize * self.na + action] += 1;
+                return;
+            }
+            i = (i + 1) & self.mask;
+        }
+    }
+
+    /// The distinct cells in key order, each with its per-action counts.
+    fn sorted(&mut self) -> impl Iterator<Item = (CellKey, &[u16])> + '_ {
+        self.order.clear();
+        self.order.extend(0..self.keys.len() as u32);
+        let keys = &self.keys;
+        self.order.sort_unstable_by_key(|&i| keys[i as usize]);
+        let (na, keys, counts) = (self.na, &self.keys, &self.counts);
+        self.order.iter().map(move |&i| {
+            let i = i as usize;
+            (keys[i], &counts[i * na..(i + 1) * na])
+        })
+    }
 }
 
 /// Remove dead ends (reference section 3.2), then refresh the live counts.
