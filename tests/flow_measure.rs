@@ -44,6 +44,17 @@ fn uniformity(net: &FlowNetwork, n: usize, seed: u64) -> Vec<f64> {
         .collect()
 }
 
+/// CPU seconds (user + system) this process has used so far (Linux), so timings can be
+/// compared on a shared, loaded machine.
+fn cpu_seconds() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let after = stat.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = after.split_whitespace().collect();
+    let ticks = |i: usize| f.get(i).and_then(|x| x.parse::<f64>().ok()).unwrap_or(0.0);
+    // Fields 14 and 15 of /proc/self/stat (utime, stime), counted after the ")".
+    (ticks(11) + ticks(12)) / 100.0
+}
+
 fn fmt(v: &[f64]) -> String {
     v.iter()
         .map(|x| format!("{x:.3}"))
@@ -88,19 +99,25 @@ fn measure_ks_coarse() {
 fn bench_ks_paper() {
     let sys = resolve("ks").unwrap();
     let t0 = Instant::now();
+    let c0 = cpu_seconds();
     let ls = LevelSets::compute(&sys, false).unwrap();
     let t_ls = t0.elapsed().as_secs_f64();
+    println!("ks: level sets cpu {:.2} s", cpu_seconds() - c0);
     let sizes = ls.sizes();
     println!(
         "ks: level sets {t_ls:.2} s, {} cells, sizes {sizes:?}",
         sizes.iter().sum::<usize>()
     );
     let t1 = Instant::now();
+    let c1 = cpu_seconds();
     let (net, times) = FlowNetwork::build_timed(&ls, &FlowOptions::default(), false).unwrap();
     let t_flow = t1.elapsed().as_secs_f64();
     println!("ks: {times:?}");
     let arcs: usize = net.transitions.iter().map(|t| t.arcs()).sum();
-    println!("ks: graph + max flow {t_flow:.2} s, {arcs} arcs");
+    println!(
+        "ks: graph + max flow {t_flow:.2} s wall, {:.2} s cpu, {arcs} arcs",
+        cpu_seconds() - c1
+    );
     println!("ks: flow ratios {}", fmt(&net.flow_ratios()));
     println!("ks: zero-outflow {:?}", net.zero_outflow_counts());
 }
@@ -112,6 +129,7 @@ fn profile_ks_paper_max_flow() {
     let sys = resolve("ks").unwrap().with_steps(steps);
     let ls = LevelSets::compute(&sys, false).unwrap();
     let net = FlowNetwork::build(&ls, &FlowOptions::default(), false).unwrap();
+    let mut total_cpu = 0.0;
     for (t, tr) in net.transitions.iter().enumerate() {
         let src: Vec<u32> = (0..tr.cells())
             .map(|u| {
@@ -124,7 +142,9 @@ fn profile_ks_paper_max_flow() {
             .collect();
         let sink = vec![tr.live_from as u32; ls.levels[t + 1].len()];
         let t0 = Instant::now();
+        let c0 = cpu_seconds();
         let mf = cuniform::flow::maxflow::max_flow(&tr.offsets, &tr.targets, &src, &sink);
+        total_cpu += cpu_seconds() - c0;
         println!(
             "t={t} arcs={} secs={:.3} phases={} greedy={:.4} final={:.4}",
             tr.arcs(),
@@ -134,4 +154,5 @@ fn profile_ks_paper_max_flow() {
             tr.flow_ratio()
         );
     }
+    println!("max flow, one thread, all transitions: {total_cpu:.2} s cpu");
 }

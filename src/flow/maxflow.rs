@@ -76,7 +76,10 @@ pub fn max_flow(offsets: &[u32], targets: &[u32], src_cap: &[u32], sink_cap: &[u
         out_l[u] = src_cap[u] - rem;
     }
 
-    // Incoming arcs of every right node (CSR), and the source of every arc.
+    // From here on the flow lives in incoming order: the arcs into each right node are a
+    // contiguous CSR slice holding their source and flow, so the reverse scans (the hot loop)
+    // read memory sequentially. Forward arcs need no flow lookup (they are unbounded); `pos_in`
+    // maps an arc to its incoming slot for augmentation.
     let mut in_off = vec![0u32; nr + 1];
     for &v in targets {
         in_off[v as usize + 1] += 1;
@@ -85,17 +88,21 @@ pub fn max_flow(offsets: &[u32], targets: &[u32], src_cap: &[u32], sink_cap: &[u
         in_off[j + 1] += in_off[j];
     }
     let mut fill = in_off.clone();
-    let mut in_arc = vec![0u32; ne];
-    let mut arc_src = vec![0u32; ne];
+    let mut in_src = vec![0u32; ne];
+    let mut pos_in = vec![0u32; ne];
+    let mut flow_in = vec![0u32; ne];
     for u in 0..nl {
         for e in offsets[u] as usize..offsets[u + 1] as usize {
             let v = targets[e] as usize;
-            in_arc[fill[v] as usize] = e as u32;
+            let k = fill[v] as usize;
             fill[v] += 1;
-            arc_src[e] = u as u32;
+            in_src[k] = u as u32;
+            pos_in[e] = k as u32;
+            flow_in[k] = flow[e];
         }
     }
     drop(fill);
+    drop(flow);
     let greedy_value = in_r.iter().map(|&x| x as u64).sum();
     let mut phases = 0;
 
@@ -103,7 +110,7 @@ pub fn max_flow(offsets: &[u32], targets: &[u32], src_cap: &[u32], sink_cap: &[u
     let mut level = vec![INF; nl + nr];
     let mut cur = vec![0u32; nl + nr];
     let mut queue: Vec<u32> = Vec::with_capacity(nl + nr);
-    // DFS path: the nodes visited and the arc taken into each (after the root).
+    // DFS path: the nodes visited and the incoming slot of the arc taken into each.
     let mut path_nodes: Vec<u32> = Vec::new();
     let mut path_arcs: Vec<u32> = Vec::new();
 
@@ -140,10 +147,10 @@ pub fn max_flow(offsets: &[u32], targets: &[u32], src_cap: &[u32], sink_cap: &[u
                 }
             } else {
                 let v = x - nl;
-                for &e in &in_arc[in_off[v] as usize..in_off[v + 1] as usize] {
-                    let e = e as usize;
-                    if flow[e] > 0 {
-                        let u = arc_src[e] as usize;
+                let r = in_off[v] as usize..in_off[v + 1] as usize;
+                for (&u, &f) in in_src[r.clone()].iter().zip(&flow_in[r]) {
+                    if f > 0 {
+                        let u = u as usize;
                         if level[u] == INF {
                             level[u] = lx + 1;
                             queue.push(u as u32);
@@ -187,7 +194,7 @@ pub fn max_flow(offsets: &[u32], targets: &[u32], src_cap: &[u32], sink_cap: &[u
                                 let e = cur[x] as usize;
                                 let y = nl + targets[e] as usize;
                                 if level[y] == lx + 1 {
-                                    next = Some((y, e));
+                                    next = Some((y, pos_in[e] as usize));
                                     break;
                                 }
                                 cur[x] += 1;
@@ -196,10 +203,10 @@ pub fn max_flow(offsets: &[u32], targets: &[u32], src_cap: &[u32], sink_cap: &[u
                             let v = x - nl;
                             let end = in_off[v + 1];
                             while cur[x] < end {
-                                let e = in_arc[cur[x] as usize] as usize;
-                                let y = arc_src[e] as usize;
-                                if flow[e] > 0 && level[y] == lx + 1 {
-                                    next = Some((y, e));
+                                let k = cur[x] as usize;
+                                let y = in_src[k] as usize;
+                                if flow_in[k] > 0 && level[y] == lx + 1 {
+                                    next = Some((y, k));
                                     break;
                                 }
                                 cur[x] += 1;
@@ -232,16 +239,16 @@ pub fn max_flow(offsets: &[u32], targets: &[u32], src_cap: &[u32], sink_cap: &[u
                 let mut d = (src_cap[root] - out_l[root]).min(sink_cap[last] - in_r[last]);
                 for (i, &e) in path_arcs.iter().enumerate() {
                     if i % 2 == 1 {
-                        d = d.min(flow[e as usize]);
+                        d = d.min(flow_in[e as usize]);
                     }
                 }
                 out_l[root] += d;
                 in_r[last] += d;
                 for (i, &e) in path_arcs.iter().enumerate() {
                     if i % 2 == 0 {
-                        flow[e as usize] += d;
+                        flow_in[e as usize] += d;
                     } else {
-                        flow[e as usize] -= d;
+                        flow_in[e as usize] -= d;
                     }
                 }
             }
@@ -249,6 +256,7 @@ pub fn max_flow(offsets: &[u32], targets: &[u32], src_cap: &[u32], sink_cap: &[u
     }
 
     let value = in_r.iter().map(|&x| x as u64).sum();
+    let flow = pos_in.iter().map(|&k| flow_in[k as usize]).collect();
     MaxFlow {
         flow,
         value,

@@ -60,6 +60,7 @@ use crate::grid::CellKey;
 use crate::levelset::LevelSets;
 use crate::progress;
 use rayon::prelude::*;
+use rustc_hash::FxHashMap;
 
 /// How the flow of each cell is distributed over its arcs once the maximum flow is known.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -359,6 +360,10 @@ fn build_arcs(ls: &LevelSets, t: usize) -> Result<Transition> {
     let na = sys.actions.len();
     let from = &ls.levels[t];
     let to = &ls.levels[t + 1];
+    // Hash lookup of L_{t+1} positions: one probe instead of a cache-missing binary search
+    // over a level of up to ~250k keys (the dominant cost of graph building otherwise).
+    let index: FxHashMap<CellKey, u32> =
+        to.iter().enumerate().map(|(i, &k)| (k, i as u32)).collect();
 
     struct Chunk {
         degree: Vec<u32>,
@@ -390,9 +395,9 @@ fn build_arcs(ls: &LevelSets, t: usize) -> Result<Transition> {
                 }
                 let mut deg = 0u32;
                 for (key, counts) in counter.sorted() {
-                    if let Ok(v) = to.binary_search(&key) {
+                    if let Some(&v) = index.get(&key) {
                         deg += 1;
-                        c.targets.push(v as u32);
+                        c.targets.push(v);
                         let mut n = 0u32;
                         for (a, &k) in counts.iter().enumerate() {
                             if k > 0 {
