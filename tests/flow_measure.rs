@@ -120,6 +120,24 @@ fn bench_ks_paper() {
     );
     println!("ks: flow ratios {}", fmt(&net.flow_ratios()));
     println!("ks: zero-outflow {:?}", net.zero_outflow_counts());
+    let entries: usize = net.transitions.iter().map(|t| t.action_ids.len()).sum();
+    println!("ks: {entries} action entries");
+    if std::env::var("KS_IO").is_ok() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("ks.flow");
+        let t2 = Instant::now();
+        cuniform::flow::write_flow(&net, &p).unwrap();
+        let t_w = t2.elapsed().as_secs_f64();
+        let size = std::fs::metadata(&p).unwrap().len();
+        let t3 = Instant::now();
+        let back = cuniform::flow::read_flow(&p).unwrap();
+        println!(
+            "ks: file {:.0} MB, write {t_w:.2} s, read {:.2} s, equal {}",
+            size as f64 / 1e6,
+            t3.elapsed().as_secs_f64(),
+            back == net
+        );
+    }
 }
 
 #[test]
@@ -155,4 +173,17 @@ fn profile_ks_paper_max_flow() {
         );
     }
     println!("max flow, one thread, all transitions: {total_cpu:.2} s cpu");
+}
+
+#[test]
+#[ignore]
+fn measure_ks_paper_uniformity() {
+    let sweeps: u32 = std::env::var("KS_SWEEPS").map_or(5, |s| s.parse().unwrap());
+    let ls = LevelSets::compute(&resolve("ks").unwrap(), false).unwrap();
+    for spread in [SpreadMode::None, SpreadMode::Balanced { sweeps }] {
+        let c0 = cpu_seconds();
+        let (net, times) = FlowNetwork::build_timed(&ls, &FlowOptions { spread }, false).unwrap();
+        println!("ks {spread:?}: {times:?}, {:.2} s cpu", cpu_seconds() - c0);
+        println!("    traj entropy {}", fmt(&uniformity(&net, 20_000, 1)));
+    }
 }

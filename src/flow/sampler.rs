@@ -69,16 +69,17 @@ impl Sampler for FlowSampler<'_> {
                         let total = tr.outflow(u);
                         let e = if total > 0.0 {
                             let mut r = rng.random::<f64>() * total;
-                            let mut pick = range.end - 1;
+                            // The last arc with flow, should rounding run past the end.
+                            let mut pick = range.clone().rev().find(|&e| tr.flow[e] > 0.0);
                             for e in range.clone() {
                                 let f = tr.flow[e];
                                 if r < f {
-                                    pick = e;
+                                    pick = Some(e);
                                     break;
                                 }
                                 r -= f;
                             }
-                            pick
+                            pick.expect("positive total flow")
                         } else {
                             rng.random_range(range)
                         };
@@ -150,6 +151,17 @@ mod tests {
                     .unwrap();
                 assert!(tr.actions_of(e).any(|k| tr.action_ids[k] as usize == a_idx));
             }
+        }
+        // First actions are drawn with the root's action probabilities.
+        let p0 = net.action_probs(0, 0);
+        let many = s.sample(40_000, 1, 9).unwrap();
+        for (k, &u) in sys.actions.iter().enumerate() {
+            let freq = many.actions.iter().filter(|&&x| x == u).count() as f64 / 40_000.0;
+            assert!(
+                (freq - p0[k]).abs() < 0.01,
+                "action {k}: {freq} vs {}",
+                p0[k]
+            );
         }
         // The policy view agrees with action_probs.
         let mut p = vec![0.0; sys.actions.len()];
