@@ -55,6 +55,22 @@ fn cpu_seconds() -> f64 {
     (ticks(11) + ticks(12)) / 100.0
 }
 
+/// Exact H(pi_t) / ln(n_t) of the sampler's arrival distribution at every level.
+fn exact_uniformity(net: &FlowNetwork) -> Vec<f64> {
+    net.arrival_distributions()
+        .iter()
+        .map(|p| {
+            let h: f64 = p.iter().filter(|&&x| x > 0.0).map(|&x| -x * x.ln()).sum();
+            let cap = (p.len() as f64).ln();
+            if cap == 0.0 {
+                1.0
+            } else {
+                h / cap
+            }
+        })
+        .collect()
+}
+
 fn fmt(v: &[f64]) -> String {
     v.iter()
         .map(|x| format!("{x:.3}"))
@@ -71,6 +87,7 @@ fn report(name: &str, n: usize) {
         SpreadMode::Balanced { sweeps: 1 },
         SpreadMode::Balanced { sweeps: 5 },
         SpreadMode::Balanced { sweeps: 30 },
+        SpreadMode::Balanced { sweeps: 100 },
     ] {
         let t0 = Instant::now();
         let net = FlowNetwork::build(&ls, &FlowOptions { spread }, false).unwrap();
@@ -79,6 +96,7 @@ fn report(name: &str, n: usize) {
         println!("    flow ratios  {}", fmt(&net.flow_ratios()));
         println!("    zero-outflow {:?}", net.zero_outflow_counts());
         println!("    traj entropy {}", fmt(&uniformity(&net, n, 1)));
+        println!("    exact        {}", fmt(&exact_uniformity(&net)));
     }
 }
 
@@ -185,5 +203,6 @@ fn measure_ks_paper_uniformity() {
         let (net, times) = FlowNetwork::build_timed(&ls, &FlowOptions { spread }, false).unwrap();
         println!("ks {spread:?}: {times:?}, {:.2} s cpu", cpu_seconds() - c0);
         println!("    traj entropy {}", fmt(&uniformity(&net, 20_000, 1)));
+        println!("    exact        {}", fmt(&exact_uniformity(&net)));
     }
 }

@@ -347,6 +347,30 @@ impl FlowNetwork {
         (mass, dropped)
     }
 
+    /// The exact distribution of the sampler's cell at every level: `out[t][u]` is the
+    /// probability that a [`FlowSampler`] trajectory is in cell u of L_t (exact propagation of
+    /// the root's unit mass along the arc probabilities, no sampling noise). The multi-step
+    /// counterpart of [`FlowNetwork::next_level_mass`].
+    pub fn arrival_distributions(&self) -> Vec<Vec<f64>> {
+        let mut out = Vec::with_capacity(self.steps() + 1);
+        let mut mass = vec![0.0; self.levelsets.levels[0].len()];
+        mass[0] = 1.0;
+        for (t, tr) in self.transitions.iter().enumerate() {
+            let mut next = vec![0.0; self.levelsets.levels[t + 1].len()];
+            for (u, &m) in mass.iter().enumerate() {
+                if m > 0.0 {
+                    for (e, p) in tr.arc_probs(u) {
+                        next[tr.targets[e] as usize] += m * p;
+                    }
+                }
+            }
+            out.push(mass);
+            mass = next;
+        }
+        out.push(mass);
+        out
+    }
+
     /// Position of `state`'s cell in L_t, if it is there.
     pub fn locate(&self, t: usize, state: &State) -> Option<usize> {
         let key: CellKey = self.levelsets.system.grid.key(state);
@@ -704,6 +728,17 @@ mod tests {
             let (mass, dropped) = net.next_level_mass(t);
             assert_eq!(dropped, 0.0);
             assert!((mass.iter().sum::<f64>() - sizes[t] as f64).abs() < 1e-6);
+        }
+        let pi = net.arrival_distributions();
+        assert_eq!(pi.len(), sizes.len());
+        for (t, p) in pi.iter().enumerate() {
+            assert_eq!(p.len(), sizes[t]);
+            assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+        }
+        // The first two transitions have flow ratio 1: exactly uniform arrival.
+        for p in &pi[..=2] {
+            let n = p.len() as f64;
+            assert!(p.iter().all(|&x| (x - 1.0 / n).abs() < 1e-12));
         }
     }
 
