@@ -764,6 +764,19 @@ mod tests {
     }
 
     #[test]
+    fn random_walk_is_exactly_uniform() {
+        // 2-D random walk, centre-only propagation, overlapping levels of 100t + 1 cells.
+        let ls = LevelSets::compute(&resolve("random-walk").unwrap(), false).unwrap();
+        let net = FlowNetwork::build(&ls, &FlowOptions::default(), false).unwrap();
+        let ratios = net.flow_ratios();
+        assert!(ratios.iter().all(|&r| r == 1.0), "{ratios:?}");
+        for p in net.arrival_distributions() {
+            let n = p.len() as f64;
+            assert!(p.iter().all(|&x| (x - 1.0 / n).abs() < 1e-9));
+        }
+    }
+
+    #[test]
     fn pruning_removes_dead_ends() {
         // A 3-level toy: L_1 cell 1 has no arc onward (dies backward), L_2 cell 1 has no incoming
         // arc (dies forward).
