@@ -25,6 +25,17 @@
 //!   Either way `value` and the flow ratio stay those of the maximum flow.
 //!
 //! [`FlowSampler`] draws trajectories from the result; [`write_flow`] / [`read_flow`] store it.
+//! [`FlowNetwork::arrival_distributions`] gives the sampler's exact per-level cell distribution.
+//!
+//! # Measured (2-core shared machine, December 2026)
+//!
+//! - Dubins disjoint (`dubins-disjoint`): flow ratios 1, 1, 0.968, 0.946, 0.944, 0.945, 0.952,
+//!   0.956, 0.958, 0.962, the reference's OR-Tools values. Trajectory entropy ratio (20 000
+//!   trajectories) at level 10: 0.921 with the max flow, 0.958 balanced.
+//! - KS coarse (`ks-coarse`): flow ratios 0.886..0.955; trajectory uniformity decays to 0.779 at
+//!   level 15 with the max flow, 0.850 balanced (exact arrival entropy 0.804 / 0.881).
+//! - KS paper grid (`ks`, 1.07M cells, 20.5M arcs): graph ~9 s CPU, max flow ~8.5 s CPU
+//!   (the largest transition ~4 s), ~20 s wall on two cores, 1.2 GB peak memory.
 //!
 //! # File format (`CUNFLOW\0`, version 1)
 //!
