@@ -94,6 +94,30 @@ pub enum SpreadMode {
     },
 }
 
+impl SpreadMode {
+    /// Parse a mode by name (`none`, `proportional`, `balanced`), with `iters` rounds or
+    /// sweeps for the latter two (for command lines and configs).
+    pub fn from_name(name: &str, iters: u32) -> Result<Self> {
+        match name {
+            "none" => Ok(SpreadMode::None),
+            "proportional" => Ok(SpreadMode::Proportional { iters }),
+            "balanced" => Ok(SpreadMode::Balanced { sweeps: iters }),
+            other => Err(Error::Input(format!(
+                "unknown spread mode `{other}` (expected none, proportional or balanced)"
+            ))),
+        }
+    }
+
+    /// The mode's name, as accepted by [`SpreadMode::from_name`].
+    pub fn name(&self) -> &'static str {
+        match self {
+            SpreadMode::None => "none",
+            SpreadMode::Proportional { .. } => "proportional",
+            SpreadMode::Balanced { .. } => "balanced",
+        }
+    }
+}
+
 /// Options of [`FlowNetwork::build`].
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct FlowOptions {
@@ -740,6 +764,7 @@ mod tests {
             assert_eq!(dropped, 0.0);
             assert!((mass.iter().sum::<f64>() - sizes[t] as f64).abs() < 1e-6);
         }
+        assert_eq!(net, dubins(), "deterministic");
         let pi = net.arrival_distributions();
         assert_eq!(pi.len(), sizes.len());
         for (t, p) in pi.iter().enumerate() {
@@ -772,6 +797,26 @@ mod tests {
         for (t, &r) in h.iter().enumerate() {
             assert!(r >= 0.95, "balanced, level {t}: {r} ({h:?})");
         }
+    }
+
+    #[test]
+    fn spread_mode_names() {
+        for m in [
+            SpreadMode::None,
+            SpreadMode::Proportional { iters: 7 },
+            SpreadMode::Balanced { sweeps: 7 },
+        ] {
+            let back = SpreadMode::from_name(m.name(), 7).unwrap();
+            assert_eq!(back.name(), m.name());
+        }
+        assert_eq!(
+            SpreadMode::from_name("balanced", 3).unwrap(),
+            SpreadMode::Balanced { sweeps: 3 }
+        );
+        assert!(matches!(
+            SpreadMode::from_name("max", 1),
+            Err(Error::Input(_))
+        ));
     }
 
     #[test]
