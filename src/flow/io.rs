@@ -208,6 +208,15 @@ mod tests {
         write_flow(&net, &p).unwrap();
         let back = read_flow(&p).unwrap();
         assert_eq!(back, net);
+        // Self-contained: the read network samples exactly like the original.
+        use crate::sampler::Sampler;
+        let a = crate::flow::FlowSampler::new(&net)
+            .sample(500, 4, 5)
+            .unwrap();
+        let b = crate::flow::FlowSampler::new(&back)
+            .sample(500, 4, 5)
+            .unwrap();
+        assert_eq!(a, b);
         let options = FlowOptions {
             spread: crate::flow::SpreadMode::Balanced { sweeps: 3 },
         };
