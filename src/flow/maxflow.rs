@@ -375,4 +375,20 @@ mod tests {
             check(nl, nr, &arcs, &src[..nl], &sink[..nr]);
         }
     }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(64))]
+        #[test]
+        fn matches_edmonds_karp_larger(
+            nl in 5usize..30,
+            nr in 5usize..30,
+            raw in proptest::collection::vec((0usize..30, 0usize..30), 10..150),
+            src in proptest::collection::vec(0u32..1000, 30),
+            sink in proptest::collection::vec(0u32..1000, 30),
+        ) {
+            let arcs: Vec<(usize, usize)> =
+                raw.into_iter().map(|(u, v)| (u % nl, v % nr)).collect();
+            check(nl, nr, &arcs, &src[..nl], &sink[..nr]);
+        }
+    }
 }

@@ -35,7 +35,9 @@
 //! - KS coarse (`ks-coarse`): flow ratios 0.886..0.955; trajectory uniformity decays to 0.779 at
 //!   level 15 with the max flow, 0.850 balanced (exact arrival entropy 0.804 / 0.881).
 //! - KS paper grid (`ks`, 1.07M cells, 20.5M arcs): graph ~9 s CPU, max flow ~8.5 s CPU
-//!   (the largest transition ~4 s), ~20 s wall on two cores, 1.2 GB peak memory.
+//!   (the largest transition ~4 s), 20-28 s wall on two shared cores, 1.2 GB peak memory.
+//!   Flow ratios 0.875..0.939; exact arrival entropy at level 15: 0.778 with the max flow,
+//!   0.859 balanced (30 sweeps, +12 s single-threaded).
 //!
 //! # File format (`CUNFLOW\0`, version 1)
 //!
