@@ -223,6 +223,7 @@ fn every_subcommand_has_help() {
         vec!["--help"],
         vec!["demo", "--help"],
         vec!["levelsets", "--help"],
+        vec!["flow", "--help"],
         vec!["sample", "--help"],
         vec!["uniformity", "--help"],
         vec!["plot", "samples", "--help"],
@@ -231,4 +232,85 @@ fn every_subcommand_has_help() {
         assert!(o.status.success(), "{sub:?}");
         assert!(String::from_utf8_lossy(&o.stdout).contains("Usage"));
     }
+}
+
+#[test]
+fn flow_pipeline_beats_uniform_on_the_trajectory_metric() {
+    let dir = tempfile::tempdir().unwrap();
+    let ls = dir.path().join("d.ls");
+    let flow = dir.path().join("d.flow");
+    json(&cuniform(&[
+        "levelsets",
+        "--config",
+        "dubins-disjoint",
+        "--out",
+        ls.to_str().unwrap(),
+        "--json",
+    ]));
+    let v = json(&cuniform(&[
+        "flow",
+        "--levelsets",
+        ls.to_str().unwrap(),
+        "--out",
+        flow.to_str().unwrap(),
+        "--json",
+    ]));
+    let ratios: Vec<f64> = serde_json::from_value(v["flow_ratio"].clone()).unwrap();
+    assert_eq!(ratios.len(), 10);
+    assert!(ratios.iter().all(|&r| r >= 0.94), "{ratios:?}");
+    assert!(v["seconds"].as_f64().is_some());
+
+    let flow_u = json(&cuniform(&[
+        "uniformity",
+        "--sampler",
+        "flow",
+        "--flow",
+        flow.to_str().unwrap(),
+        "--n",
+        "20000",
+        "--json",
+    ]));
+    let unif = json(&cuniform(&[
+        "uniformity",
+        "--sampler",
+        "uniform",
+        "--levelsets",
+        ls.to_str().unwrap(),
+        "--n",
+        "20000",
+        "--json",
+    ]));
+    let f: Vec<f64> = serde_json::from_value(flow_u["trajectory"].clone()).unwrap();
+    let u: Vec<f64> = serde_json::from_value(unif["trajectory"].clone()).unwrap();
+    for t in 1..f.len() {
+        assert!(
+            f[t] > u[t] + 0.05,
+            "level {}: flow {} vs uniform {}",
+            t + 1,
+            f[t],
+            u[t]
+        );
+    }
+
+    // The flow cannot extrapolate beyond its level sets.
+    let o = cuniform(&[
+        "uniformity",
+        "--sampler",
+        "flow",
+        "--flow",
+        flow.to_str().unwrap(),
+        "--horizon",
+        "4",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("cannot extrapolate"), "{}", stderr(&o));
+    // A level-set file is not a flow file.
+    let o = cuniform(&[
+        "uniformity",
+        "--sampler",
+        "flow",
+        "--flow",
+        ls.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
 }

@@ -3,8 +3,9 @@
 use crate::config::{self, System};
 use crate::error::{Error, Result};
 use crate::experiment::uniformity::{self, UniformityReport};
+use crate::flow::{read_flow, FlowNetwork, FlowOptions, FlowSampler, SpreadMode};
 use crate::levelset::{read_levelsets, LevelSets};
-use crate::metrics;
+use crate::metrics::{self, OneStep};
 use crate::sampler::{Sampler, UniformSampler};
 use clap::{Args, ValueEnum};
 use std::io::IsTerminal;
@@ -15,6 +16,8 @@ use std::path::PathBuf;
 pub enum SamplerKind {
     /// Uniformly random actions (the baseline).
     Uniform,
+    /// Flow-network C-Uniform (the original method).
+    Flow,
 }
 
 /// Where the system and level sets come from, and which sampler draws.
@@ -30,6 +33,12 @@ pub struct SamplerArgs {
     /// Level sets computed earlier by `cuniform levelsets`.
     #[arg(long)]
     pub levelsets: Option<PathBuf>,
+    /// Flow network written by `cuniform flow` (flow sampler; built on the fly if absent).
+    #[arg(long)]
+    pub flow: Option<PathBuf>,
+    /// Flow spreading when the network is built on the fly: none, proportional or balanced.
+    #[arg(long, default_value = "none")]
+    pub spread: String,
     /// Horizon in seconds (default: the config's). Level sets are recomputed if it differs.
     #[arg(long)]
     pub horizon: Option<f64>,
@@ -38,14 +47,17 @@ pub struct SamplerArgs {
     pub seed: u64,
 }
 
+/// The sampler behind a [`Prepared`].
+enum Source {
+    Uniform(UniformSampler),
+    Flow(Box<FlowNetwork>),
+}
+
 /// A sampler together with the level sets it is judged on.
 pub struct Prepared {
     /// Level sets on the level-set grid, at the requested horizon.
     pub levelsets: LevelSets,
-    /// The sampler.
-    pub sampler: Box<dyn Sampler>,
-    /// Its one-step metric source.
-    kind: SamplerKind,
+    source: Source,
 }
 
 /// Whether progress bars should be drawn (stderr is a terminal).
@@ -76,6 +88,26 @@ impl SamplerArgs {
     /// Build the level sets and the sampler.
     pub fn prepare(&self) -> Result<Prepared> {
         let show = show_progress();
+        if let Some(path) = &self.flow {
+            if self.sampler != SamplerKind::Flow {
+                return Err(Error::Input("--flow needs --sampler flow".into()));
+            }
+            let net = read_flow(path)?;
+            if let Some(h) = self.horizon {
+                let steps = config::steps_for(h, net.levelsets.system.dt);
+                if steps != net.steps() {
+                    return Err(Error::Input(format!(
+                        "the flow network covers {} steps; --horizon {h} s needs {steps} (flow \
+                         C-Uniform cannot extrapolate: build level sets and flow for that horizon)",
+                        net.steps()
+                    )));
+                }
+            }
+            return Ok(Prepared {
+                levelsets: net.levelsets.clone(),
+                source: Source::Flow(Box::new(net)),
+            });
+        }
         let (base, stored) = match &self.levelsets {
             Some(p) => {
                 let ls = read_levelsets(p)?;
@@ -88,14 +120,16 @@ impl SamplerArgs {
             Some(ls) if ls.steps() == system.steps => ls,
             _ => LevelSets::compute(&system, show)?,
         };
-        let sampler: Box<dyn Sampler> = match self.sampler {
-            SamplerKind::Uniform => Box::new(UniformSampler::new(&system)),
+        let source = match self.sampler {
+            SamplerKind::Uniform => Source::Uniform(UniformSampler::new(&system)),
+            SamplerKind::Flow => {
+                let options = FlowOptions {
+                    spread: SpreadMode::from_name(&self.spread, 30)?,
+                };
+                Source::Flow(Box::new(FlowNetwork::build(&levelsets, &options, show)?))
+            }
         };
-        Ok(Prepared {
-            levelsets,
-            sampler,
-            kind: self.sampler,
-        })
+        Ok(Prepared { levelsets, source })
     }
 }
 
@@ -105,21 +139,33 @@ impl Prepared {
         &self.levelsets.system
     }
 
+    /// The sampler.
+    pub fn sampler(&self) -> Box<dyn Sampler + '_> {
+        match &self.source {
+            Source::Uniform(u) => Box::new(u.clone()),
+            Source::Flow(net) => Box::new(FlowSampler::new(net)),
+        }
+    }
+
     /// Run the uniformity evaluation with `n` trajectories.
     pub fn evaluate(&self, n: usize, seed: u64) -> Result<UniformityReport> {
         if n == 0 {
             return Err(Error::Input("--n must be at least 1".into()));
         }
         let ls = &self.levelsets;
-        let one_step = match self.kind {
-            SamplerKind::Uniform => metrics::one_step(ls, &UniformSampler::new(&ls.system)),
+        let one_step = match &self.source {
+            Source::Uniform(u) => metrics::one_step(ls, u),
+            Source::Flow(net) => {
+                let masses: Vec<_> = (0..net.steps()).map(|k| net.next_level_mass(k)).collect();
+                OneStep::from_masses(ls, &masses)
+            }
         };
         let analysis = if ls.system.analysis_grid == ls.system.grid {
             ls.clone()
         } else {
             LevelSets::compute_on(&ls.system, &ls.system.analysis_grid, show_progress())?
         };
-        uniformity::evaluate(self.sampler.as_ref(), one_step, ls, &analysis, n, seed)
+        uniformity::evaluate(self.sampler().as_ref(), one_step, ls, &analysis, n, seed)
     }
 }
 

@@ -8,7 +8,7 @@ use super::common::{SamplerArgs, SamplerKind};
 use crate::error::Result;
 use crate::fileio::write_atomic;
 use crate::report;
-use clap::{Args, ValueEnum};
+use clap::Args;
 use std::path::PathBuf;
 
 /// Arguments of `cuniform demo`.
@@ -31,18 +31,26 @@ pub struct DemoArgs {
 /// Run `cuniform demo`.
 pub fn run(a: &DemoArgs) -> Result<()> {
     let mut reports = Vec::new();
-    for &kind in SamplerKind::value_variants() {
+    let variants = [
+        (SamplerKind::Uniform, "none", "uniform"),
+        (SamplerKind::Flow, "none", "flow"),
+        (SamplerKind::Flow, "balanced", "flow-balanced"),
+    ];
+    for (kind, spread, label) in variants {
         let args = SamplerArgs {
             sampler: kind,
             config: a.config.clone(),
             levelsets: None,
+            flow: None,
+            spread: spread.into(),
             horizon: None,
             seed: a.seed,
         };
         let p = args.prepare()?;
-        let r = p.evaluate(a.n, a.seed)?;
+        let mut r = p.evaluate(a.n, a.seed)?;
+        r.sampler = label.to_string();
         let ls = &p.levelsets;
-        let trajs = p.sampler.sample(10_000.min(a.n), ls.steps(), a.seed)?;
+        let trajs = p.sampler().sample(10_000.min(a.n), ls.steps(), a.seed)?;
         let reachable: Vec<_> = (0..=ls.steps()).flat_map(|t| ls.centers(t)).collect();
         let png = a.out.join(format!("samples_{}.png", r.sampler));
         crate::plot::samples(

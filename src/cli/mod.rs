@@ -5,6 +5,7 @@
 
 mod common;
 pub mod demo;
+pub mod flow;
 pub mod levelsets;
 pub mod plot;
 pub mod sample;
@@ -29,6 +30,8 @@ pub enum Command {
     Demo(demo::DemoArgs),
     /// Compute reachable level sets and save them.
     Levelsets(levelsets::LevelsetsArgs),
+    /// Build the flow-network C-Uniform sampler from level sets and save it.
+    Flow(flow::FlowArgs),
     /// Sample trajectories and write them as CSV.
     Sample(sample::SampleArgs),
     /// One-step and trajectory-based uniformity of a sampler.
@@ -44,6 +47,7 @@ pub fn main() -> ExitCode {
     let result = match &cli.command {
         Command::Demo(a) => demo::run(a),
         Command::Levelsets(a) => levelsets::run(a),
+        Command::Flow(a) => flow::run(a),
         Command::Sample(a) => sample::run(a),
         Command::Uniformity(a) => uniformity::run(a),
         Command::Plot(p) => plot::run(p),

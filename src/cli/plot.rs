@@ -35,11 +35,11 @@ pub fn run(c: &PlotCommand) -> Result<()> {
             }
             let p = a.sampler.prepare()?;
             let ls = &p.levelsets;
-            let trajs = p.sampler.sample(a.n, ls.steps(), a.sampler.seed)?;
+            let trajs = p.sampler().sample(a.n, ls.steps(), a.sampler.seed)?;
             let reachable: Vec<_> = (0..=ls.steps()).flat_map(|t| ls.centers(t)).collect();
             let title = format!(
                 "{} samples ({}, {} s)",
-                p.sampler.name(),
+                p.sampler().name(),
                 ls.system.model.name(),
                 ls.steps() as f64 * ls.system.dt
             );

@@ -40,7 +40,7 @@ pub fn run(a: &SampleArgs) -> Result<()> {
     }
     let p = a.sampler.prepare()?;
     let steps = p.levelsets.steps();
-    let trajs = p.sampler.sample(a.n, steps, a.sampler.seed)?;
+    let trajs = p.sampler().sample(a.n, steps, a.sampler.seed)?;
     let mut csv = String::with_capacity(trajs.n * (steps + 1) * 48);
     csv.push_str("trajectory,step,x,y,heading,action\n");
     for i in 0..trajs.n {
@@ -56,7 +56,7 @@ pub fn run(a: &SampleArgs) -> Result<()> {
     }
     write_atomic(&a.out, csv.as_bytes())?;
     let s = Summary {
-        sampler: p.sampler.name().to_string(),
+        sampler: p.sampler().name().to_string(),
         n: trajs.n,
         steps,
         out: a.out.clone(),
