@@ -49,7 +49,7 @@ pub struct SamplerArgs {
 
 /// The sampler behind a [`Prepared`].
 enum Source {
-    Uniform(UniformSampler),
+    Uniform(Box<UniformSampler>),
     Flow(Box<FlowNetwork>),
 }
 
@@ -121,7 +121,7 @@ impl SamplerArgs {
             _ => LevelSets::compute(&system, show)?,
         };
         let source = match self.sampler {
-            SamplerKind::Uniform => Source::Uniform(UniformSampler::new(&system)),
+            SamplerKind::Uniform => Source::Uniform(Box::new(UniformSampler::new(&system))),
             SamplerKind::Flow => {
                 let options = FlowOptions {
                     spread: SpreadMode::from_name(&self.spread, 30)?,
@@ -142,7 +142,7 @@ impl Prepared {
     /// The sampler.
     pub fn sampler(&self) -> Box<dyn Sampler + '_> {
         match &self.source {
-            Source::Uniform(u) => Box::new(u.clone()),
+            Source::Uniform(u) => Box::new(u.as_ref().clone()),
             Source::Flow(net) => Box::new(FlowSampler::new(net)),
         }
     }
@@ -154,7 +154,7 @@ impl Prepared {
         }
         let ls = &self.levelsets;
         let one_step = match &self.source {
-            Source::Uniform(u) => metrics::one_step(ls, u),
+            Source::Uniform(u) => metrics::one_step(ls, u.as_ref()),
             Source::Flow(net) => {
                 let masses: Vec<_> = (0..net.steps()).map(|k| net.next_level_mass(k)).collect();
                 OneStep::from_masses(ls, &masses)
