@@ -11,6 +11,8 @@
 
 pub mod cli;
 pub mod config;
+pub mod control;
+pub mod cost;
 pub mod dynamics;
 pub mod error;
 pub mod fileio;
@@ -22,5 +24,6 @@ pub mod plot;
 pub mod progress;
 pub mod report;
 pub mod sampler;
+pub mod world;
 
 pub use error::{Error, Result};

@@ -4,8 +4,10 @@
 //! distribution p(u|x) that the one-step uniformity metric weights actions by. The uniform-action
 //! baseline lives here; the flow-network sampler is in [`crate::flow`].
 
+mod bank;
 mod uniform;
 
+pub use bank::TrajectoryBank;
 pub use uniform::UniformSampler;
 
 use crate::dynamics::State;

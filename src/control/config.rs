@@ -1,0 +1,351 @@
+//! Controller hyperparameters (TOML), with the paper's values as defaults.
+
+use super::rollout::RolloutModel;
+use super::{Controller, CuLogMppi, CuMppi, LogMppi, Mppi, SvgMppi};
+use crate::cost::PathCostParams;
+use crate::error::{Error, Result};
+use crate::sampler::TrajectoryBank;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::sync::Arc;
+
+/// Which controller a config builds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum ControllerKind {
+    /// MPPI with Gaussian noise (Williams et al.).
+    #[default]
+    Mppi,
+    /// log-MPPI: normal x log-normal noise (Mohamed et al.).
+    LogMppi,
+    /// SVG-MPPI: SVGD-guided MPPI with covariance adaptation (Honda et al.).
+    SvgMppi,
+    /// CU-MPPI: C-Uniform bank argmin as the MPPI nominal.
+    CuMppi,
+    /// CU-LogMPPI: CU-MPPI with log-MPPI noise.
+    CuLogMppi,
+}
+
+/// The vehicle model the controllers roll out.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ModelParams {
+    /// Step length of the rollout model (s).
+    pub dt: f64,
+    /// Horizon in steps T.
+    pub steps: usize,
+    /// Constant forward speed (m/s).
+    pub speed: f64,
+    /// Wheelbase (m).
+    pub wheelbase: f64,
+    /// Steering limit (degrees); controls are clamped to +-this.
+    pub max_steer_deg: f64,
+}
+
+impl Default for ModelParams {
+    /// dt 0.2 s, T = 15 (3 s), v = 1 m/s, L = 0.324 m, +-30 degrees.
+    fn default() -> Self {
+        Self {
+            dt: 0.2,
+            steps: 15,
+            speed: 1.0,
+            wheelbase: 0.324,
+            max_steer_deg: 30.0,
+        }
+    }
+}
+
+impl ModelParams {
+    /// Validate and build the rollout model.
+    pub fn build(&self) -> Result<RolloutModel> {
+        if self.steps == 0 {
+            return Err(Error::config("model.steps", "must be >= 1"));
+        }
+        RolloutModel::new(
+            self.dt,
+            self.speed,
+            self.wheelbase,
+            self.max_steer_deg.to_radians(),
+        )
+    }
+}
+
+/// How the MPPI update uses the perturbations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum UpdateRule {
+    /// `U += sum_k w_k (clamp(U + eps_k) - U)`: the perturbation actually applied.
+    #[default]
+    Clipped,
+    /// `U += sum_k w_k eps_k` with the raw noise, then clamp (the released CU-MPPI code).
+    Raw,
+}
+
+/// MPPI stage hyperparameters (shared by MPPI, log-MPPI and the CU variants).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MppiParams {
+    /// Number of sampled sequences K.
+    pub samples: usize,
+    /// Steering noise Sigma: a std in rad (the released code's `u_std`), or a variance if
+    /// `sigma_is_variance`. Paper: 0.05 or 0.1.
+    pub sigma: f64,
+    /// Read `sigma` as a variance (std = sqrt(sigma)).
+    pub sigma_is_variance: bool,
+    /// Temperature lambda of the softmax weights. Paper: 0.5.
+    pub lambda: f64,
+    /// MPPI iterations per tick.
+    pub iterations: usize,
+    /// Log-normal parameterisation of log-MPPI noise (`ros` or `generic`).
+    pub log_normal: super::noise::LogNormalKind,
+    /// Sample 0 uses zero noise, so the nominal itself is always a candidate.
+    pub zero_noise_sample: bool,
+    /// Update with the clipped or the raw perturbation.
+    pub update: UpdateRule,
+    /// Warm start: shift the solution by one step for the next tick (plain MPPI / log-MPPI).
+    pub warm_start: bool,
+}
+
+impl Default for MppiParams {
+    fn default() -> Self {
+        Self {
+            samples: 2500,
+            sigma: 0.1,
+            sigma_is_variance: false,
+            lambda: 0.5,
+            iterations: 1,
+            log_normal: super::noise::LogNormalKind::Ros,
+            zero_noise_sample: true,
+            update: UpdateRule::Clipped,
+            warm_start: true,
+        }
+    }
+}
+
+impl MppiParams {
+    /// The steering noise std in rad.
+    pub fn std(&self) -> f64 {
+        if self.sigma_is_variance {
+            self.sigma.sqrt()
+        } else {
+            self.sigma
+        }
+    }
+
+    /// Validate ranges.
+    pub fn validate(&self) -> Result<()> {
+        if self.samples == 0 {
+            return Err(Error::config("mppi.samples", "must be >= 1"));
+        }
+        if !(self.sigma.is_finite() && self.sigma >= 0.0) {
+            return Err(Error::config("mppi.sigma", "must be finite and >= 0"));
+        }
+        if !(self.lambda.is_finite() && self.lambda > 0.0) {
+            return Err(Error::config("mppi.lambda", "must be finite and > 0"));
+        }
+        if self.iterations == 0 {
+            return Err(Error::config("mppi.iterations", "must be >= 1"));
+        }
+        Ok(())
+    }
+}
+
+/// CU-MPPI nominal-selection hyperparameters.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CuParams {
+    /// C-Uniform trajectories N drawn from the bank per tick (at most the bank size).
+    pub samples: usize,
+    /// Add the previous MPPI optimum (shifted by one step) as candidate N + 1 (paper V-B).
+    pub include_previous: bool,
+    /// Break ties among equal-minimum candidates uniformly at random (paper V-A); otherwise
+    /// the first wins (released code).
+    pub random_tie_break: bool,
+    /// Candidates within this absolute cost of the minimum count as tied.
+    pub tie_tolerance: f64,
+    /// Redraw the N trajectories every tick; otherwise the first N bank entries are used every
+    /// tick (released code).
+    pub redraw: bool,
+}
+
+impl Default for CuParams {
+    fn default() -> Self {
+        Self {
+            samples: 2500,
+            include_previous: true,
+            random_tie_break: true,
+            tie_tolerance: 0.0,
+            redraw: true,
+        }
+    }
+}
+
+/// SVG-MPPI hyperparameters; defaults are the reference `svg_mppi` block (peers.md sec. 6).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SvgParams {
+    /// Samples of the final MPPI stage (`sample_batch_num`).
+    pub samples: usize,
+    /// Temperature of the final stage (`lambda`).
+    pub lambda: f64,
+    /// Control-cost mixing (`alpha`): the term has weight lambda (1 - alpha).
+    pub alpha: f64,
+    /// Fraction of samples drawn around zero instead of the mean (`non_biased_sampling_rate`).
+    pub non_biased_rate: f64,
+    /// Initial / fixed steering variance (`steer_cov`).
+    pub steer_cov: f64,
+    /// Number of guide particles (`guide_sample_num`).
+    pub guides: usize,
+    /// Temperature of the gradient estimate (`grad_lambda`).
+    pub grad_lambda: f64,
+    /// Samples per gradient estimate (`sample_num_for_grad_estimation`).
+    pub grad_samples: usize,
+    /// Variance of the gradient-estimate samples (`steer_cov_for_grad_estimation`).
+    pub grad_cov: f64,
+    /// SVGD step size (`svgd_step_size`).
+    pub step_size: f64,
+    /// SVGD iterations per tick (`num_svgd_iteration`).
+    pub iterations: usize,
+    /// Use the best guide as the nominal of the control-cost term (`is_use_nominal_solution`).
+    pub use_nominal_solution: bool,
+    /// Fit per-step variances to the guide history (`is_covariance_adaptation`).
+    pub covariance_adaptation: bool,
+    /// Temperature of the Gaussian fit weights (`gaussian_fitting_lambda`).
+    pub fitting_lambda: f64,
+    /// Lower clamp of the fitted value (`min_steer_cov`).
+    pub min_cov: f64,
+    /// Upper clamp of the fitted value (`max_steer_cov`).
+    pub max_cov: f64,
+    /// Quirk: use the fitted *std* directly as the variance (reference behaviour).
+    pub fitted_std_as_variance: bool,
+    /// Quirk: keep the guide particles across ticks (reference); otherwise restart them at the
+    /// previous solution every tick.
+    pub persistent_guides: bool,
+    /// Quirk: do not shift the solution between ticks (reference); otherwise shift by one.
+    pub no_shift: bool,
+}
+
+impl Default for SvgParams {
+    fn default() -> Self {
+        Self {
+            samples: 8000,
+            lambda: 3.0,
+            alpha: 0.1,
+            non_biased_rate: 0.1,
+            steer_cov: 0.01,
+            guides: 1,
+            grad_lambda: 3.0,
+            grad_samples: 100,
+            grad_cov: 0.01,
+            step_size: 0.005,
+            iterations: 10,
+            use_nominal_solution: true,
+            covariance_adaptation: true,
+            fitting_lambda: 0.1,
+            min_cov: 0.001,
+            max_cov: 0.1,
+            fitted_std_as_variance: true,
+            persistent_guides: true,
+            no_shift: true,
+        }
+    }
+}
+
+impl SvgParams {
+    /// Validate ranges.
+    pub fn validate(&self) -> Result<()> {
+        let pos = [
+            ("svg.lambda", self.lambda),
+            ("svg.steer_cov", self.steer_cov),
+            ("svg.grad_lambda", self.grad_lambda),
+            ("svg.grad_cov", self.grad_cov),
+            ("svg.fitting_lambda", self.fitting_lambda),
+            ("svg.min_cov", self.min_cov),
+            ("svg.max_cov", self.max_cov),
+        ];
+        for (name, v) in pos {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::config(name, "must be finite and > 0"));
+            }
+        }
+        if !(0.0..=1.0).contains(&self.alpha) || !(0.0..1.0).contains(&self.non_biased_rate) {
+            return Err(Error::config(
+                "svg.alpha",
+                "alpha must be in [0, 1] and non_biased_rate in [0, 1)",
+            ));
+        }
+        if !(self.step_size.is_finite() && self.step_size >= 0.0) {
+            return Err(Error::config("svg.step_size", "must be finite and >= 0"));
+        }
+        if self.samples == 0 || self.guides == 0 || self.grad_samples == 0 {
+            return Err(Error::config(
+                "svg.samples",
+                "samples, guides and grad_samples must be >= 1",
+            ));
+        }
+        if self.min_cov > self.max_cov {
+            return Err(Error::config("svg.min_cov", "must not exceed max_cov"));
+        }
+        Ok(())
+    }
+}
+
+/// A complete controller config (one TOML file).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(default, deny_unknown_fields)]
+pub struct ControllerConfig {
+    /// Which controller to build.
+    pub kind: ControllerKind,
+    /// Seed of every random stream (noise, bank draws, tie-breaks).
+    pub seed: u64,
+    /// Rollout model.
+    pub model: ModelParams,
+    /// MPPI stage (MPPI, log-MPPI, CU-MPPI, CU-LogMPPI).
+    pub mppi: MppiParams,
+    /// CU nominal selection (CU-MPPI, CU-LogMPPI).
+    pub cu: CuParams,
+    /// SVG-MPPI.
+    pub svg: SvgParams,
+    /// The paper's cost J (used to build [`crate::cost::PathCost`] for a costmap and goal).
+    pub cost: PathCostParams,
+}
+
+impl ControllerConfig {
+    /// Defaults for `kind`.
+    pub fn new(kind: ControllerKind) -> Self {
+        Self {
+            kind,
+            ..Self::default()
+        }
+    }
+
+    /// Parse TOML text; `origin` names the source in errors.
+    pub fn from_toml(text: &str, origin: &Path) -> Result<Self> {
+        toml::from_str(text).map_err(|e| Error::Parse {
+            path: origin.to_path_buf(),
+            message: e.to_string(),
+        })
+    }
+
+    /// Read and parse a TOML file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        Self::from_toml(&text, path)
+    }
+
+    /// Build the controller. CU variants need a `bank` (else an error).
+    pub fn build(&self, bank: Option<Arc<TrajectoryBank>>) -> Result<Box<dyn Controller>> {
+        self.cost.validate()?;
+        let need_bank = || {
+            bank.clone()
+                .ok_or_else(|| Error::Input("CU-MPPI needs a trajectory bank".into()))
+        };
+        Ok(match self.kind {
+            ControllerKind::Mppi => Box::new(Mppi::new(self)?),
+            ControllerKind::LogMppi => Box::new(LogMppi::new(self)?),
+            ControllerKind::SvgMppi => Box::new(SvgMppi::new(self)?),
+            ControllerKind::CuMppi => Box::new(CuMppi::new(self, need_bank()?)?),
+            ControllerKind::CuLogMppi => Box::new(CuLogMppi::new(self, need_bank()?)?),
+        })
+    }
+}

@@ -1,0 +1,225 @@
+//! CU-MPPI (paper Sec. V): draw N C-Uniform trajectories from a bank, place them at the current
+//! pose, add the previous MPPI optimum (shifted by one step) as a candidate, take the cheapest
+//! (ties broken uniformly at random, seeded), and run MPPI with fixed Sigma around its controls.
+//! The first control of the MPPI solution is applied.
+
+use super::mppi::MppiCore;
+use super::noise::Noise;
+use super::rollout::{cost_block, Rollouts, TrajBuffer, SAMPLE_BLOCK};
+use super::{
+    check_state, mix_seed, shift_left, Command, Controller, ControllerConfig, CuParams,
+    Diagnostics, Problem,
+};
+use crate::cost::Eval;
+use crate::dynamics::State;
+use crate::error::{Error, Result};
+use crate::sampler::{block_rng, TrajectoryBank};
+use rand::Rng;
+use rayon::prelude::*;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// CU-MPPI with Gaussian noise; [`super::CuLogMppi`] uses the same code with log-MPPI noise.
+#[derive(Debug, Clone)]
+pub struct CuMppi {
+    core: MppiCore,
+    bank: Arc<TrajectoryBank>,
+    params: CuParams,
+    name: &'static str,
+    seed: u64,
+    tick: u64,
+    scratch: Vec<usize>,
+    idx: Vec<usize>,
+    placed: TrajBuffer,
+    evals: Vec<Eval>,
+    prev: Vec<f64>,
+    has_prev: bool,
+    single: Rollouts,
+    ties: Vec<usize>,
+    diag: Diagnostics,
+}
+
+impl CuMppi {
+    /// Gaussian CU-MPPI from `cfg` (`model`, `mppi`, `cu` sections) and a bank.
+    pub fn new(cfg: &ControllerConfig, bank: Arc<TrajectoryBank>) -> Result<Self> {
+        Self::with_noise(cfg, bank, Noise::gaussian(cfg.mppi.std()), "cu_mppi")
+    }
+
+    /// CU-MPPI with an arbitrary MPPI-stage noise and report name.
+    pub fn with_noise(
+        cfg: &ControllerConfig,
+        bank: Arc<TrajectoryBank>,
+        noise: Noise,
+        name: &'static str,
+    ) -> Result<Self> {
+        if bank.is_empty() {
+            return Err(Error::Input("trajectory bank is empty".into()));
+        }
+        if cfg.cu.samples == 0 && !cfg.cu.include_previous {
+            return Err(Error::config(
+                "cu.samples",
+                "needs at least one candidate (samples >= 1 or include_previous)",
+            ));
+        }
+        if !(cfg.cu.tie_tolerance.is_finite() && cfg.cu.tie_tolerance >= 0.0) {
+            return Err(Error::config("cu.tie_tolerance", "must be finite and >= 0"));
+        }
+        let core = MppiCore::new(cfg, noise)?;
+        let t = core.steps();
+        let n = cfg.cu.samples.min(bank.len());
+        Ok(Self {
+            core,
+            bank,
+            params: cfg.cu,
+            name,
+            seed: cfg.seed,
+            tick: 0,
+            scratch: Vec::new(),
+            idx: Vec::with_capacity(n),
+            placed: TrajBuffer::new(n, t),
+            evals: vec![Eval::default(); n + 1],
+            prev: vec![0.0; t],
+            has_prev: false,
+            single: Rollouts::new(1, t),
+            ties: Vec::with_capacity(16),
+            diag: Diagnostics::default(),
+        })
+    }
+
+    /// Copy bank trajectory `i`'s controls into the nominal (clamped; padded with the last
+    /// control when the bank is shorter than the horizon).
+    fn set_nominal_from_bank(&mut self, i: usize) {
+        let a = self.bank.actions_of(i);
+        let m = self.core.model.max_steer;
+        for (t, u) in self.core.u.iter_mut().enumerate() {
+            let v = a[t.min(a.len() - 1)] as f64;
+            *u = v.clamp(-m, m);
+        }
+    }
+}
+
+impl Controller for CuMppi {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+
+    fn step(&mut self, state: &State, problem: &Problem<'_>) -> Result<Command> {
+        check_state(state)?;
+        let t0 = Instant::now();
+        let cost = problem.cost;
+        let mut rng = block_rng(mix_seed(self.seed, self.tick, 2), 0);
+
+        // 1. Draw and place N bank trajectories, score them in parallel blocks.
+        let n_req = self.params.samples;
+        self.idx.clear();
+        if self.params.redraw {
+            let drawn = self.bank.draw(n_req, &mut rng, &mut self.scratch);
+            self.idx.extend_from_slice(drawn);
+        } else {
+            self.idx.extend(0..n_req.min(self.bank.len()));
+        }
+        let n = self.idx.len();
+        self.bank.place(&self.idx, state, &mut self.placed)?;
+        let steps = self.placed.steps();
+        let stride = TrajBuffer::stride(steps);
+        self.evals.resize(n + 1, Eval::default());
+        self.placed
+            .data_mut()
+            .par_chunks(SAMPLE_BLOCK * stride)
+            .zip(self.evals[..n].par_chunks_mut(SAMPLE_BLOCK))
+            .for_each(|(s, e)| cost_block(cost, steps, s, e));
+
+        // 2. The previous optimum, shifted, as candidate N.
+        let t_n = self.core.steps();
+        let mut n_cand = n;
+        if self.params.include_previous && self.has_prev {
+            let prev = &self.prev;
+            let m = self.core.model.max_steer as f32;
+            self.single.resize(1, t_n);
+            self.single
+                .run(&self.core.model, state, cost, |_, _, eps, ctl| {
+                    eps.fill(0.0);
+                    for (c, &u) in ctl.iter_mut().zip(prev) {
+                        *c = (u as f32).clamp(-m, m);
+                    }
+                });
+            self.evals[n] = self.single.evals()[0];
+            n_cand = n + 1;
+        }
+
+        // 3. Argmin with (optionally random) tie-breaking.
+        let cands = &self.evals[..n_cand];
+        let min = cands
+            .iter()
+            .map(|e| e.cost)
+            .filter(|c| c.is_finite())
+            .fold(f32::INFINITY, f32::min);
+        self.ties.clear();
+        if min.is_finite() {
+            let tol = self.params.tie_tolerance as f32;
+            self.ties.extend(
+                cands
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, e)| e.cost <= min + tol)
+                    .map(|(i, _)| i),
+            );
+        } else {
+            self.ties.push(0);
+        }
+        let pick = if self.params.random_tie_break && self.ties.len() > 1 {
+            self.ties[rng.random_range(0..self.ties.len())]
+        } else {
+            self.ties[0]
+        };
+        let selected_cost = cands[pick].cost as f64;
+        if pick < n {
+            self.set_nominal_from_bank(self.idx[pick]);
+        } else {
+            self.core.u.copy_from_slice(&self.prev);
+        }
+        self.diag.selected = Some(pick);
+        self.diag.selected_cost = selected_cost;
+        self.diag.nominal.clear();
+        self.diag.nominal.extend_from_slice(&self.core.u);
+        let t_sel = t0.elapsed().as_nanos() as u64;
+
+        // 4. MPPI around the selected nominal with fixed Sigma.
+        let info = self
+            .core
+            .solve(state, cost, mix_seed(self.seed, self.tick, 0));
+        self.core.record(state, &info, &mut self.diag);
+        let cmd = self.core.command();
+        self.prev.copy_from_slice(&self.core.u);
+        shift_left(&mut self.prev);
+        self.has_prev = true;
+        self.tick += 1;
+        self.diag.rollouts = n_cand + self.core.samples * self.core.iterations;
+        self.diag.timing.select_ns = t_sel;
+        self.diag.timing.total_ns = t0.elapsed().as_nanos() as u64;
+        Ok(cmd)
+    }
+
+    fn diagnostics(&self) -> &Diagnostics {
+        &self.diag
+    }
+
+    fn samples(&self) -> &TrajBuffer {
+        &self.core.rollouts.states
+    }
+
+    fn reset(&mut self) {
+        self.core.u.fill(0.0);
+        self.prev.fill(0.0);
+        self.has_prev = false;
+        self.tick = 0;
+        self.scratch.clear();
+    }
+}
+
+impl CuMppi {
+    /// The C-Uniform candidates placed at the last pose (for plotting).
+    pub fn candidates(&self) -> &TrajBuffer {
+        &self.placed
+    }
+}

@@ -1,0 +1,147 @@
+//! Sampling-based MPC for the kinematic bicycle: MPPI, log-MPPI, SVG-MPPI, CU-MPPI and
+//! CU-LogMPPI behind one [`Controller`] trait, on a shared rollout and cost engine
+//! ([`rollout`]).
+//!
+//! A controller takes the current state and a [`Problem`] (the trajectory cost to minimise)
+//! and returns a [`Command`]; [`Controller::diagnostics`] then describes the tick (nominal,
+//! solution, its predicted states, per-stage timing, collision flags) and
+//! [`Controller::samples`] exposes the sampled trajectories for plotting. Nothing allocates per
+//! tick once the first tick has sized the workspaces.
+//!
+//! Hyperparameters live in [`ControllerConfig`] (TOML, see `configs/controllers/*.toml`);
+//! [`ControllerConfig::build`] makes the controller it names.
+
+pub mod bench;
+mod config;
+mod cu_log_mppi;
+mod cu_mppi;
+mod log_mppi;
+mod mppi;
+pub mod noise;
+pub mod rollout;
+mod svg_mppi;
+
+pub use config::{
+    ControllerConfig, ControllerKind, CuParams, ModelParams, MppiParams, SvgParams, UpdateRule,
+};
+pub use cu_log_mppi::CuLogMppi;
+pub use cu_mppi::CuMppi;
+pub use log_mppi::LogMppi;
+pub use mppi::{Mppi, MppiCore};
+pub use svg_mppi::SvgMppi;
+
+use crate::cost::Cost;
+use crate::dynamics::State;
+use crate::error::{Error, Result};
+use rollout::TrajBuffer;
+
+/// What to optimise: the trajectory cost (it carries the goal and the costmap).
+#[derive(Clone, Copy)]
+pub struct Problem<'a> {
+    /// Cost of a world-frame trajectory; lower is better.
+    pub cost: &'a dyn Cost,
+}
+
+impl<'a> Problem<'a> {
+    /// A problem minimising `cost`.
+    pub fn new(cost: &'a dyn Cost) -> Self {
+        Self { cost }
+    }
+}
+
+/// The command to apply now.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Command {
+    /// Steering angle (rad), within the steering limit.
+    pub steering: f64,
+    /// Forward speed (m/s).
+    pub speed: f64,
+}
+
+/// Wall-clock time of each stage of the last tick, in nanoseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct StageTiming {
+    /// Nominal selection: CU bank draw + placement + scoring, or SVG guide transport.
+    pub select_ns: u64,
+    /// Noise, rollout and cost of the main sample batch (all iterations).
+    pub rollout_ns: u64,
+    /// Weights and the control update (all iterations).
+    pub update_ns: u64,
+    /// The whole tick.
+    pub total_ns: u64,
+}
+
+/// What happened in the last tick.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Diagnostics {
+    /// The nominal control sequence the final MPPI stage sampled around (rad).
+    pub nominal: Vec<f64>,
+    /// The optimised control sequence; the command is its first element (rad).
+    pub optimal: Vec<f64>,
+    /// States predicted under `optimal` from the current state (T + 1 states).
+    pub optimal_states: Vec<State>,
+    /// Lowest sampled cost in the final MPPI stage.
+    pub min_cost: f64,
+    /// Effective sample size 1 / sum w^2 of the final weights.
+    pub effective_samples: f64,
+    /// Fraction of main-batch samples that collided.
+    pub collision_fraction: f64,
+    /// Every main-batch sample collided (the command is still finite, but unreliable).
+    pub all_collided: bool,
+    /// CU variants: which candidate became the nominal (`bank_draws` = the previous optimum).
+    pub selected: Option<usize>,
+    /// CU variants: cost of the selected candidate.
+    pub selected_cost: f64,
+    /// Rollouts evaluated this tick (all stages).
+    pub rollouts: usize,
+    /// Per-stage timing.
+    pub timing: StageTiming,
+}
+
+/// A receding-horizon controller.
+pub trait Controller: Send {
+    /// Short name (`mppi`, `log_mppi`, `svg_mppi`, `cu_mppi`, `cu_log_mppi`).
+    fn name(&self) -> &'static str;
+
+    /// Plan from `state` and return the command to apply now. Errors on a non-finite state.
+    fn step(&mut self, state: &State, problem: &Problem<'_>) -> Result<Command>;
+
+    /// Diagnostics of the last [`Controller::step`].
+    fn diagnostics(&self) -> &Diagnostics;
+
+    /// The main batch of sampled trajectories of the last step (world frame), for plotting.
+    fn samples(&self) -> &TrajBuffer;
+
+    /// Forget the warm start and the tick counter (the RNG restarts from the seed).
+    fn reset(&mut self);
+}
+
+/// Error unless every entry of `state` is finite.
+pub fn check_state(state: &State) -> Result<()> {
+    if state.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(Error::Input(format!("state {state:?} is not finite")))
+    }
+}
+
+/// SplitMix64 finaliser: derives per-tick, per-stage seeds from the config seed.
+pub fn mix_seed(seed: u64, tick: u64, stage: u64) -> u64 {
+    let mut z =
+        seed ^ tick.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ stage.wrapping_mul(0xD1B5_4A32_D192_ED03);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Shift a control sequence left by one step, repeating the last element (warm start).
+pub fn shift_left(u: &mut [f64]) {
+    if u.len() > 1 {
+        u.rotate_left(1);
+        let n = u.len();
+        u[n - 1] = u[n - 2];
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,444 @@
+//! The rollout and cost engine: K steering sequences x T steps of the kinematic bicycle, in
+//! f32, structure-of-arrays, eight samples in lock-step (auto-vectorised), rayon over fixed
+//! blocks of [`SAMPLE_BLOCK`] samples, all buffers preallocated in a reusable [`Rollouts`]
+//! workspace.
+//!
+//! The heading is carried as a unit vector `(cos, sin)` and rotated by the per-step heading
+//! increment, so no libm call happens in the hot loop: `tan(delta)` and the rotation use a
+//! Taylor `sin_cos` that is exact to f32 precision for |angle| <= pi/2 (enforced when the model
+//! is built). Positions use the *old* heading, exactly like [`crate::dynamics::KinematicBicycle`].
+
+use crate::cost::{Cost, Eval, TrajView};
+use crate::dynamics::State;
+use crate::error::{Error, Result};
+use rayon::prelude::*;
+
+/// Samples per parallel block. Fixed, so RNG streams (one per block) and results do not depend
+/// on the number of threads.
+pub const SAMPLE_BLOCK: usize = 256;
+const LANES: usize = 8;
+
+/// sin and cos for |x| <= pi/2 (Taylor to x^12; error < 6e-8 at the ends, ~1e-12 at 0.6).
+#[inline(always)]
+pub fn sincos_small(x: f32) -> (f32, f32) {
+    let x2 = x * x;
+    let s = x
+        * (1.0
+            + x2 * (-1.0 / 6.0
+                + x2 * (1.0 / 120.0
+                    + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362_880.0 + x2 * (-1.0 / 39_916_800.0))))));
+    let c = 1.0
+        + x2 * (-0.5
+            + x2 * (1.0 / 24.0
+                + x2 * (-1.0 / 720.0
+                    + x2 * (1.0 / 40_320.0
+                        + x2 * (-1.0 / 3_628_800.0 + x2 * (1.0 / 479_001_600.0))))));
+    (s, c)
+}
+
+/// The constant-speed kinematic bicycle in the form the engine integrates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RolloutModel {
+    /// Step length (s).
+    pub dt: f64,
+    /// Forward speed (m/s).
+    pub speed: f64,
+    /// Wheelbase (m).
+    pub wheelbase: f64,
+    /// Steering limit (rad); controls are clamped to +-max_steer.
+    pub max_steer: f64,
+    v_dt: f32,
+    k: f32,
+}
+
+impl RolloutModel {
+    /// Validate and build. Requires `0 < max_steer < 1.5 rad` and a per-step heading change
+    /// of at most pi/2, the range where the fast `sin_cos` is exact.
+    pub fn new(dt: f64, speed: f64, wheelbase: f64, max_steer: f64) -> Result<Self> {
+        for (name, v) in [
+            ("model.dt", dt),
+            ("model.speed", speed),
+            ("model.wheelbase", wheelbase),
+            ("model.max_steer_deg", max_steer),
+        ] {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(Error::config(name, "must be finite and > 0"));
+            }
+        }
+        if max_steer >= 1.5 {
+            return Err(Error::config(
+                "model.max_steer_deg",
+                "must be below 86 degrees",
+            ));
+        }
+        let k = speed * dt / wheelbase;
+        if k * max_steer.tan() > std::f64::consts::FRAC_PI_2 {
+            return Err(Error::config(
+                "model.dt",
+                "heading change per step exceeds pi/2; shorten dt or the steering limit",
+            ));
+        }
+        Ok(Self {
+            dt,
+            speed,
+            wheelbase,
+            max_steer,
+            v_dt: (speed * dt) as f32,
+            k: k as f32,
+        })
+    }
+
+    /// One f64 step (same equations as the f32 engine), for closed-loop simulation and tests.
+    pub fn step(&self, s: &State, delta: f64) -> State {
+        let d = delta.clamp(-self.max_steer, self.max_steer);
+        [
+            s[0] + self.speed * self.dt * s[2].cos(),
+            s[1] + self.speed * self.dt * s[2].sin(),
+            s[2] + self.speed * self.dt / self.wheelbase * d.tan(),
+        ]
+    }
+}
+
+/// K trajectories of T + 1 states, SoA per trajectory: `[x; T+1] [y] [th] [cos] [sin]`.
+#[derive(Debug, Clone, Default)]
+pub struct TrajBuffer {
+    n: usize,
+    steps: usize,
+    data: Vec<f32>,
+}
+
+impl TrajBuffer {
+    /// Floats per trajectory.
+    #[inline]
+    pub fn stride(steps: usize) -> usize {
+        5 * (steps + 1)
+    }
+
+    /// A buffer for `n` trajectories of `steps` steps.
+    pub fn new(n: usize, steps: usize) -> Self {
+        let mut b = Self::default();
+        b.resize(n, steps);
+        b
+    }
+
+    /// Make room for `n` trajectories of `steps` steps (allocates only when growing).
+    pub fn resize(&mut self, n: usize, steps: usize) {
+        self.n = n;
+        self.steps = steps;
+        let len = n * Self::stride(steps);
+        if self.data.len() < len {
+            self.data.resize(len, 0.0);
+        }
+    }
+
+    /// Number of trajectories.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// Whether it holds no trajectory.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// Steps T per trajectory.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// Trajectory `i` as a cost view.
+    #[inline]
+    pub fn view(&self, i: usize) -> TrajView<'_> {
+        let w = self.steps + 1;
+        let r = &self.data[i * 5 * w..(i + 1) * 5 * w];
+        let (x, r) = r.split_at(w);
+        let (y, r) = r.split_at(w);
+        let (th, r) = r.split_at(w);
+        let (cos, sin) = r.split_at(w);
+        TrajView { x, y, th, cos, sin }
+    }
+
+    /// State `t` of trajectory `i` in f64 `(x, y, heading)`.
+    pub fn state(&self, i: usize, t: usize) -> State {
+        let v = self.view(i);
+        [v.x[t] as f64, v.y[t] as f64, v.th[t] as f64]
+    }
+
+    /// Raw storage of the first `len()` trajectories.
+    pub fn data_mut(&mut self) -> &mut [f32] {
+        let len = self.n * Self::stride(self.steps);
+        &mut self.data[..len]
+    }
+}
+
+/// Roll out `controls` (nb x T, already clamped) from `x0` into `states` (nb trajectories).
+pub fn rollout_block(
+    model: &RolloutModel,
+    x0: &State,
+    steps: usize,
+    controls: &[f32],
+    states: &mut [f32],
+) {
+    let t_n = steps;
+    let w = t_n + 1;
+    let stride = 5 * w;
+    let nb = controls.len() / t_n.max(1);
+    debug_assert!(states.len() >= nb * stride);
+    let (x0f, y0f, th0) = (x0[0] as f32, x0[1] as f32, x0[2] as f32);
+    let (s0, c0) = x0[2].sin_cos();
+    let (s0, c0) = (s0 as f32, c0 as f32);
+    let (vdt, k) = (model.v_dt, model.k);
+    let mut g = 0;
+    while g < nb {
+        let m = LANES.min(nb - g);
+        let mut x = [x0f; LANES];
+        let mut y = [y0f; LANES];
+        let mut th = [th0; LANES];
+        let mut c = [c0; LANES];
+        let mut s = [s0; LANES];
+        for l in 0..m {
+            let b = (g + l) * stride;
+            states[b] = x0f;
+            states[b + w] = y0f;
+            states[b + 2 * w] = th0;
+            states[b + 3 * w] = c0;
+            states[b + 4 * w] = s0;
+        }
+        for t in 0..t_n {
+            let mut d = [0.0f32; LANES];
+            for l in 0..m {
+                d[l] = controls[(g + l) * t_n + t];
+            }
+            for l in 0..LANES {
+                x[l] += vdt * c[l];
+                y[l] += vdt * s[l];
+                let (sd, cd) = sincos_small(d[l]);
+                let dth = k * sd / cd;
+                th[l] += dth;
+                let (sa, ca) = sincos_small(dth);
+                let nc = c[l] * ca - s[l] * sa;
+                let ns = s[l] * ca + c[l] * sa;
+                c[l] = nc;
+                s[l] = ns;
+            }
+            for l in 0..m {
+                let b = (g + l) * stride + t + 1;
+                states[b] = x[l];
+                states[b + w] = y[l];
+                states[b + 2 * w] = th[l];
+                states[b + 3 * w] = c[l];
+                states[b + 4 * w] = s[l];
+            }
+        }
+        g += m;
+    }
+}
+
+/// Score `nb` trajectories stored in `states` (layout of [`TrajBuffer`]).
+pub fn cost_block(cost: &dyn Cost, steps: usize, states: &[f32], evals: &mut [Eval]) {
+    let w = steps + 1;
+    for (i, e) in evals.iter_mut().enumerate() {
+        let r = &states[i * 5 * w..(i + 1) * 5 * w];
+        let v = TrajView {
+            x: &r[..w],
+            y: &r[w..2 * w],
+            th: &r[2 * w..3 * w],
+            cos: &r[3 * w..4 * w],
+            sin: &r[4 * w..5 * w],
+        };
+        *e = cost.evaluate(&v);
+    }
+}
+
+/// The preallocated workspace of one batch of sampled rollouts.
+#[derive(Debug, Clone, Default)]
+pub struct Rollouts {
+    k: usize,
+    steps: usize,
+    /// `noise[k * T + t]`: perturbation drawn for sample k at step t (before clamping).
+    pub noise: Vec<f32>,
+    /// `controls[k * T + t]`: the clamped steering actually rolled out.
+    pub controls: Vec<f32>,
+    /// The rolled-out states.
+    pub states: TrajBuffer,
+    /// Per-sample cost and collision flag.
+    pub evals: Vec<Eval>,
+}
+
+impl Rollouts {
+    /// A workspace for up to `k` samples of `steps` steps.
+    pub fn new(k: usize, steps: usize) -> Self {
+        let mut r = Self::default();
+        r.resize(k, steps);
+        r
+    }
+
+    /// Set the batch size (allocates only when growing past any earlier size).
+    pub fn resize(&mut self, k: usize, steps: usize) {
+        self.k = k;
+        self.steps = steps;
+        let n = k * steps;
+        if self.noise.len() < n {
+            self.noise.resize(n, 0.0);
+            self.controls.resize(n, 0.0);
+        }
+        if self.evals.len() < k {
+            self.evals.resize(k, Eval::default());
+        }
+        self.states.resize(k, steps);
+    }
+
+    /// Current batch size.
+    pub fn len(&self) -> usize {
+        self.k
+    }
+
+    /// Whether the batch is empty.
+    pub fn is_empty(&self) -> bool {
+        self.k == 0
+    }
+
+    /// Steps per sample.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// Costs of the current batch.
+    pub fn evals(&self) -> &[Eval] {
+        &self.evals[..self.k]
+    }
+
+    /// Fill, roll out and score the batch. `fill(block, first_sample, noise, controls)` writes
+    /// the noise and clamped controls of one block of up to [`SAMPLE_BLOCK`] samples; blocks run
+    /// in parallel, each then rolled out from `x0` and scored with `cost` while hot in cache.
+    pub fn run<F>(&mut self, model: &RolloutModel, x0: &State, cost: &dyn Cost, fill: F)
+    where
+        F: Fn(usize, usize, &mut [f32], &mut [f32]) + Sync,
+    {
+        let t_n = self.steps;
+        let k = self.k;
+        if k == 0 {
+            return;
+        }
+        let stride = TrajBuffer::stride(t_n);
+        let nb = SAMPLE_BLOCK * t_n.max(1);
+        let noise = &mut self.noise[..k * t_n];
+        let controls = &mut self.controls[..k * t_n];
+        let evals = &mut self.evals[..k];
+        let states = self.states.data_mut();
+        noise
+            .par_chunks_mut(nb)
+            .zip(controls.par_chunks_mut(nb))
+            .zip(states.par_chunks_mut(SAMPLE_BLOCK * stride))
+            .zip(evals.par_chunks_mut(SAMPLE_BLOCK))
+            .enumerate()
+            .for_each(|(b, (((n, u), s), e))| {
+                fill(b, b * SAMPLE_BLOCK, n, u);
+                rollout_block(model, x0, t_n, u, s);
+                cost_block(cost, t_n, s, e);
+            });
+    }
+}
+
+/// Softmax weights `w_k = exp(-(S_k - min S) / lambda) / sum` in f64 (log-sum-exp stable).
+/// Non-finite costs get weight 0; if every cost is non-finite the weights are uniform.
+/// Returns `(min cost, effective sample size)`.
+pub fn softmax_weights(evals: &[Eval], lambda: f64, out: &mut Vec<f64>) -> (f64, f64) {
+    out.clear();
+    let min = evals
+        .iter()
+        .map(|e| e.cost as f64)
+        .filter(|c| c.is_finite())
+        .fold(f64::INFINITY, f64::min);
+    if !min.is_finite() || evals.is_empty() {
+        let n = evals.len().max(1) as f64;
+        out.extend(evals.iter().map(|_| 1.0 / n));
+        return (f64::INFINITY, evals.len() as f64);
+    }
+    let inv = 1.0 / lambda;
+    let mut sum = 0.0;
+    for e in evals {
+        let c = e.cost as f64;
+        let w = if c.is_finite() {
+            (-(c - min) * inv).exp()
+        } else {
+            0.0
+        };
+        sum += w;
+        out.push(w);
+    }
+    // sum >= 1 (the minimum contributes exp(0)), so this never divides by zero.
+    let mut sq = 0.0;
+    for w in out.iter_mut() {
+        *w /= sum;
+        sq += *w * *w;
+    }
+    (min, 1.0 / sq)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dynamics::{Dynamics, KinematicBicycle};
+
+    #[test]
+    fn sincos_is_accurate() {
+        for i in -1000..=1000 {
+            let x = i as f32 * 1.5 / 1000.0;
+            let (s, c) = sincos_small(x);
+            assert!(
+                (s - x.sin()).abs() < 2e-7 && (c - x.cos()).abs() < 2e-7,
+                "{x}"
+            );
+        }
+    }
+
+    #[test]
+    fn engine_matches_f64_bicycle() {
+        let m = RolloutModel::new(0.2, 1.0, 0.324, 30f64.to_radians()).unwrap();
+        let bike = KinematicBicycle::new(1.0, 0.324);
+        let t_n = 15;
+        let k = 19; // not a multiple of the lane count
+        let controls: Vec<f32> = (0..k * t_n)
+            .map(|i| ((i * 37 % 23) as f32 / 11.0 - 1.0) * 0.5)
+            .collect();
+        let x0 = [1.0, -2.0, 2.5];
+        let mut states = TrajBuffer::new(k, t_n);
+        rollout_block(&m, &x0, t_n, &controls, states.data_mut());
+        for i in 0..k {
+            let mut s = x0;
+            for t in 0..t_n {
+                s = bike.step(&s, controls[i * t_n + t] as f64, 0.2);
+                let e = states.state(i, t + 1);
+                for d in 0..3 {
+                    assert!((s[d] - e[d]).abs() < 1e-4, "{i} {t} {d}");
+                }
+                let v = states.view(i);
+                assert!((v.cos[t + 1] as f64 - s[2].cos()).abs() < 1e-4);
+                assert!((v.sin[t + 1] as f64 - s[2].sin()).abs() < 1e-4);
+            }
+        }
+    }
+
+    #[test]
+    fn weights_survive_underflow() {
+        let evals: Vec<Eval> = [1e6f32, 1e6 + 1.0, 3e7, f32::INFINITY]
+            .iter()
+            .map(|&c| Eval {
+                cost: c,
+                collided: false,
+            })
+            .collect();
+        let mut w = Vec::new();
+        let (min, ess) = softmax_weights(&evals, 0.01, &mut w);
+        assert_eq!(min, 1e6);
+        assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        assert!(w[0] > 0.99 && w[3] == 0.0 && ess >= 1.0);
+        let bad = [Eval {
+            cost: f32::NAN,
+            collided: true,
+        }; 4];
+        softmax_weights(&bad, 0.5, &mut w);
+        assert!(w.iter().all(|&x| x == 0.25));
+    }
+}

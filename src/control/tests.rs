@@ -1,0 +1,238 @@
+//! Unit and property tests of the controllers.
+
+use super::rollout::softmax_weights;
+use super::*;
+use crate::config::resolve;
+use crate::cost::{Eval, PathCost, PathCostParams};
+use crate::sampler::{Sampler, TrajectoryBank, UniformSampler};
+use crate::world::{Circle, Costmap, InflationParams};
+use proptest::prelude::*;
+use std::sync::Arc;
+
+fn bank() -> Arc<TrajectoryBank> {
+    let sys = resolve("ks-coarse").unwrap();
+    let tr = UniformSampler::new(&sys).sample(600, 15, 11).unwrap();
+    Arc::new(TrajectoryBank::new(&tr).unwrap())
+}
+
+fn scene() -> Costmap {
+    let circles = [
+        Circle {
+            x: 2.0,
+            y: 0.0,
+            r: 0.5,
+        },
+        Circle {
+            x: 3.5,
+            y: 1.5,
+            r: 0.4,
+        },
+    ];
+    Costmap::from_circles(
+        &circles,
+        -2.0,
+        -4.0,
+        0.05,
+        160,
+        160,
+        &InflationParams::default(),
+    )
+    .unwrap()
+}
+
+const KINDS: [ControllerKind; 4] = [
+    ControllerKind::Mppi,
+    ControllerKind::LogMppi,
+    ControllerKind::CuMppi,
+    ControllerKind::CuLogMppi,
+];
+
+fn small(kind: ControllerKind, seed: u64) -> ControllerConfig {
+    let mut c = ControllerConfig::new(kind);
+    c.seed = seed;
+    c.mppi.samples = 300;
+    c.cu.samples = 200;
+    c.svg.samples = 400;
+    c.svg.grad_samples = 30;
+    c.svg.iterations = 3;
+    c
+}
+
+fn build(c: &ControllerConfig) -> Box<dyn Controller> {
+    c.build(Some(bank())).unwrap()
+}
+
+#[test]
+fn deterministic_per_seed_and_thread_count() {
+    let cm = scene();
+    let cost = PathCost::new(&cm, &[5.0, 0.5, 0.0], &PathCostParams::default()).unwrap();
+    let p = Problem::new(&cost);
+    for kind in KINDS {
+        let run = |seed: u64, threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                let mut c = build(&small(kind, seed));
+                let mut out = Vec::new();
+                let mut s = [0.0, 0.0, 0.1];
+                for _ in 0..3 {
+                    let cmd = c.step(&s, &p).unwrap();
+                    out.push(cmd.steering);
+                    s = c.diagnostics().optimal_states[1];
+                }
+                out
+            })
+        };
+        let a = run(5, 1);
+        assert_eq!(a, run(5, 2), "{kind:?} depends on the thread count");
+        assert_eq!(a, run(5, 1), "{kind:?} not deterministic");
+        assert_ne!(a, run(6, 1), "{kind:?} ignores the seed");
+    }
+}
+
+#[test]
+fn all_colliding_scene_gives_finite_command() {
+    let cm = Costmap::from_circles(
+        &[Circle {
+            x: 0.0,
+            y: 0.0,
+            r: 50.0,
+        }],
+        -5.0,
+        -5.0,
+        0.1,
+        100,
+        100,
+        &InflationParams::default(),
+    )
+    .unwrap();
+    let cost = PathCost::new(&cm, &[3.0, 0.0, 0.0], &PathCostParams::default()).unwrap();
+    for kind in KINDS {
+        let mut c = build(&small(kind, 1));
+        for _ in 0..2 {
+            let cmd = c.step(&[0.0, 0.0, 0.0], &Problem::new(&cost)).unwrap();
+            assert!(
+                cmd.steering.is_finite() && cmd.speed.is_finite(),
+                "{kind:?}"
+            );
+            let d = c.diagnostics();
+            assert!(d.all_collided, "{kind:?}");
+            assert!(d.optimal.iter().all(|u| u.is_finite()));
+        }
+    }
+}
+
+#[test]
+fn bad_inputs_are_errors() {
+    let cm = scene();
+    let p = PathCostParams::default();
+    assert!(PathCost::new(&cm, &[f64::INFINITY, 0.0, 0.0], &p).is_err());
+    let cost = PathCost::new(&cm, &[3.0, 0.0, 0.0], &p).unwrap();
+    for kind in KINDS {
+        let mut c = build(&small(kind, 1));
+        assert!(c.step(&[f64::NAN, 0.0, 0.0], &Problem::new(&cost)).is_err());
+        assert!(c
+            .step(&[0.0, 0.0, f64::INFINITY], &Problem::new(&cost))
+            .is_err());
+    }
+    assert!(ControllerConfig::new(ControllerKind::CuMppi)
+        .build(None)
+        .is_err());
+    let mut bad = ControllerConfig::new(ControllerKind::Mppi);
+    bad.mppi.lambda = 0.0;
+    assert!(bad.build(None).is_err());
+}
+
+#[test]
+fn example_configs_parse() {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/controllers");
+    let mut seen = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let path = e.unwrap().path();
+        let cfg = ControllerConfig::load(&path).unwrap();
+        if cfg.kind == ControllerKind::SvgMppi {
+            continue;
+        }
+        cfg.build(Some(bank())).unwrap();
+        seen += 1;
+    }
+    assert!(seen >= 4);
+    // Defaults round-trip through TOML.
+    let c = ControllerConfig::new(ControllerKind::SvgMppi);
+    let text = toml::to_string(&c).unwrap();
+    assert_eq!(
+        ControllerConfig::from_toml(&text, std::path::Path::new("x")).unwrap(),
+        c
+    );
+}
+
+#[test]
+fn cu_mppi_prefers_the_free_candidate() {
+    // A wall straight ahead: the selected nominal must avoid it.
+    let cm = Costmap::from_circles(
+        &[Circle {
+            x: 1.6,
+            y: 0.0,
+            r: 0.6,
+        }],
+        -3.0,
+        -3.0,
+        0.05,
+        140,
+        120,
+        &InflationParams::default(),
+    )
+    .unwrap();
+    let cost = PathCost::new(&cm, &[4.0, 0.0, 0.0], &PathCostParams::default()).unwrap();
+    let mut c = build(&small(ControllerKind::CuMppi, 3));
+    c.step(&[0.0, 0.0, 0.0], &Problem::new(&cost)).unwrap();
+    let d = c.diagnostics();
+    assert!(d.selected.is_some());
+    assert!(
+        d.selected_cost < 1000.0,
+        "selected a colliding candidate: {}",
+        d.selected_cost
+    );
+    assert!(!d.all_collided);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(24))]
+
+    #[test]
+    fn weights_sum_to_one(costs in proptest::collection::vec(-1e6f32..1e9, 1..200), lambda in 1e-3f64..10.0) {
+        let evals: Vec<Eval> = costs.iter().map(|&c| Eval { cost: c, collided: false }).collect();
+        let mut w = Vec::new();
+        let (_, ess) = softmax_weights(&evals, lambda, &mut w);
+        let sum: f64 = w.iter().sum();
+        prop_assert!((sum - 1.0).abs() < 1e-9);
+        prop_assert!(w.iter().all(|&x| (0.0..=1.0).contains(&x)));
+        prop_assert!(ess >= 1.0 - 1e-9 && ess <= evals.len() as f64 + 1e-6);
+    }
+
+    #[test]
+    fn commands_respect_bounds(
+        x in -1.0f64..1.0, y in -1.0f64..1.0, th in -3.2f64..3.2,
+        sigma in 0.01f64..2.0, seed in 0u64..1000, k in 0usize..5,
+    ) {
+        let cm = scene();
+        let cost = PathCost::new(&cm, &[4.0, -1.0, 1.0], &PathCostParams::default()).unwrap();
+        let mut cfg = small(KINDS[k % KINDS.len()], seed);
+        cfg.mppi.samples = 64;
+        cfg.cu.samples = 64;
+        cfg.svg.samples = 64;
+        cfg.mppi.sigma = sigma;
+        let mut c = build(&cfg);
+        let max = cfg.model.max_steer_deg.to_radians() + 1e-9;
+        for _ in 0..2 {
+            let cmd = c.step(&[x, y, th], &Problem::new(&cost)).unwrap();
+            prop_assert!(cmd.steering.abs() <= max);
+            let d = c.diagnostics();
+            prop_assert!(d.optimal.iter().all(|u| u.abs() <= max));
+            prop_assert!(d.nominal.iter().all(|u| u.abs() <= max));
+            prop_assert!(d.min_cost.is_finite());
+        }
+    }
+}

@@ -1,0 +1,327 @@
+//! The paper's trajectory cost J (Sec. VI-A, eqs. 11-13).
+//!
+//! ```text
+//! J = lambda_phi * min_t C_goal(x_t) + sum_t ( lambda_obs * C_obs(x_t) + lambda_goal * C_goal(x_t) )
+//! C_obs(x_t)  = C_collision      if some earlier state collided, else costmap cost of x_t
+//! C_goal(x_t) = C_distance       if some earlier state collided (goal cost frozen at the
+//!                                 collision state), else ||x_t - x_G||_W
+//! ```
+//! Accumulation stops at the first state within the goal tolerance (that state is scored).
+//! `||.||_W` is `sqrt(w_x dx^2 + w_y dy^2 + w_h |(cos, sin)(psi) - (cos, sin)(psi_G)|^2)`,
+//! the C2C weighting (1.5, 1.5, 1.0) by default.
+
+use super::{Cost, Eval, TrajView};
+use crate::dynamics::State;
+use crate::error::{Error, Result};
+use crate::world::Costmap;
+use serde::{Deserialize, Serialize};
+
+/// Per-element weights of the goal norm.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GoalWeights {
+    /// Weight of dx^2.
+    pub x: f64,
+    /// Weight of dy^2.
+    pub y: f64,
+    /// Weight of the heading error |(cos, sin) - (cos_G, sin_G)|^2 = 2 (1 - cos dpsi).
+    /// Set 0 for position-only goals.
+    pub heading: f64,
+}
+
+impl Default for GoalWeights {
+    /// The C2C values: 1.5, 1.5, 1.0.
+    fn default() -> Self {
+        Self {
+            x: 1.5,
+            y: 1.5,
+            heading: 1.0,
+        }
+    }
+}
+
+/// Hyperparameters of [`PathCost`], loadable from TOML (`[cost]` section).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PathCostParams {
+    /// lambda_obs: weight of the costmap cost (cell costs are in [0, 1]).
+    pub obstacle_weight: f64,
+    /// C_collision: obstacle cost of every stage after the first collision.
+    pub collision_cost: f64,
+    /// lambda_goal: weight of the goal cost.
+    pub goal_weight: f64,
+    /// Per-element weights of the goal norm.
+    pub goal_weights: GoalWeights,
+    /// lambda_phi: weight of the terminal cost min_t C_goal.
+    pub terminal_weight: f64,
+    /// Position tolerance (m) of "reached the goal" (stops accumulation).
+    pub goal_tolerance: f64,
+    /// Heading tolerance (deg) of "reached"; negative = heading ignored.
+    pub heading_tolerance_deg: f64,
+    /// Also score state 0 (the current pose). Off by default: every candidate shares it.
+    pub include_initial: bool,
+}
+
+impl Default for PathCostParams {
+    fn default() -> Self {
+        Self {
+            obstacle_weight: 100.0,
+            collision_cost: 1000.0,
+            goal_weight: 1.0,
+            goal_weights: GoalWeights::default(),
+            terminal_weight: 20.0,
+            goal_tolerance: 0.4,
+            heading_tolerance_deg: -1.0,
+            include_initial: false,
+        }
+    }
+}
+
+impl PathCostParams {
+    /// Check every field is finite and non-negative (tolerances may be negative = off).
+    pub fn validate(&self) -> Result<()> {
+        let fields = [
+            ("cost.obstacle_weight", self.obstacle_weight),
+            ("cost.collision_cost", self.collision_cost),
+            ("cost.goal_weight", self.goal_weight),
+            ("cost.goal_weights.x", self.goal_weights.x),
+            ("cost.goal_weights.y", self.goal_weights.y),
+            ("cost.goal_weights.heading", self.goal_weights.heading),
+            ("cost.terminal_weight", self.terminal_weight),
+        ];
+        for (name, v) in fields {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(Error::config(name, "must be finite and >= 0"));
+            }
+        }
+        if !self.goal_tolerance.is_finite() || !self.heading_tolerance_deg.is_finite() {
+            return Err(Error::config("cost.goal_tolerance", "must be finite"));
+        }
+        Ok(())
+    }
+}
+
+/// The weighted goal norm ||x - x_G||_W and the "reached" test.
+#[derive(Debug, Clone, Copy)]
+pub struct GoalCost {
+    gx: f32,
+    gy: f32,
+    gc: f32,
+    gs: f32,
+    wx: f32,
+    wy: f32,
+    wh: f32,
+    tol2: f32,
+    /// cos of the heading tolerance; -2 disables the heading test.
+    cos_tol: f32,
+}
+
+impl GoalCost {
+    /// Goal `goal` (x, y, heading) with `params`' weights and tolerances. Errors on a
+    /// non-finite goal.
+    pub fn new(goal: &State, params: &PathCostParams) -> Result<Self> {
+        if goal.iter().any(|v| !v.is_finite()) {
+            return Err(Error::Input(format!("goal {goal:?} is not finite")));
+        }
+        let w = params.goal_weights;
+        let tol = params.goal_tolerance.max(0.0);
+        Ok(Self {
+            gx: goal[0] as f32,
+            gy: goal[1] as f32,
+            gc: goal[2].cos() as f32,
+            gs: goal[2].sin() as f32,
+            wx: w.x as f32,
+            wy: w.y as f32,
+            wh: w.heading as f32,
+            tol2: (tol * tol) as f32,
+            cos_tol: if params.heading_tolerance_deg < 0.0 {
+                -2.0
+            } else {
+                params.heading_tolerance_deg.to_radians().cos() as f32
+            },
+        })
+    }
+
+    /// Goal cost of one state and whether it counts as reached.
+    #[inline(always)]
+    pub fn eval(&self, x: f32, y: f32, c: f32, s: f32) -> (f32, bool) {
+        let dx = x - self.gx;
+        let dy = y - self.gy;
+        let dc = c - self.gc;
+        let ds = s - self.gs;
+        let e = self.wx * dx * dx + self.wy * dy * dy + self.wh * (dc * dc + ds * ds);
+        let d2 = dx * dx + dy * dy;
+        let cos_err = c * self.gc + s * self.gs;
+        (e.sqrt(), d2 <= self.tol2 && cos_err >= self.cos_tol)
+    }
+}
+
+impl Cost for GoalCost {
+    /// Sum of goal costs over states 1..=T (no stopping, no terminal term).
+    fn evaluate(&self, t: &TrajView<'_>) -> Eval {
+        let mut cost = 0.0;
+        for k in 1..t.len() {
+            cost += self.eval(t.x[k], t.y[k], t.cos[k], t.sin[k]).0;
+        }
+        Eval {
+            cost,
+            collided: false,
+        }
+    }
+}
+
+/// The paper's J over a costmap and a goal. Cheap to build (no allocation): controllers get one
+/// per problem.
+#[derive(Debug, Clone, Copy)]
+pub struct PathCost<'a> {
+    costmap: &'a Costmap,
+    goal: GoalCost,
+    w_obs: f32,
+    c_coll: f32,
+    w_goal: f32,
+    w_term: f32,
+    start: usize,
+}
+
+impl<'a> PathCost<'a> {
+    /// J for reaching `goal` on `costmap`. Errors on a non-finite goal or invalid params.
+    pub fn new(costmap: &'a Costmap, goal: &State, params: &PathCostParams) -> Result<Self> {
+        params.validate()?;
+        Ok(Self {
+            costmap,
+            goal: GoalCost::new(goal, params)?,
+            w_obs: params.obstacle_weight as f32,
+            c_coll: params.collision_cost as f32,
+            w_goal: params.goal_weight as f32,
+            w_term: params.terminal_weight as f32,
+            start: usize::from(!params.include_initial),
+        })
+    }
+
+    /// The goal term.
+    pub fn goal(&self) -> &GoalCost {
+        &self.goal
+    }
+}
+
+impl Cost for PathCost<'_> {
+    #[inline]
+    fn evaluate(&self, t: &TrajView<'_>) -> Eval {
+        let n = t.len();
+        let mut j = 0.0f32;
+        let mut min_goal = f32::INFINITY;
+        let mut k = self.start;
+        // Phase 1: no collision yet.
+        while k < n {
+            let obs = self.costmap.cost_at(t.x[k], t.y[k]);
+            let (g, reached) = self.goal.eval(t.x[k], t.y[k], t.cos[k], t.sin[k]);
+            j += self.w_obs * obs + self.w_goal * g;
+            min_goal = min_goal.min(g);
+            k += 1;
+            if reached {
+                return Eval {
+                    cost: j + self.w_term * min_goal,
+                    collided: false,
+                };
+            }
+            if obs >= 1.0 {
+                // Phase 2: every later stage pays C_collision and the frozen goal cost.
+                let later = (n - k) as f32;
+                j += later * (self.w_obs * self.c_coll + self.w_goal * g);
+                return Eval {
+                    cost: j + self.w_term * min_goal,
+                    collided: true,
+                };
+            }
+        }
+        let term = if min_goal.is_finite() { min_goal } else { 0.0 };
+        Eval {
+            cost: j + self.w_term * term,
+            collided: false,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::world::{Circle, InflationParams};
+
+    fn view<'a>(
+        x: &'a [f32],
+        y: &'a [f32],
+        th: &'a [f32],
+        c: &'a [f32],
+        s: &'a [f32],
+    ) -> TrajView<'a> {
+        TrajView {
+            x,
+            y,
+            th,
+            cos: c,
+            sin: s,
+        }
+    }
+
+    fn straight(n: usize, y0: f32) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
+        let x: Vec<f32> = (0..n).map(|k| k as f32 * 0.2).collect();
+        (x, vec![y0; n], vec![0.0; n], vec![1.0; n], vec![0.0; n])
+    }
+
+    #[test]
+    fn collision_freezes_goal_and_pays_penalty() {
+        let cm = Costmap::from_circles(
+            &[Circle {
+                x: 1.0,
+                y: 0.0,
+                r: 0.1,
+            }],
+            -1.0,
+            -2.0,
+            0.05,
+            100,
+            80,
+            &InflationParams::default(),
+        )
+        .unwrap();
+        let p = PathCostParams::default();
+        let cost = PathCost::new(&cm, &[3.0, 0.0, 0.0], &p).unwrap();
+        let (x, y, th, c, s) = straight(16, 0.0);
+        let e = cost.evaluate(&view(&x, &y, &th, &c, &s));
+        assert!(e.collided);
+        // Hand computation: states 1.. until the first collision at x >= 1 - 0.3.
+        let g = cost.goal;
+        let mut j = 0.0;
+        let mut mg = f32::INFINITY;
+        let mut k = 1;
+        loop {
+            let o = cm.cost_at(x[k], 0.0);
+            let gk = g.eval(x[k], 0.0, 1.0, 0.0).0;
+            j += 100.0 * o + gk;
+            mg = mg.min(gk);
+            k += 1;
+            if o >= 1.0 {
+                j += (16 - k) as f32 * (100.0 * 1000.0 + gk);
+                break;
+            }
+        }
+        assert!((e.cost - (j + 20.0 * mg)).abs() < 1e-2 * j.abs().max(1.0));
+        // A free parallel path is cheaper.
+        let (x2, y2, ..) = straight(16, 1.5);
+        let free = cost.evaluate(&view(&x2, &y2, &th, &c, &s));
+        assert!(!free.collided && free.cost < e.cost);
+    }
+
+    #[test]
+    fn stops_at_goal() {
+        let cm = Costmap::empty(-5.0, -5.0, 0.1, 100, 100).unwrap();
+        let p = PathCostParams::default();
+        let cost = PathCost::new(&cm, &[1.0, 0.0, 0.0], &p).unwrap();
+        let (x, y, th, c, s) = straight(16, 0.0);
+        let e = cost.evaluate(&view(&x, &y, &th, &c, &s));
+        // States 1..=3 are scored (x = 0.2, 0.4, 0.6 reaches within 0.4 m of x = 1).
+        let expect = 1.5f32.sqrt() * (0.8 + 0.6 + 0.4) + 20.0 * 1.5f32.sqrt() * 0.4;
+        assert!((e.cost - expect).abs() < 1e-4, "{} vs {expect}", e.cost);
+        assert!(PathCost::new(&cm, &[f64::NAN, 0.0, 0.0], &p).is_err());
+    }
+}

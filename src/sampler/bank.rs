@@ -1,0 +1,200 @@
+//! A trajectory bank: robot-frame trajectories (controls + states from the origin) that
+//! CU-MPPI draws from and places at the current pose every tick.
+//!
+//! The bank is built once from any [`Trajectories`] (uniform-action, flow-network or Neural
+//! C-Uniform output) and stored as f32 structure-of-arrays with the heading's cos/sin
+//! precomputed, so placing a trajectory at a pose is a rotation + translation per state written
+//! into a preallocated [`TrajBuffer`].
+
+use super::Trajectories;
+use crate::control::rollout::TrajBuffer;
+use crate::dynamics::State;
+use crate::error::{Error, Result};
+use rand::Rng;
+
+/// Robot-frame trajectories ready to be drawn and placed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrajectoryBank {
+    n: usize,
+    steps: usize,
+    /// Per trajectory `[x; T+1] [y] [th] [cos] [sin]`, the [`TrajBuffer`] layout.
+    local: Vec<f32>,
+    /// `actions[i * T + t]`, steering (rad).
+    actions: Vec<f32>,
+}
+
+impl TrajectoryBank {
+    /// Build from robot-frame trajectories (state 0 should be the origin). Errors on an empty
+    /// set, zero steps or non-finite values.
+    pub fn new(traj: &Trajectories) -> Result<Self> {
+        if traj.n == 0 || traj.steps == 0 {
+            return Err(Error::Input("trajectory bank is empty".into()));
+        }
+        let w = traj.steps + 1;
+        if traj.states.len() != traj.n * w || traj.actions.len() != traj.n * traj.steps {
+            return Err(Error::Input(
+                "trajectory container has inconsistent sizes".into(),
+            ));
+        }
+        if traj.states.iter().flatten().any(|v| !v.is_finite())
+            || traj.actions.iter().any(|v| !v.is_finite())
+        {
+            return Err(Error::Input(
+                "trajectory bank holds non-finite values".into(),
+            ));
+        }
+        let stride = TrajBuffer::stride(traj.steps);
+        let mut local = vec![0.0f32; traj.n * stride];
+        for i in 0..traj.n {
+            let r = &mut local[i * stride..(i + 1) * stride];
+            for (t, s) in traj.states_of(i).iter().enumerate() {
+                r[t] = s[0] as f32;
+                r[w + t] = s[1] as f32;
+                r[2 * w + t] = s[2] as f32;
+                r[3 * w + t] = s[2].cos() as f32;
+                r[4 * w + t] = s[2].sin() as f32;
+            }
+        }
+        Ok(Self {
+            n: traj.n,
+            steps: traj.steps,
+            local,
+            actions: traj.actions.iter().map(|&a| a as f32).collect(),
+        })
+    }
+
+    /// Number of trajectories.
+    pub fn len(&self) -> usize {
+        self.n
+    }
+
+    /// Always false: an empty bank cannot be built.
+    pub fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// Steps T per trajectory.
+    pub fn steps(&self) -> usize {
+        self.steps
+    }
+
+    /// The T controls of trajectory `i`.
+    pub fn actions_of(&self, i: usize) -> &[f32] {
+        &self.actions[i * self.steps..(i + 1) * self.steps]
+    }
+
+    /// Draw `min(k, len)` distinct indices uniformly at random. `scratch` holds a permutation of
+    /// `0..len` between calls (initialised on first use) and is partially shuffled in place, so
+    /// drawing allocates nothing after the first call; the drawn indices are `&scratch[..k]`.
+    pub fn draw<'s, R: Rng + ?Sized>(
+        &self,
+        k: usize,
+        rng: &mut R,
+        scratch: &'s mut Vec<usize>,
+    ) -> &'s [usize] {
+        if scratch.len() != self.n || scratch.iter().any(|&i| i >= self.n) {
+            scratch.clear();
+            scratch.extend(0..self.n);
+        }
+        let k = k.min(self.n);
+        if k < self.n {
+            for j in 0..k {
+                let r = rng.random_range(j..self.n);
+                scratch.swap(j, r);
+            }
+        }
+        &scratch[..k]
+    }
+
+    /// Place trajectories `idx` at `pose` by the SE(2) transform (rotate, add heading without
+    /// wrapping, translate) into `out` (resized to `idx.len()` trajectories).
+    pub fn place(&self, idx: &[usize], pose: &State, out: &mut TrajBuffer) -> Result<()> {
+        if pose.iter().any(|v| !v.is_finite()) {
+            return Err(Error::Input(format!("pose {pose:?} is not finite")));
+        }
+        if let Some(&bad) = idx.iter().find(|&&i| i >= self.n) {
+            return Err(Error::Input(format!(
+                "bank index {bad} out of range ({} trajectories)",
+                self.n
+            )));
+        }
+        out.resize(idx.len(), self.steps);
+        let w = self.steps + 1;
+        let stride = TrajBuffer::stride(self.steps);
+        let (ps, pc) = pose[2].sin_cos();
+        let (px, py, pth, ps, pc) = (
+            pose[0] as f32,
+            pose[1] as f32,
+            pose[2] as f32,
+            ps as f32,
+            pc as f32,
+        );
+        let data = out.data_mut();
+        for (j, &i) in idx.iter().enumerate() {
+            let src = &self.local[i * stride..(i + 1) * stride];
+            let dst = &mut data[j * stride..(j + 1) * stride];
+            let (lx, r) = src.split_at(w);
+            let (ly, r) = r.split_at(w);
+            let (lth, r) = r.split_at(w);
+            let (lc, ls) = r.split_at(w);
+            let (dx, r) = dst.split_at_mut(w);
+            let (dy, r) = r.split_at_mut(w);
+            let (dth, r) = r.split_at_mut(w);
+            let (dc, ds) = r.split_at_mut(w);
+            for t in 0..w {
+                dx[t] = px + pc * lx[t] - ps * ly[t];
+                dy[t] = py + ps * lx[t] + pc * ly[t];
+                dth[t] = pth + lth[t];
+                dc[t] = pc * lc[t] - ps * ls[t];
+                ds[t] = ps * lc[t] + pc * ls[t];
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::resolve;
+    use crate::dynamics::Dynamics;
+    use crate::sampler::{block_rng, Sampler, UniformSampler};
+
+    #[test]
+    fn place_matches_dynamics_transform() {
+        let sys = resolve("ks-coarse").unwrap();
+        let tr = UniformSampler::new(&sys).sample(50, 15, 1).unwrap();
+        let bank = TrajectoryBank::new(&tr).unwrap();
+        let mut rng = block_rng(9, 0);
+        let mut scratch = Vec::new();
+        let idx: Vec<usize> = bank.draw(20, &mut rng, &mut scratch).to_vec();
+        let mut sorted = idx.clone();
+        sorted.sort();
+        sorted.dedup();
+        assert_eq!(sorted.len(), 20);
+        let pose = [3.0, -1.0, 2.0];
+        let mut out = TrajBuffer::default();
+        bank.place(&idx, &pose, &mut out).unwrap();
+        for (j, &i) in idx.iter().enumerate() {
+            for t in 0..=15 {
+                let e = sys.model.transform(&pose, &tr.state(i, t));
+                let got = out.state(j, t);
+                for d in 0..3 {
+                    assert!((e[d] - got[d]).abs() < 1e-4);
+                }
+                let v = out.view(j);
+                assert!((v.cos[t] as f64 - e[2].cos()).abs() < 1e-5);
+            }
+        }
+        assert!(bank.place(&[50], &pose, &mut out).is_err());
+        assert!(bank.place(&[0], &[f64::NAN, 0.0, 0.0], &mut out).is_err());
+        // Drawing more than the bank holds returns every trajectory once.
+        assert_eq!(bank.draw(500, &mut rng, &mut scratch).len(), 50);
+    }
+
+    #[test]
+    fn empty_bank_is_an_error() {
+        let t = Trajectories::zeros(0, 15);
+        assert!(TrajectoryBank::new(&t).is_err());
+    }
+}

@@ -1,0 +1,487 @@
+//! World geometry and the local costmap the controllers score states against.
+//!
+//! Obstacles come as [`Circle`]s or as an [`OccupancyGrid`]; both are turned into a signed
+//! distance field on a regular grid, and the distance is mapped to a cost in `[0, 1]` by an
+//! inflation rule ([`InflationParams`]). A [`Costmap`] lookup is O(1): one bounds test and one
+//! load. Cost 1.0 means "the robot footprint (a disc of `robot_radius`) touches an obstacle",
+//! i.e. a collision.
+
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+
+/// A circular obstacle (centre and radius in metres).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Circle {
+    /// Centre x (m).
+    pub x: f64,
+    /// Centre y (m).
+    pub y: f64,
+    /// Radius (m).
+    pub r: f64,
+}
+
+/// A boolean occupancy grid (row-major, row = y index), e.g. a thresholded Nav2 costmap or a
+/// BARN map.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OccupancyGrid {
+    /// World x of the lower-left corner of cell (0, 0) (m).
+    pub origin_x: f64,
+    /// World y of the lower-left corner of cell (0, 0) (m).
+    pub origin_y: f64,
+    /// Cell size (m).
+    pub resolution: f64,
+    /// Number of columns.
+    pub width: usize,
+    /// Number of rows.
+    pub height: usize,
+    /// `occupied[j * width + i]` for column i, row j.
+    pub occupied: Vec<bool>,
+}
+
+impl OccupancyGrid {
+    /// An all-free grid.
+    pub fn free(
+        origin_x: f64,
+        origin_y: f64,
+        resolution: f64,
+        width: usize,
+        height: usize,
+    ) -> Self {
+        Self {
+            origin_x,
+            origin_y,
+            resolution,
+            width,
+            height,
+            occupied: vec![false; width * height],
+        }
+    }
+
+    /// Rasterise circles into a grid (cells whose centre lies inside a circle are occupied).
+    pub fn from_circles(
+        circles: &[Circle],
+        origin_x: f64,
+        origin_y: f64,
+        resolution: f64,
+        width: usize,
+        height: usize,
+    ) -> Self {
+        let mut g = Self::free(origin_x, origin_y, resolution, width, height);
+        for j in 0..height {
+            for i in 0..width {
+                let (x, y) = g.center(i, j);
+                g.occupied[j * width + i] = circles.iter().any(|c| (x - c.x).hypot(y - c.y) <= c.r);
+            }
+        }
+        g
+    }
+
+    /// World coordinates of the centre of cell (i, j).
+    pub fn center(&self, i: usize, j: usize) -> (f64, f64) {
+        (
+            self.origin_x + (i as f64 + 0.5) * self.resolution,
+            self.origin_y + (j as f64 + 0.5) * self.resolution,
+        )
+    }
+
+    fn validate(&self) -> Result<()> {
+        if self.width == 0 || self.height == 0 {
+            return Err(Error::Input("occupancy grid has no cells".into()));
+        }
+        if self.occupied.len() != self.width * self.height {
+            return Err(Error::Input(format!(
+                "occupancy grid holds {} cells, expected {} x {}",
+                self.occupied.len(),
+                self.width,
+                self.height
+            )));
+        }
+        check_frame(self.origin_x, self.origin_y, self.resolution)
+    }
+}
+
+fn check_frame(ox: f64, oy: f64, res: f64) -> Result<()> {
+    if !(ox.is_finite() && oy.is_finite()) {
+        return Err(Error::Input("costmap origin must be finite".into()));
+    }
+    if !(res.is_finite() && res > 0.0) {
+        return Err(Error::Input(
+            "costmap resolution must be positive and finite".into(),
+        ));
+    }
+    Ok(())
+}
+
+/// How signed distance maps to cost (Nav2-style inflation, normalised to `[0, 1]`).
+///
+/// `d <= robot_radius` is a collision (cost 1); `robot_radius < d <= inflation_radius` costs
+/// `max_inflated * exp(-cost_scaling * (d - robot_radius))`; farther is free (0).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct InflationParams {
+    /// Radius of the disc footprint (m); states closer than this to an obstacle collide.
+    pub robot_radius: f64,
+    /// Distance (m) from an obstacle beyond which the cost is zero.
+    pub inflation_radius: f64,
+    /// Exponential decay rate of the inflated cost (1/m).
+    pub cost_scaling: f64,
+    /// Cost just outside the footprint radius (< 1 so it never reads as a collision).
+    pub max_inflated: f64,
+    /// Cost of states outside the map: 1.0 treats unknown space as lethal, 0.0 as free.
+    pub outside_cost: f64,
+}
+
+impl Default for InflationParams {
+    /// Nav2 values of the released CU-MPPI setup: robot radius 0.2 m, inflation 0.3 m, scaling 2.
+    fn default() -> Self {
+        Self {
+            robot_radius: 0.2,
+            inflation_radius: 0.3,
+            cost_scaling: 2.0,
+            max_inflated: 0.99,
+            outside_cost: 1.0,
+        }
+    }
+}
+
+impl InflationParams {
+    /// Cost of a state at signed distance `d` (m) from the nearest obstacle.
+    pub fn cost(&self, d: f64) -> f32 {
+        if d <= self.robot_radius {
+            1.0
+        } else if d <= self.inflation_radius {
+            (self.max_inflated * (-self.cost_scaling * (d - self.robot_radius)).exp()) as f32
+        } else {
+            0.0
+        }
+    }
+
+    fn validate(&self) -> Result<()> {
+        let ok = |v: f64| v.is_finite() && v >= 0.0;
+        if !(ok(self.robot_radius)
+            && ok(self.inflation_radius)
+            && ok(self.cost_scaling)
+            && (0.0..1.0).contains(&self.max_inflated)
+            && (0.0..=1.0).contains(&self.outside_cost))
+        {
+            return Err(Error::config(
+                "inflation",
+                "radii and scaling must be finite and >= 0, max_inflated in [0, 1), outside_cost in [0, 1]",
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// A local costmap: per-cell cost in `[0, 1]` (1 = collision), O(1) lookups in f32.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Costmap {
+    origin_x: f32,
+    origin_y: f32,
+    inv_res: f32,
+    resolution: f64,
+    width: usize,
+    height: usize,
+    outside: f32,
+    cost: Vec<f32>,
+    /// Signed distance per cell (m), kept for inspection and plotting.
+    sdf: Vec<f32>,
+}
+
+impl Costmap {
+    /// Build from circles: the signed distance of each cell centre is exact
+    /// (`min_i |p - c_i| - r_i`, negative inside an obstacle).
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_circles(
+        circles: &[Circle],
+        origin_x: f64,
+        origin_y: f64,
+        resolution: f64,
+        width: usize,
+        height: usize,
+        inflation: &InflationParams,
+    ) -> Result<Self> {
+        check_frame(origin_x, origin_y, resolution)?;
+        inflation.validate()?;
+        if width == 0 || height == 0 {
+            return Err(Error::Input("costmap has no cells".into()));
+        }
+        if circles
+            .iter()
+            .any(|c| !(c.x.is_finite() && c.y.is_finite() && c.r.is_finite() && c.r >= 0.0))
+        {
+            return Err(Error::Input(
+                "circle with non-finite centre or radius".into(),
+            ));
+        }
+        let mut sdf = vec![f32::INFINITY; width * height];
+        for j in 0..height {
+            let y = origin_y + (j as f64 + 0.5) * resolution;
+            for i in 0..width {
+                let x = origin_x + (i as f64 + 0.5) * resolution;
+                let d = circles
+                    .iter()
+                    .map(|c| (x - c.x).hypot(y - c.y) - c.r)
+                    .fold(f64::INFINITY, f64::min);
+                sdf[j * width + i] = d as f32;
+            }
+        }
+        Ok(Self::from_sdf(
+            sdf, origin_x, origin_y, resolution, width, height, inflation,
+        ))
+    }
+
+    /// Build from an occupancy grid through an exact Euclidean distance transform
+    /// (Felzenszwalb–Huttenlocher), signed: inside obstacles the distance to free space is
+    /// negated. Distances are between cell centres.
+    pub fn from_occupancy(grid: &OccupancyGrid, inflation: &InflationParams) -> Result<Self> {
+        grid.validate()?;
+        inflation.validate()?;
+        let (w, h) = (grid.width, grid.height);
+        let outside = edt(&grid.occupied, w, h); // distance to nearest occupied cell
+        let free: Vec<bool> = grid.occupied.iter().map(|o| !o).collect();
+        let inside = edt(&free, w, h); // distance to nearest free cell
+        let res = grid.resolution;
+        let sdf: Vec<f32> = grid
+            .occupied
+            .iter()
+            .zip(outside.iter().zip(&inside))
+            .map(|(&occ, (&o, &i))| {
+                if occ {
+                    // The obstacle boundary is half a cell from a cell centre next to free space.
+                    (-(i.sqrt() - 0.5) * res) as f32
+                } else {
+                    ((o.sqrt() - 0.5) * res) as f32
+                }
+            })
+            .collect();
+        Ok(Self::from_sdf(
+            sdf,
+            grid.origin_x,
+            grid.origin_y,
+            res,
+            w,
+            h,
+            inflation,
+        ))
+    }
+
+    fn from_sdf(
+        sdf: Vec<f32>,
+        origin_x: f64,
+        origin_y: f64,
+        resolution: f64,
+        width: usize,
+        height: usize,
+        inflation: &InflationParams,
+    ) -> Self {
+        let cost = sdf.iter().map(|&d| inflation.cost(d as f64)).collect();
+        Self {
+            origin_x: origin_x as f32,
+            origin_y: origin_y as f32,
+            inv_res: (1.0 / resolution) as f32,
+            resolution,
+            width,
+            height,
+            outside: inflation.outside_cost as f32,
+            cost,
+            sdf,
+        }
+    }
+
+    /// An obstacle-free costmap of the given extent (everything inside costs 0).
+    pub fn empty(
+        origin_x: f64,
+        origin_y: f64,
+        resolution: f64,
+        width: usize,
+        height: usize,
+    ) -> Result<Self> {
+        Self::from_circles(
+            &[],
+            origin_x,
+            origin_y,
+            resolution,
+            width,
+            height,
+            &InflationParams::default(),
+        )
+    }
+
+    /// Cost at world point `(x, y)`: the cell's cost, or the outside cost off the map.
+    #[inline(always)]
+    pub fn cost_at(&self, x: f32, y: f32) -> f32 {
+        let fx = (x - self.origin_x) * self.inv_res;
+        let fy = (y - self.origin_y) * self.inv_res;
+        // `>= 0` also rejects NaN; the casts truncate, which is floor for non-negative values.
+        if fx >= 0.0 && fy >= 0.0 {
+            let (i, j) = (fx as usize, fy as usize);
+            if i < self.width && j < self.height {
+                return self.cost[j * self.width + i];
+            }
+        }
+        self.outside
+    }
+
+    /// Whether a state at `(x, y)` collides (cost 1).
+    #[inline]
+    pub fn collides(&self, x: f32, y: f32) -> bool {
+        self.cost_at(x, y) >= 1.0
+    }
+
+    /// Signed distance (m) of the cell containing `(x, y)`; `None` off the map.
+    pub fn distance_at(&self, x: f64, y: f64) -> Option<f64> {
+        let fx = (x - self.origin_x as f64) / self.resolution;
+        let fy = (y - self.origin_y as f64) / self.resolution;
+        if fx >= 0.0 && fy >= 0.0 && (fx as usize) < self.width && (fy as usize) < self.height {
+            Some(self.sdf[fy as usize * self.width + fx as usize] as f64)
+        } else {
+            None
+        }
+    }
+
+    /// Grid size `(width, height)` in cells.
+    pub fn size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+
+    /// Cell size (m).
+    pub fn resolution(&self) -> f64 {
+        self.resolution
+    }
+
+    /// Per-cell costs, row-major (row = y index), for plotting.
+    pub fn costs(&self) -> &[f32] {
+        &self.cost
+    }
+}
+
+/// Squared Euclidean distance (in cells) from every cell to the nearest `true` cell;
+/// `f64::INFINITY`-like (1e20) when there is none.
+fn edt(target: &[bool], w: usize, h: usize) -> Vec<f64> {
+    const BIG: f64 = 1e20;
+    let mut f: Vec<f64> = target.iter().map(|&t| if t { 0.0 } else { BIG }).collect();
+    let n = w.max(h);
+    let mut buf_in = vec![0.0; n];
+    let mut buf_out = vec![0.0; n];
+    let mut v = vec![0usize; n];
+    let mut z = vec![0.0; n + 1];
+    // Columns, then rows.
+    for i in 0..w {
+        for j in 0..h {
+            buf_in[j] = f[j * w + i];
+        }
+        edt_1d(&buf_in[..h], &mut buf_out[..h], &mut v, &mut z);
+        for j in 0..h {
+            f[j * w + i] = buf_out[j];
+        }
+    }
+    for j in 0..h {
+        buf_in[..w].copy_from_slice(&f[j * w..(j + 1) * w]);
+        edt_1d(&buf_in[..w], &mut buf_out[..w], &mut v, &mut z);
+        f[j * w..(j + 1) * w].copy_from_slice(&buf_out[..w]);
+    }
+    f
+}
+
+/// 1-D squared distance transform of sampled function `f` (lower envelope of parabolas).
+fn edt_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
+    let n = f.len();
+    if n == 0 {
+        return;
+    }
+    let mut k = 0usize;
+    v[0] = 0;
+    z[0] = f64::NEG_INFINITY;
+    z[1] = f64::INFINITY;
+    for q in 1..n {
+        let mut s;
+        loop {
+            let p = v[k];
+            s = ((f[q] + (q * q) as f64) - (f[p] + (p * p) as f64)) / (2.0 * (q - p) as f64);
+            // z[0] = -inf, so this stops at k = 0 at the latest.
+            if s <= z[k] {
+                k -= 1;
+            } else {
+                break;
+            }
+        }
+        k += 1;
+        v[k] = q;
+        z[k] = s;
+        z[k + 1] = f64::INFINITY;
+    }
+    k = 0;
+    for (q, dq) in d.iter_mut().enumerate() {
+        while z[k + 1] < q as f64 {
+            k += 1;
+        }
+        let p = v[k];
+        let dx = q as f64 - p as f64;
+        *dq = dx * dx + f[p];
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn edt_matches_brute_force() {
+        let (w, h) = (13, 9);
+        let occ: Vec<bool> = (0..w * h).map(|k| (k * 7919) % 23 == 0).collect();
+        let d = edt(&occ, w, h);
+        for j in 0..h {
+            for i in 0..w {
+                let mut best = f64::INFINITY;
+                for jj in 0..h {
+                    for ii in 0..w {
+                        if occ[jj * w + ii] {
+                            let dx = i as f64 - ii as f64;
+                            let dy = j as f64 - jj as f64;
+                            best = best.min(dx * dx + dy * dy);
+                        }
+                    }
+                }
+                assert!((d[j * w + i] - best).abs() < 1e-9, "cell {i},{j}");
+            }
+        }
+    }
+
+    #[test]
+    fn circles_and_grid_agree_roughly() {
+        let circles = [Circle {
+            x: 2.0,
+            y: 1.0,
+            r: 0.5,
+        }];
+        let inf = InflationParams::default();
+        let a = Costmap::from_circles(&circles, 0.0, -1.0, 0.05, 80, 60, &inf).unwrap();
+        let g = OccupancyGrid::from_circles(&circles, 0.0, -1.0, 0.05, 80, 60);
+        let b = Costmap::from_occupancy(&g, &inf).unwrap();
+        assert!(a.collides(2.0, 1.0) && b.collides(2.0, 1.0));
+        assert!(a.collides(2.65, 1.0) && b.collides(2.65, 1.0));
+        assert!(!a.collides(2.8, 1.0) && !b.collides(2.8, 1.0));
+        assert!(a.cost_at(2.76, 1.0) > 0.0 && a.cost_at(2.76, 1.0) < 1.0);
+        assert_eq!(a.cost_at(3.5, 1.0), 0.0);
+        for (x, y) in [(2.3, 1.6), (1.0, 0.0), (2.75, 1.0)] {
+            let da = a.distance_at(x, y).unwrap();
+            let db = b.distance_at(x, y).unwrap();
+            assert!((da - db).abs() < 0.06, "{da} vs {db}");
+        }
+        // Off the map is lethal by default; NaN too.
+        assert!(a.collides(-0.1, 0.0));
+        assert!(a.collides(f32::NAN, 0.0));
+    }
+
+    #[test]
+    fn rejects_bad_input() {
+        let inf = InflationParams::default();
+        assert!(Costmap::from_circles(&[], 0.0, 0.0, 0.0, 10, 10, &inf).is_err());
+        assert!(Costmap::from_circles(&[], f64::NAN, 0.0, 0.1, 10, 10, &inf).is_err());
+        assert!(Costmap::from_circles(&[], 0.0, 0.0, 0.1, 0, 10, &inf).is_err());
+        let mut g = OccupancyGrid::free(0.0, 0.0, 0.1, 4, 4);
+        g.occupied.pop();
+        assert!(Costmap::from_occupancy(&g, &inf).is_err());
+    }
+}
