@@ -15,6 +15,7 @@ pub mod control;
 pub mod cost;
 pub mod dynamics;
 pub mod error;
+pub mod experiment;
 pub mod fileio;
 pub mod flow;
 pub mod grid;
