@@ -25,6 +25,8 @@ pub mod plot;
 pub mod progress;
 pub mod report;
 pub mod sampler;
+pub mod scenario;
+pub mod sim;
 pub mod world;
 
 pub use error::{Error, Result};

@@ -1,3 +1,6 @@
-//! Experiments: end-to-end evaluations that combine samplers, metrics, reports and plots.
+//! Experiments: end-to-end evaluations that combine samplers, metrics, controllers, the
+//! simulator, reports and plots.
 
+pub mod episodes;
+pub mod suite;
 pub mod uniformity;

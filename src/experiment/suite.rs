@@ -1,0 +1,372 @@
+//! The paper's closed-loop experiments: C2C (Sec. VI-C), sudden obstacles (Sec. VI-D) and BARN
+//! (Sec. VI-E). Each writes `rows.json` (one row per episode), `table.md` and figures into its
+//! output folder; `--quick` runs a few scenarios and trials for tests and smoke runs.
+
+use super::episodes::{kind_name, needs_bank, run_jobs, EpisodeRow, Job, Method, Shard};
+use crate::control::{ControllerConfig, ControllerKind};
+use crate::cost::PathCostParams;
+use crate::error::{Error, Result};
+use crate::fileio::write_atomic;
+use crate::sampler::TrajectoryBank;
+use crate::scenario::{self, barn, dynamic, Scenario};
+use crate::sim::SimParams;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::fmt::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// Builds the C-Uniform trajectory bank for a horizon of `steps` steps (shared by every CU
+/// method of a run).
+pub type BankBuilder<'a> = dyn Fn(usize) -> Result<Arc<TrajectoryBank>> + Sync + 'a;
+
+/// Options shared by every experiment.
+pub struct SuiteOptions<'a> {
+    /// Few scenarios and trials (smoke runs, tests).
+    pub quick: bool,
+    /// Which part of the job list to run.
+    pub shard: Shard,
+    /// Output folder.
+    pub out: PathBuf,
+    /// Show progress bars.
+    pub show: bool,
+    /// Bank source for CU methods.
+    pub bank: &'a BankBuilder<'a>,
+    /// Override the trial count (`None`: the paper's).
+    pub trials: Option<usize>,
+}
+
+/// The methods of the paper: every kind, for each Sigma and sample count given.
+fn methods(
+    kinds: &[ControllerKind],
+    sigmas: &[f64],
+    samples: &[usize],
+    readings: &[bool],
+    steps: usize,
+    bank: &BankBuilder<'_>,
+) -> Result<Vec<Method>> {
+    let mut out = Vec::new();
+    let mut shared: Option<Arc<TrajectoryBank>> = None;
+    for &kind in kinds {
+        for &variance in readings {
+            for &sigma in sigmas {
+                for &k in samples {
+                    let mut c = ControllerConfig::new(kind);
+                    c.model.steps = steps;
+                    c.mppi.sigma = sigma;
+                    c.mppi.sigma_is_variance = variance;
+                    let b = if needs_bank(kind) {
+                        // K trajectories in all: half C-Uniform candidates, half MPPI samples.
+                        c.cu.samples = k / 2;
+                        c.mppi.samples = k - k / 2;
+                        if shared.is_none() {
+                            shared = Some(bank(steps)?);
+                        }
+                        shared.clone()
+                    } else if kind == ControllerKind::SvgMppi {
+                        c.svg.samples = k;
+                        None
+                    } else {
+                        c.mppi.samples = k;
+                        None
+                    };
+                    let reading = if variance { "var" } else { "std" };
+                    let name = if kind == ControllerKind::SvgMppi {
+                        format!("{}/k{k}", kind_name(kind))
+                    } else {
+                        format!("{}/s{sigma:.2}/k{k}/{reading}", kind_name(kind))
+                    };
+                    if out.iter().any(|m: &Method| m.name == name) {
+                        continue; // SVG-MPPI has its own covariance: one entry per K.
+                    }
+                    out.push(Method {
+                        name,
+                        config: c,
+                        bank: b,
+                    });
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+const ALL_KINDS: [ControllerKind; 5] = [
+    ControllerKind::Mppi,
+    ControllerKind::LogMppi,
+    ControllerKind::SvgMppi,
+    ControllerKind::CuMppi,
+    ControllerKind::CuLogMppi,
+];
+
+fn jobs(scenarios: usize, methods: usize, trials: usize) -> Vec<Job> {
+    let mut v = Vec::new();
+    for s in 0..scenarios {
+        for m in 0..methods {
+            for trial in 0..trials {
+                v.push(Job {
+                    scenario: s,
+                    method: m,
+                    trial,
+                });
+            }
+        }
+    }
+    v
+}
+
+/// Results of one experiment run (possibly one shard).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Results {
+    /// Experiment name (`c2c`, `dynamic`, `barn`).
+    pub experiment: String,
+    /// Shard `i/n` these rows come from (`1/1` for a full run; `merged` after merging).
+    pub shard: String,
+    /// One row per episode.
+    pub rows: Vec<EpisodeRow>,
+}
+
+/// The C2C experiment: 4 goals, every method, Sigma 0.05/0.1 read both as a std and as a
+/// variance, 10 trials, 4.5 s horizons.
+pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
+    let goals: Vec<_> = if o.quick {
+        scenario::C2C_GOALS[2..3].to_vec()
+    } else {
+        scenario::C2C_GOALS.to_vec()
+    };
+    let scenarios: Vec<Scenario> = goals.iter().map(|(n, g)| scenario::c2c(n, *g)).collect();
+    let steps = crate::config::steps_for(4.5, 0.2);
+    let kinds: &[ControllerKind] = if o.quick {
+        &[ControllerKind::Mppi, ControllerKind::CuMppi]
+    } else {
+        &ALL_KINDS
+    };
+    let sigmas: &[f64] = if o.quick { &[0.1] } else { &[0.05, 0.1] };
+    let readings: &[bool] = if o.quick { &[false] } else { &[false, true] };
+    let ms = methods(kinds, sigmas, &[2500], readings, steps, o.bank)?;
+    let trials = o.trials.unwrap_or(if o.quick { 1 } else { 10 });
+    let cost_for = |sc: &Scenario, _: &Method| PathCostParams {
+        goal_tolerance: sc.goal_tolerance,
+        heading_tolerance_deg: sc.heading_tolerance_deg.unwrap_or(-1.0),
+        ..PathCostParams::default()
+    };
+    let rows = run_jobs(
+        "c2c",
+        &scenarios,
+        &ms,
+        &jobs(scenarios.len(), ms.len(), trials),
+        &SimParams::default(),
+        &cost_for,
+        o.shard,
+        o.show,
+    )?;
+    finish(o, "c2c", rows)
+}
+
+/// The sudden-obstacle experiment: 50 environments x 4 reveal thresholds, every method with
+/// Sigma 0.05/0.1 and 5000/2500 trajectories, small localisation noise.
+pub fn dynamic(o: &SuiteOptions<'_>) -> Result<Results> {
+    let scenarios: Vec<Scenario> = if o.quick {
+        vec![dynamic::environment(10, 0, 1.0)]
+    } else {
+        dynamic::all()
+    };
+    let kinds: &[ControllerKind] = if o.quick {
+        &[ControllerKind::Mppi, ControllerKind::CuMppi]
+    } else {
+        &ALL_KINDS
+    };
+    let sigmas: &[f64] = if o.quick { &[0.1] } else { &[0.05, 0.1] };
+    let samples: &[usize] = if o.quick { &[1000] } else { &[5000, 2500] };
+    let ms = methods(kinds, sigmas, samples, &[false], 15, o.bank)?;
+    let trials = o.trials.unwrap_or(1);
+    let sim = SimParams {
+        position_noise: 0.02,
+        heading_noise: 0.01,
+        ..SimParams::default()
+    };
+    let cost_for = |sc: &Scenario, _: &Method| position_goal_cost(sc);
+    let rows = run_jobs(
+        "dynamic",
+        &scenarios,
+        &ms,
+        &jobs(scenarios.len(), ms.len(), trials),
+        &sim,
+        &cost_for,
+        o.shard,
+        o.show,
+    )?;
+    finish(o, "dynamic", rows)
+}
+
+/// The BARN experiment: the 300 worlds, every method with 1500 trajectories, Sigma 0.1.
+pub fn barn(o: &SuiteOptions<'_>) -> Result<Results> {
+    let data = barn::Barn::shipped()?;
+    let worlds: Vec<usize> = if o.quick {
+        vec![0, 150, 299]
+    } else {
+        (0..data.worlds.len()).collect()
+    };
+    let scenarios: Vec<Scenario> = worlds.iter().map(|&w| data.worlds[w].scenario()).collect();
+    let kinds: &[ControllerKind] = if o.quick {
+        &[ControllerKind::Mppi, ControllerKind::CuMppi]
+    } else {
+        &ALL_KINDS
+    };
+    let ms = methods(kinds, &[0.1], &[1500], &[false], 15, o.bank)?;
+    let trials = o.trials.unwrap_or(1);
+    let cost_for = |sc: &Scenario, _: &Method| position_goal_cost(sc);
+    let rows = run_jobs(
+        "barn",
+        &scenarios,
+        &ms,
+        &jobs(scenarios.len(), ms.len(), trials),
+        &SimParams::default(),
+        &cost_for,
+        o.shard,
+        o.show,
+    )?;
+    finish(o, "barn", rows)
+}
+
+fn position_goal_cost(sc: &Scenario) -> PathCostParams {
+    let mut c = PathCostParams {
+        goal_tolerance: sc.goal_tolerance,
+        heading_tolerance_deg: -1.0,
+        ..PathCostParams::default()
+    };
+    c.goal_weights.heading = 0.0;
+    c
+}
+
+fn finish(o: &SuiteOptions<'_>, experiment: &str, rows: Vec<EpisodeRow>) -> Result<Results> {
+    let res = Results {
+        experiment: experiment.to_string(),
+        shard: format!("{}/{}", o.shard.index, o.shard.count),
+        rows,
+    };
+    write_results(&res, &o.out)?;
+    Ok(res)
+}
+
+/// Write `rows.json` (or `rows-shard-i-of-n.json` for a shard) and `table.md` into `dir`.
+pub fn write_results(res: &Results, dir: &Path) -> Result<()> {
+    let json = serde_json::to_string_pretty(res).expect("results serialise");
+    let name = match res.shard.split_once('/') {
+        Some((i, n)) if n != "1" => format!("rows-shard-{i}-of-{n}.json"),
+        _ => "rows.json".to_string(),
+    };
+    write_atomic(&dir.join(name), json.as_bytes())?;
+    write_atomic(&dir.join("table.md"), table(res).as_bytes())
+}
+
+/// Merge shard results of one experiment (rows deduplicated by identity, sorted).
+pub fn merge(parts: &[Results]) -> Result<Results> {
+    let first = parts
+        .first()
+        .ok_or_else(|| Error::Input("nothing to merge".into()))?;
+    if let Some(p) = parts.iter().find(|p| p.experiment != first.experiment) {
+        return Err(Error::Input(format!(
+            "cannot merge `{}` with `{}` results",
+            first.experiment, p.experiment
+        )));
+    }
+    let mut map = BTreeMap::new();
+    for p in parts {
+        for r in &p.rows {
+            map.insert((r.scenario.clone(), r.method.clone(), r.trial), r.clone());
+        }
+    }
+    Ok(Results {
+        experiment: first.experiment.clone(),
+        shard: "merged".into(),
+        rows: map.into_values().collect(),
+    })
+}
+
+#[derive(Default)]
+struct Agg {
+    n: usize,
+    ok: usize,
+    collisions: usize,
+    time: f64,
+    length: f64,
+    score: f64,
+    ctrl_ms: f64,
+}
+
+/// Markdown tables of an experiment's rows: per (group, method) success counts or rates, mean
+/// time and path length of successes, and (BARN) the mean challenge score.
+pub fn table(res: &Results) -> String {
+    let barn_data = if res.experiment == "barn" {
+        barn::Barn::shipped().ok()
+    } else {
+        None
+    };
+    let group_of = |r: &EpisodeRow| -> String {
+        match res.experiment.as_str() {
+            "barn" => {
+                let idx: usize = r.scenario.trim_start_matches("barn/").parse().unwrap_or(0);
+                barn::difficulty(idx).to_string()
+            }
+            "dynamic" => r
+                .scenario
+                .rsplit_once("-t")
+                .map(|(_, t)| format!("threshold {t} m"))
+                .unwrap_or_default(),
+            _ => r.scenario.clone(),
+        }
+    };
+    let mut agg: BTreeMap<(String, String), Agg> = BTreeMap::new();
+    for r in &res.rows {
+        let a = agg.entry((group_of(r), r.method.clone())).or_default();
+        a.n += 1;
+        a.ctrl_ms += r.control_median_ms;
+        if r.outcome == crate::sim::Outcome::Collision {
+            a.collisions += 1;
+        }
+        if r.success() {
+            a.ok += 1;
+            a.time += r.time;
+            a.length += r.path_length;
+        }
+        if let Some(b) = &barn_data {
+            let idx: usize = r.scenario.trim_start_matches("barn/").parse().unwrap_or(0);
+            if let Some(w) = b.worlds.get(idx) {
+                a.score += barn::score(r.success(), r.time, w.optimal_time);
+            }
+        }
+    }
+    let mut s = String::new();
+    let _ = writeln!(s, "# {} ({} episodes, shard {})\n", res.experiment, res.rows.len(), res.shard);
+    let score_col = barn_data.is_some();
+    let _ = write!(s, "| group | method | success | rate | collisions | mean time of successes (s) | mean path length (m) | median control step (ms) |");
+    if score_col {
+        s.push_str(" BARN score |");
+    }
+    s.push('\n');
+    s.push_str("|---|---|---|---|---|---|---|---|");
+    if score_col {
+        s.push_str("---|");
+    }
+    s.push('\n');
+    for ((g, m), a) in &agg {
+        let mean = |v: f64, n: usize| if n > 0 { format!("{:.2}", v / n as f64) } else { "-".into() };
+        let _ = write!(
+            s,
+            "| {g} | {m} | {}/{} | {:.2} | {} | {} | {} | {:.2} |",
+            a.ok,
+            a.n,
+            a.ok as f64 / a.n as f64,
+            a.collisions,
+            mean(a.time, a.ok),
+            mean(a.length, a.ok),
+            a.ctrl_ms / a.n as f64
+        );
+        if score_col {
+            let _ = write!(s, " {:.3} |", a.score / a.n as f64);
+        }
+        s.push('\n');
+    }
+    s
+}

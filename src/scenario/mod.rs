@@ -1,0 +1,113 @@
+//! Scenarios: obstacles, start, goal, success rule and sensing rule of one episode.
+//!
+//! - [`c2c`]: the paper's configuration-to-configuration tasks in open space (Sec. VI-C).
+//! - [`dynamic`]: the sudden-obstacle corridors (35 m x 10 m, circles of radius 1 m revealed only
+//!   within a threshold distance; Sec. VI-D).
+//! - [`barn`]: the 300 BARN worlds with the BARN Challenge start, goal and score (Sec. VI-E).
+
+pub mod barn;
+pub mod dynamic;
+
+use crate::dynamics::State;
+use crate::error::{Error, Result};
+use crate::grid::wrap_angle;
+use crate::world::Circle;
+use serde::{Deserialize, Serialize};
+
+/// One episode's world and task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Scenario {
+    /// Name used in reports (`c2c/full_circle`, `barn/017`, ...).
+    pub name: String,
+    /// Circular obstacles (world frame).
+    pub circles: Vec<Circle>,
+    /// Start pose.
+    pub start: State,
+    /// Goal pose (the heading matters only if `heading_tolerance_deg` is set).
+    pub goal: State,
+    /// Success radius around the goal position (m).
+    pub goal_tolerance: f64,
+    /// Success heading tolerance (degrees); `None` ignores the heading.
+    pub heading_tolerance_deg: Option<f64>,
+    /// Distance the robot must travel before the goal counts (for goals at the start pose).
+    pub min_travel: f64,
+    /// Time limit (s).
+    pub time_limit: f64,
+    /// Obstacles appear only once the robot is within this distance of them (m).
+    pub reveal_distance: Option<f64>,
+    /// Plot extent `[x_min, y_min, x_max, y_max]`.
+    pub extent: [f64; 4],
+}
+
+impl Scenario {
+    /// Whether `state` satisfies the success rule after travelling `travelled` metres.
+    pub fn reached(&self, state: &State, travelled: f64) -> bool {
+        if travelled < self.min_travel {
+            return false;
+        }
+        if (state[0] - self.goal[0]).hypot(state[1] - self.goal[1]) > self.goal_tolerance {
+            return false;
+        }
+        match self.heading_tolerance_deg {
+            Some(tol) => wrap_angle(state[2] - self.goal[2]).abs() <= tol.to_radians(),
+            None => true,
+        }
+    }
+
+    /// Check the scenario is well formed (finite poses, positive tolerances and limits).
+    pub fn validate(&self) -> Result<()> {
+        if self.start.iter().chain(&self.goal).any(|v| !v.is_finite()) {
+            return Err(Error::Input(format!(
+                "scenario {}: start and goal must be finite",
+                self.name
+            )));
+        }
+        if !(self.goal_tolerance > 0.0 && self.time_limit > 0.0) {
+            return Err(Error::Input(format!(
+                "scenario {}: goal tolerance and time limit must be positive",
+                self.name
+            )));
+        }
+        Ok(())
+    }
+}
+
+/// The paper's C2C goals from x0 = (0, 0, 0): a full circle back to the start, and three
+/// full-turn goals.
+pub const C2C_GOALS: [(&str, State); 4] = [
+    ("full_circle", [0.0, 0.0, 0.0]),
+    ("left_turn", [-2.0, 0.0, std::f64::consts::PI]),
+    ("u_turn", [0.0, 0.0, std::f64::consts::PI]),
+    ("right_turn", [2.0, 0.0, std::f64::consts::PI]),
+];
+
+/// A C2C task in open space: reach `goal` (within 0.1 m and 20 degrees, the only released C2C
+/// code's thresholds) from the origin, after travelling at least 0.5 m.
+pub fn c2c(name: &str, goal: State) -> Scenario {
+    Scenario {
+        name: format!("c2c/{name}"),
+        circles: Vec::new(),
+        start: [0.0; 3],
+        goal,
+        goal_tolerance: 0.1,
+        heading_tolerance_deg: Some(20.0),
+        min_travel: 0.5,
+        time_limit: 20.0,
+        reveal_distance: None,
+        extent: [-3.0, -2.5, 3.0, 2.5],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn reached_rules() {
+        let s = c2c("u_turn", [0.0, 0.0, std::f64::consts::PI]);
+        assert!(!s.reached(&[0.0, 0.0, std::f64::consts::PI], 0.1), "min travel");
+        assert!(s.reached(&[0.05, 0.0, -std::f64::consts::PI + 0.1], 2.0));
+        assert!(!s.reached(&[0.05, 0.0, 0.0], 2.0), "wrong heading");
+        assert!(!s.reached(&[0.2, 0.0, std::f64::consts::PI], 2.0), "too far");
+    }
+}

@@ -1,0 +1,76 @@
+//! Quick end-to-end runs of the closed-loop experiments.
+
+use cuniform::config::resolve;
+use cuniform::experiment::episodes::Shard;
+use cuniform::experiment::suite::{self, SuiteOptions};
+use cuniform::sampler::{Sampler, TrajectoryBank, UniformSampler};
+use std::sync::Arc;
+
+fn bank(steps: usize) -> cuniform::Result<Arc<TrajectoryBank>> {
+    let sys = resolve("ks-coarse")?;
+    let t = UniformSampler::new(&sys).sample(5000, steps, 1)?;
+    Ok(Arc::new(TrajectoryBank::new(&t)?))
+}
+
+fn opts(out: &std::path::Path) -> SuiteOptions<'static> {
+    SuiteOptions {
+        quick: true,
+        shard: Shard::ALL,
+        out: out.to_path_buf(),
+        show: false,
+        bank: &bank,
+        trials: None,
+    }
+}
+
+#[test]
+fn c2c_quick() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = suite::c2c(&opts(dir.path())).unwrap();
+    assert_eq!(r.rows.len(), 2);
+    assert!(dir.path().join("rows.json").exists());
+    let md = std::fs::read_to_string(dir.path().join("table.md")).unwrap();
+    assert!(md.contains("mppi"), "{md}");
+    eprintln!("{md}");
+}
+
+#[test]
+fn barn_quick_and_shards_merge() {
+    let dir = tempfile::tempdir().unwrap();
+    let full = suite::barn(&opts(dir.path())).unwrap();
+    assert_eq!(full.rows.len(), 6);
+    let mut parts = Vec::new();
+    for i in 1..=2 {
+        let o = SuiteOptions {
+            shard: Shard { index: i, count: 2 },
+            ..opts(dir.path())
+        };
+        parts.push(suite::barn(&o).unwrap());
+    }
+    assert!(dir.path().join("rows-shard-1-of-2.json").exists());
+    let merged = suite::merge(&parts).unwrap();
+    // Wall-clock timings differ between runs; everything else must be identical.
+    let untimed = |rows: &[cuniform::experiment::episodes::EpisodeRow]| {
+        let mut v: Vec<_> = rows
+            .iter()
+            .cloned()
+            .map(|mut r| {
+                r.control_median_ms = 0.0;
+                r.control_max_ms = 0.0;
+                r
+            })
+            .collect();
+        v.sort_by(|x, y| (&x.scenario, &x.method).cmp(&(&y.scenario, &y.method)));
+        v
+    };
+    assert_eq!(untimed(&merged.rows), untimed(&full.rows), "shards reproduce the full run");
+    eprintln!("{}", suite::table(&merged));
+}
+
+#[test]
+fn dynamic_quick() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = suite::dynamic(&opts(dir.path())).unwrap();
+    assert_eq!(r.rows.len(), 2);
+    eprintln!("{}", suite::table(&r));
+}
