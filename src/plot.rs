@@ -220,3 +220,93 @@ mod tests {
         assert!(samples(Path::new("x.jpg"), "t", &[], &t, 1).is_err());
     }
 }
+
+/// One or more closed-loop paths over a scenario's obstacles, optionally with the last tick's
+/// sampled trajectories (grey) and a goal marker.
+pub fn episodes(
+    path: &Path,
+    title: &str,
+    scenario: &crate::scenario::Scenario,
+    paths: &[(String, Vec<State>)],
+    samples: &[Vec<(f64, f64)>],
+) -> Result<()> {
+    render(path, |tmp| {
+        let [x0, y0, x1, y1] = scenario.extent;
+        let aspect = ((y1 - y0) / (x1 - x0)).clamp(0.25, 4.0);
+        let w = 1000u32;
+        let h = ((w as f64 * aspect) as u32 + 80).clamp(300, 1400);
+        let root = BitMapBackend::new(tmp, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(12)
+            .x_label_area_size(35)
+            .y_label_area_size(45)
+            .build_cartesian_2d(x0..x1, y0..y1)
+            .map_err(|e| draw_err(path, e))?;
+        chart
+            .configure_mesh()
+            .x_desc("x [m]")
+            .y_desc("y [m]")
+            .light_line_style(WHITE)
+            .draw()
+            .map_err(|e| draw_err(path, e))?;
+        let grey = RGBColor(190, 190, 190);
+        for s in samples {
+            chart
+                .draw_series(LineSeries::new(s.iter().copied(), grey.mix(0.3)))
+                .map_err(|e| draw_err(path, e))?;
+        }
+        let obstacle = RGBColor(60, 60, 60);
+        chart
+            .draw_series(scenario.circles.iter().map(|c| {
+                let px = chart_radius_px(c.r, x1 - x0, w);
+                Circle::new((c.x, c.y), px, obstacle.filled())
+            }))
+            .map_err(|e| draw_err(path, e))?;
+        let palette = [
+            RGBColor(31, 119, 180),
+            RGBColor(214, 39, 40),
+            RGBColor(44, 160, 44),
+            RGBColor(255, 127, 14),
+            RGBColor(148, 103, 189),
+            RGBColor(140, 86, 75),
+        ];
+        for (i, (name, p)) in paths.iter().enumerate() {
+            let colour = palette[i % palette.len()];
+            chart
+                .draw_series(LineSeries::new(
+                    p.iter().map(|s| (s[0], s[1])),
+                    colour.stroke_width(2),
+                ))
+                .map_err(|e| draw_err(path, e))?
+                .label(name.clone())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
+                });
+        }
+        let g = scenario.goal;
+        chart
+            .draw_series(std::iter::once(Cross::new(
+                (g[0], g[1]),
+                8,
+                BLACK.stroke_width(2),
+            )))
+            .map_err(|e| draw_err(path, e))?;
+        if !paths.is_empty() {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .position(SeriesLabelPosition::UpperRight)
+                .draw()
+                .map_err(|e| draw_err(path, e))?;
+        }
+        root.present().map_err(|e| draw_err(path, e))
+    })
+}
+
+/// Pixel radius of a world-frame radius `r` on a chart `span` metres wide and `width` px wide.
+fn chart_radius_px(r: f64, span: f64, width: u32) -> i32 {
+    ((r / span) * (width as f64 - 70.0)).round().max(1.0) as i32
+}

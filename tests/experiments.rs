@@ -63,7 +63,11 @@ fn barn_quick_and_shards_merge() {
         v.sort_by(|x, y| (&x.scenario, &x.method).cmp(&(&y.scenario, &y.method)));
         v
     };
-    assert_eq!(untimed(&merged.rows), untimed(&full.rows), "shards reproduce the full run");
+    assert_eq!(
+        untimed(&merged.rows),
+        untimed(&full.rows),
+        "shards reproduce the full run"
+    );
     eprintln!("{}", suite::table(&merged));
 }
 

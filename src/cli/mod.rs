@@ -5,8 +5,11 @@
 
 mod common;
 pub mod demo;
+pub mod experiment;
 pub mod levelsets;
 pub mod plot;
+pub mod report;
+pub mod run;
 pub mod sample;
 pub mod uniformity;
 
@@ -36,6 +39,14 @@ pub enum Command {
     /// Figures.
     #[command(subcommand)]
     Plot(plot::PlotCommand),
+    /// One closed-loop episode with a picture.
+    Run(run::RunArgs),
+    /// The paper's experiments.
+    #[command(subcommand)]
+    Experiment(experiment::ExperimentCommand),
+    /// Reports over experiment results.
+    #[command(subcommand)]
+    Report(report::ReportCommand),
 }
 
 /// Parse the process arguments, run, and map errors to exit code 2.
@@ -47,6 +58,9 @@ pub fn main() -> ExitCode {
         Command::Sample(a) => sample::run(a),
         Command::Uniformity(a) => uniformity::run(a),
         Command::Plot(p) => plot::run(p),
+        Command::Run(a) => run::run(a),
+        Command::Experiment(c) => experiment::run(c),
+        Command::Report(c) => report::run(c),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -181,7 +181,9 @@ mod tests {
 
     #[test]
     fn shards_partition_the_jobs() {
-        let shards: Vec<Shard> = (1..=3).map(|i| Shard::parse(&format!("{i}/3")).unwrap()).collect();
+        let shards: Vec<Shard> = (1..=3)
+            .map(|i| Shard::parse(&format!("{i}/3")).unwrap())
+            .collect();
         for j in 0..20 {
             assert_eq!(shards.iter().filter(|s| s.owns(j)).count(), 1);
         }

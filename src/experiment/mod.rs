@@ -1,6 +1,7 @@
 //! Experiments: end-to-end evaluations that combine samplers, metrics, controllers, the
 //! simulator, reports and plots.
 
+pub mod bank;
 pub mod episodes;
 pub mod suite;
 pub mod uniformity;

@@ -338,7 +338,13 @@ pub fn table(res: &Results) -> String {
         }
     }
     let mut s = String::new();
-    let _ = writeln!(s, "# {} ({} episodes, shard {})\n", res.experiment, res.rows.len(), res.shard);
+    let _ = writeln!(
+        s,
+        "# {} ({} episodes, shard {})\n",
+        res.experiment,
+        res.rows.len(),
+        res.shard
+    );
     let score_col = barn_data.is_some();
     let _ = write!(s, "| group | method | success | rate | collisions | mean time of successes (s) | mean path length (m) | median control step (ms) |");
     if score_col {
@@ -351,7 +357,13 @@ pub fn table(res: &Results) -> String {
     }
     s.push('\n');
     for ((g, m), a) in &agg {
-        let mean = |v: f64, n: usize| if n > 0 { format!("{:.2}", v / n as f64) } else { "-".into() };
+        let mean = |v: f64, n: usize| {
+            if n > 0 {
+                format!("{:.2}", v / n as f64)
+            } else {
+                "-".into()
+            }
+        };
         let _ = write!(
             s,
             "| {g} | {m} | {}/{} | {:.2} | {} | {} | {} | {:.2} |",

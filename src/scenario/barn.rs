@@ -75,11 +75,16 @@ impl Barn {
             let parse = |i: usize| -> Result<f64> {
                 f.get(i)
                     .and_then(|v| v.trim().parse::<f64>().ok())
-                    .ok_or_else(|| Error::format(&idx_path, format!("row {}: bad field {i}", n + 2)))
+                    .ok_or_else(|| {
+                        Error::format(&idx_path, format!("row {}: bad field {i}", n + 2))
+                    })
             };
             let w = parse(0)? as usize;
             let world = worlds.get_mut(w).ok_or_else(|| {
-                Error::format(&idx_path, format!("row {}: world {w} has no cylinders line", n + 2))
+                Error::format(
+                    &idx_path,
+                    format!("row {}: world {w} has no cylinders line", n + 2),
+                )
             })?;
             world.path_length = parse(3)?;
             world.optimal_time = parse(4)?;
@@ -168,7 +173,11 @@ mod tests {
     fn malformed_files_are_errors() {
         let dir = tempfile::tempdir().unwrap();
         std::fs::write(dir.path().join("cylinders.txt"), "1,2 3,x\n").unwrap();
-        std::fs::write(dir.path().join("index.csv"), "world,c,p,l,t\n0,2,1,1.0,0.5\n").unwrap();
+        std::fs::write(
+            dir.path().join("index.csv"),
+            "world,c,p,l,t\n0,2,1,1.0,0.5\n",
+        )
+        .unwrap();
         let e = Barn::load(dir.path()).unwrap_err().to_string();
         assert!(e.contains("bad point"), "{e}");
     }

@@ -26,7 +26,8 @@ pub const WIDTH: f64 = 10.0;
 pub fn environment(count: usize, layout: usize, threshold: f64) -> Scenario {
     let start = [1.0, WIDTH / 2.0, 0.0];
     let goal = [LENGTH - 1.0, WIDTH / 2.0, 0.0];
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0x0D1A_u64 ^ ((count as u64) << 32) ^ layout as u64);
+    let mut rng =
+        rand_chacha::ChaCha8Rng::seed_from_u64(0x0D1A_u64 ^ ((count as u64) << 32) ^ layout as u64);
     let mut circles = Vec::with_capacity(count);
     while circles.len() < count {
         let x = rng.random_range(0.0..LENGTH);

@@ -105,9 +105,15 @@ mod tests {
     #[test]
     fn reached_rules() {
         let s = c2c("u_turn", [0.0, 0.0, std::f64::consts::PI]);
-        assert!(!s.reached(&[0.0, 0.0, std::f64::consts::PI], 0.1), "min travel");
+        assert!(
+            !s.reached(&[0.0, 0.0, std::f64::consts::PI], 0.1),
+            "min travel"
+        );
         assert!(s.reached(&[0.05, 0.0, -std::f64::consts::PI + 0.1], 2.0));
         assert!(!s.reached(&[0.05, 0.0, 0.0], 2.0), "wrong heading");
-        assert!(!s.reached(&[0.2, 0.0, std::f64::consts::PI], 2.0), "too far");
+        assert!(
+            !s.reached(&[0.2, 0.0, std::f64::consts::PI], 2.0),
+            "too far"
+        );
     }
 }

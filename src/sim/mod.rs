@@ -309,11 +309,10 @@ pub fn run_episode(
             travelled_since_start += d;
             state = next;
             time += dt;
-            if scenario
-                .circles
-                .iter()
-                .any(|c| (c.x - state[0]).hypot(c.y - state[1]) <= c.r + reach && params.footprint.hits(&state, c))
-            {
+            if scenario.circles.iter().any(|c| {
+                (c.x - state[0]).hypot(c.y - state[1]) <= c.r + reach
+                    && params.footprint.hits(&state, c)
+            }) {
                 hit = true;
                 break;
             }
@@ -351,14 +350,56 @@ mod tests {
         let f = Footprint::default();
         let pose = [0.0, 0.0, 0.0];
         // Rectangle spans x in [-0.285, 0.285], y in [-0.15, 0.15].
-        assert!(f.hits(&pose, &Circle { x: 0.35, y: 0.0, r: 0.1 }));
-        assert!(!f.hits(&pose, &Circle { x: 0.4, y: 0.0, r: 0.1 }));
-        assert!(f.hits(&pose, &Circle { x: 0.0, y: 0.2, r: 0.1 }));
-        assert!(!f.hits(&pose, &Circle { x: 0.0, y: 0.3, r: 0.1 }));
+        assert!(f.hits(
+            &pose,
+            &Circle {
+                x: 0.35,
+                y: 0.0,
+                r: 0.1
+            }
+        ));
+        assert!(!f.hits(
+            &pose,
+            &Circle {
+                x: 0.4,
+                y: 0.0,
+                r: 0.1
+            }
+        ));
+        assert!(f.hits(
+            &pose,
+            &Circle {
+                x: 0.0,
+                y: 0.2,
+                r: 0.1
+            }
+        ));
+        assert!(!f.hits(
+            &pose,
+            &Circle {
+                x: 0.0,
+                y: 0.3,
+                r: 0.1
+            }
+        ));
         // Rotated by 90 degrees the long side points along +y.
         let up = [0.0, 0.0, std::f64::consts::FRAC_PI_2];
-        assert!(f.hits(&up, &Circle { x: 0.0, y: 0.35, r: 0.1 }));
-        assert!(!f.hits(&up, &Circle { x: 0.5, y: 0.0, r: 0.1 }));
+        assert!(f.hits(
+            &up,
+            &Circle {
+                x: 0.0,
+                y: 0.35,
+                r: 0.1
+            }
+        ));
+        assert!(!f.hits(
+            &up,
+            &Circle {
+                x: 0.5,
+                y: 0.0,
+                r: 0.1
+            }
+        ));
     }
 
     #[test]
