@@ -5,9 +5,11 @@
 //! baseline lives here; the flow-network sampler is in [`crate::flow`].
 
 mod bank;
+mod perturbed;
 mod uniform;
 
 pub use bank::TrajectoryBank;
+pub use perturbed::NoiseSampler;
 pub use uniform::UniformSampler;
 
 use crate::dynamics::State;
