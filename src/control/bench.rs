@@ -1,1 +1,245 @@
-//! Benchmark (placeholder).
+//! Timing of the control step on a fixed costmap scene (used by `cuniform bench` and for the
+//! figures in the docs).
+//!
+//! The scene is a 12 m x 12 m costmap at 0.05 m with a field of circular obstacles and a goal
+//! 9 m ahead; the robot runs in closed loop (bicycle stepped at 0.1 s with each command) and
+//! restarts from the start pose when it reaches the goal or collides, so warm starts and bank
+//! placements are realistic. Only [`Controller::step`] is timed.
+
+use super::{Controller, ControllerConfig, ControllerKind, Problem};
+use crate::config::resolve;
+use crate::cost::PathCost;
+use crate::dynamics::{Dynamics, KinematicBicycle, State};
+use crate::error::{Error, Result};
+use crate::sampler::{Sampler, TrajectoryBank, UniformSampler};
+use crate::world::{Circle, Costmap, InflationParams};
+use serde::Serialize;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// What to time.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BenchSpec {
+    /// Controller kind.
+    pub controller: ControllerKind,
+    /// MPPI-stage samples K (SVG-MPPI: its final-stage samples).
+    pub samples: usize,
+    /// CU candidates N drawn from the bank (CU variants only).
+    pub cu_samples: usize,
+    /// Horizon T.
+    pub steps: usize,
+    /// Timed control steps.
+    pub iters: usize,
+    /// Untimed warm-up steps.
+    pub warmup: usize,
+    /// Trajectories in the (uniform-action) bank.
+    pub bank_size: usize,
+    /// Seed.
+    pub seed: u64,
+}
+
+impl Default for BenchSpec {
+    /// CU-MPPI, 2500 C-Uniform + 2500 MPPI samples x 15 steps, 200 timed steps.
+    fn default() -> Self {
+        Self {
+            controller: ControllerKind::CuMppi,
+            samples: 2500,
+            cu_samples: 2500,
+            steps: 15,
+            iters: 200,
+            warmup: 10,
+            bank_size: 5000,
+            seed: 0,
+        }
+    }
+}
+
+/// Timing summary (JSON keys as documented for the CLI).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct BenchReport {
+    /// Controller name.
+    pub controller: String,
+    /// Median step time (ms).
+    pub median_ms: f64,
+    /// 99th-percentile step time (ms).
+    pub p99_ms: f64,
+    /// Slowest step (ms).
+    pub max_ms: f64,
+    /// Mean step time (ms).
+    pub mean_ms: f64,
+    /// Median step time divided by (rollouts per step x T), ns: the whole controller.
+    pub ns_per_sample_step: f64,
+    /// Median of the main batch's noise + rollout + cost time per sample-step, ns.
+    pub rollout_ns_per_sample_step: f64,
+    /// Median nominal-selection time (CU bank stage / SVG guides), ms.
+    pub select_median_ms: f64,
+    /// Rollouts evaluated per step (all stages).
+    pub rollouts_per_step: usize,
+    /// Horizon T.
+    pub steps: usize,
+    /// Timed steps.
+    pub iters: usize,
+    /// rayon threads used.
+    pub threads: usize,
+}
+
+/// The benchmark scene: costmap, start pose and goal.
+pub fn scene() -> Result<(Costmap, State, State)> {
+    let mut circles = Vec::new();
+    for (i, &(x, y)) in [
+        (2.0, 0.3),
+        (3.5, -1.2),
+        (4.2, 1.4),
+        (5.5, 0.0),
+        (6.8, -1.6),
+        (7.2, 1.2),
+        (3.0, 2.8),
+        (6.0, -3.0),
+    ]
+    .iter()
+    .enumerate()
+    {
+        circles.push(Circle {
+            x,
+            y,
+            r: 0.35 + 0.05 * (i % 3) as f64,
+        });
+    }
+    let cm = Costmap::from_circles(
+        &circles,
+        -2.0,
+        -6.0,
+        0.05,
+        240,
+        240,
+        &InflationParams::default(),
+    )?;
+    Ok((cm, [0.0, 0.0, 0.0], [9.0, 0.0, 0.0]))
+}
+
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let i = ((sorted.len() as f64 - 1.0) * q).round() as usize;
+    sorted[i.min(sorted.len() - 1)]
+}
+
+/// Run the benchmark.
+pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
+    if spec.iters == 0 || spec.steps == 0 {
+        return Err(Error::Input("bench needs iters >= 1 and steps >= 1".into()));
+    }
+    let mut cfg = ControllerConfig::new(spec.controller);
+    cfg.seed = spec.seed;
+    cfg.model.steps = spec.steps;
+    cfg.mppi.samples = spec.samples;
+    cfg.svg.samples = spec.samples;
+    cfg.cu.samples = spec.cu_samples;
+    let cu = matches!(
+        spec.controller,
+        ControllerKind::CuMppi | ControllerKind::CuLogMppi
+    );
+    let bank = if cu {
+        let sys = resolve("ks-coarse")?;
+        let tr = UniformSampler::new(&sys).sample(
+            spec.bank_size.max(spec.cu_samples).max(1),
+            spec.steps,
+            spec.seed,
+        )?;
+        Some(Arc::new(TrajectoryBank::new(&tr)?))
+    } else {
+        None
+    };
+    let mut ctl: Box<dyn Controller> = cfg.build(bank)?;
+    let (cm, start, goal) = scene()?;
+    let cost = PathCost::new(&cm, &goal, &cfg.cost)?;
+    let problem = Problem::new(&cost);
+    let bike = KinematicBicycle::new(cfg.model.speed, cfg.model.wheelbase);
+    let mut state = start;
+    let mut times = Vec::with_capacity(spec.iters);
+    let mut rollout = Vec::with_capacity(spec.iters);
+    let mut select = Vec::with_capacity(spec.iters);
+    let mut rollouts = 0;
+    for i in 0..spec.warmup + spec.iters {
+        let t0 = Instant::now();
+        let cmd = ctl.step(&state, &problem)?;
+        let dt = t0.elapsed().as_secs_f64() * 1e3;
+        let d = ctl.diagnostics();
+        if i >= spec.warmup {
+            times.push(dt);
+            let k = ctl.samples().len().max(1);
+            rollout.push(d.timing.rollout_ns as f64 / (k * spec.steps) as f64);
+            select.push(d.timing.select_ns as f64 * 1e-6);
+            rollouts = d.rollouts;
+        }
+        state = bike.step(&state, cmd.steering, 0.1);
+        let done = (state[0] - goal[0]).hypot(state[1] - goal[1]) < 0.4;
+        if done || cm.collides(state[0] as f32, state[1] as f32) {
+            state = start;
+            ctl.reset();
+        }
+    }
+    let sort = |v: &mut Vec<f64>| v.sort_by(|a, b| a.total_cmp(b));
+    sort(&mut times);
+    sort(&mut rollout);
+    sort(&mut select);
+    let median = quantile(&times, 0.5);
+    Ok(BenchReport {
+        controller: ctl.name().to_string(),
+        median_ms: median,
+        p99_ms: quantile(&times, 0.99),
+        max_ms: *times.last().unwrap(),
+        mean_ms: times.iter().sum::<f64>() / times.len() as f64,
+        ns_per_sample_step: median * 1e6 / (rollouts.max(1) * spec.steps) as f64,
+        rollout_ns_per_sample_step: quantile(&rollout, 0.5),
+        select_median_ms: quantile(&select, 0.5),
+        rollouts_per_step: rollouts,
+        steps: spec.steps,
+        iters: spec.iters,
+        threads: rayon::current_num_threads(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bench_runs_and_reports() {
+        let spec = BenchSpec {
+            samples: 200,
+            cu_samples: 100,
+            iters: 5,
+            warmup: 1,
+            bank_size: 300,
+            ..BenchSpec::default()
+        };
+        let r = run(&spec).unwrap();
+        assert!(r.median_ms > 0.0 && r.p99_ms >= r.median_ms && r.max_ms >= r.p99_ms);
+        assert_eq!(r.rollouts_per_step, 301);
+        let json = serde_json::to_value(&r).unwrap();
+        for key in ["median_ms", "p99_ms", "max_ms", "ns_per_sample_step"] {
+            assert!(json.get(key).is_some(), "{key}");
+        }
+    }
+
+    /// Manual figures: `BENCH=cu_mppi,mppi cargo test --release --lib print_bench -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn print_bench() {
+        let kinds = std::env::var("BENCH").unwrap_or_else(|_| "cu_mppi".into());
+        for name in kinds.split(',') {
+            let mut spec = BenchSpec {
+                controller: crate::cli::bench::parse_kind(name).unwrap(),
+                ..BenchSpec::default()
+            };
+            if let Ok(k) = std::env::var("BENCH_SAMPLES") {
+                spec.samples = k.parse().unwrap();
+            }
+            if spec.controller == ControllerKind::SvgMppi && std::env::var("BENCH_SAMPLES").is_err()
+            {
+                spec.samples = 8000;
+            }
+            let r = run(&spec).unwrap();
+            println!("{}", serde_json::to_string(&r).unwrap());
+        }
+    }
+}

@@ -40,6 +40,9 @@ pub struct ModelParams {
     pub wheelbase: f64,
     /// Steering limit (degrees); controls are clamped to +-this.
     pub max_steer_deg: f64,
+    /// Control period (s): warm starts shift by `control_period / dt` steps (fractional).
+    /// The paper runs at 10 Hz (0.1 s); set it to `dt` for the released shift-by-one.
+    pub control_period: f64,
 }
 
 impl Default for ModelParams {
@@ -51,13 +54,25 @@ impl Default for ModelParams {
             speed: 1.0,
             wheelbase: 0.324,
             max_steer_deg: 30.0,
+            control_period: 0.1,
         }
     }
 }
 
 impl ModelParams {
+    /// Warm-start shift in steps (`control_period / dt`).
+    pub fn shift(&self) -> f64 {
+        self.control_period / self.dt
+    }
+
     /// Validate and build the rollout model.
     pub fn build(&self) -> Result<RolloutModel> {
+        if !(self.control_period.is_finite() && self.control_period >= 0.0) {
+            return Err(Error::config(
+                "model.control_period",
+                "must be finite and >= 0",
+            ));
+        }
         if self.steps == 0 {
             return Err(Error::config("model.steps", "must be >= 1"));
         }

@@ -7,8 +7,8 @@ use super::mppi::MppiCore;
 use super::noise::Noise;
 use super::rollout::{cost_block, Rollouts, TrajBuffer, SAMPLE_BLOCK};
 use super::{
-    check_state, mix_seed, shift_left, Command, Controller, ControllerConfig, CuParams,
-    Diagnostics, Problem,
+    check_state, mix_seed, shift_by, Command, Controller, ControllerConfig, CuParams, Diagnostics,
+    Problem,
 };
 use crate::cost::Eval;
 use crate::dynamics::State;
@@ -27,6 +27,7 @@ pub struct CuMppi {
     params: CuParams,
     name: &'static str,
     seed: u64,
+    shift: f64,
     tick: u64,
     scratch: Vec<usize>,
     idx: Vec<usize>,
@@ -73,6 +74,7 @@ impl CuMppi {
             params: cfg.cu,
             name,
             seed: cfg.seed,
+            shift: cfg.model.shift(),
             tick: 0,
             scratch: Vec::new(),
             idx: Vec::with_capacity(n),
@@ -191,7 +193,7 @@ impl Controller for CuMppi {
         self.core.record(state, &info, &mut self.diag);
         let cmd = self.core.command();
         self.prev.copy_from_slice(&self.core.u);
-        shift_left(&mut self.prev);
+        shift_by(&mut self.prev, self.shift);
         self.has_prev = true;
         self.tick += 1;
         self.diag.rollouts = n_cand + self.core.samples * self.core.iterations;

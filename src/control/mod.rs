@@ -136,10 +136,25 @@ pub fn mix_seed(seed: u64, tick: u64, stage: u64) -> u64 {
 
 /// Shift a control sequence left by one step, repeating the last element (warm start).
 pub fn shift_left(u: &mut [f64]) {
-    if u.len() > 1 {
-        u.rotate_left(1);
-        let n = u.len();
-        u[n - 1] = u[n - 2];
+    shift_by(u, 1.0);
+}
+
+/// Shift a control sequence left by `s` steps (fractional: linear interpolation), holding the
+/// last element. `s` = control period / model dt keeps the warm start in step with real time
+/// (0.5 for a 10 Hz loop on 0.2 s steps; the released code shifts by 1).
+pub fn shift_by(u: &mut [f64], s: f64) {
+    let n = u.len();
+    if n < 2 || s.is_nan() || s <= 0.0 {
+        return;
+    }
+    let last = (n - 1) as f64;
+    for t in 0..n {
+        let x = (t as f64 + s).min(last);
+        let i = x.floor() as usize;
+        let f = x - i as f64;
+        let j = (i + 1).min(n - 1);
+        // Reads at indices >= t only, so the in-place forward sweep is safe.
+        u[t] = u[i] * (1.0 - f) + u[j] * f;
     }
 }
 

@@ -5,7 +5,7 @@
 use super::noise::Noise;
 use super::rollout::{softmax_weights, RolloutModel, Rollouts, TrajBuffer};
 use super::{
-    check_state, mix_seed, shift_left, Command, Controller, ControllerConfig, Diagnostics, Problem,
+    check_state, mix_seed, shift_by, Command, Controller, ControllerConfig, Diagnostics, Problem,
     UpdateRule,
 };
 use crate::cost::Cost;
@@ -187,6 +187,7 @@ pub struct Mppi {
     name: &'static str,
     seed: u64,
     warm_start: bool,
+    shift: f64,
     tick: u64,
     diag: Diagnostics,
 }
@@ -204,6 +205,7 @@ impl Mppi {
             name,
             seed: cfg.seed,
             warm_start: cfg.mppi.warm_start,
+            shift: cfg.model.shift(),
             tick: 0,
             diag: Diagnostics::default(),
         })
@@ -231,7 +233,7 @@ impl Controller for Mppi {
         self.core.record(state, &info, &mut self.diag);
         let cmd = self.core.command();
         if self.warm_start {
-            shift_left(&mut self.core.u);
+            shift_by(&mut self.core.u, self.shift);
         }
         self.tick += 1;
         self.diag.rollouts = self.core.samples * self.core.iterations;

@@ -171,6 +171,35 @@ impl TrajBuffer {
     }
 }
 
+const MAX_GATHER: usize = 32;
+
+/// One Euler step of `LANES` bicycles (position with the old heading, then rotate the heading).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn step_lanes(
+    vdt: f32,
+    k: f32,
+    d: &[f32; LANES],
+    x: &mut [f32; LANES],
+    y: &mut [f32; LANES],
+    th: &mut [f32; LANES],
+    c: &mut [f32; LANES],
+    s: &mut [f32; LANES],
+) {
+    for l in 0..LANES {
+        x[l] += vdt * c[l];
+        y[l] += vdt * s[l];
+        let (sd, cd) = sincos_small(d[l]);
+        let dth = k * sd / cd;
+        th[l] += dth;
+        let (sa, ca) = sincos_small(dth);
+        let nc = c[l] * ca - s[l] * sa;
+        let ns = s[l] * ca + c[l] * sa;
+        c[l] = nc;
+        s[l] = ns;
+    }
+}
+
 /// Roll out `controls` (nb x T, already clamped) from `x0` into `states` (nb trajectories).
 pub fn rollout_block(
     model: &RolloutModel,
@@ -204,31 +233,29 @@ pub fn rollout_block(
             states[b + 3 * w] = c0;
             states[b + 4 * w] = s0;
         }
-        for t in 0..t_n {
-            let mut d = [0.0f32; LANES];
+        let mut d = [[0.0f32; LANES]; MAX_GATHER];
+        let mut t_base = 0;
+        while t_base < t_n {
+            let tc = MAX_GATHER.min(t_n - t_base);
             for l in 0..m {
-                d[l] = controls[(g + l) * t_n + t];
+                let row = &controls[(g + l) * t_n + t_base..(g + l) * t_n + t_base + tc];
+                for (dt, &u) in d.iter_mut().zip(row) {
+                    dt[l] = u;
+                }
             }
-            for l in 0..LANES {
-                x[l] += vdt * c[l];
-                y[l] += vdt * s[l];
-                let (sd, cd) = sincos_small(d[l]);
-                let dth = k * sd / cd;
-                th[l] += dth;
-                let (sa, ca) = sincos_small(dth);
-                let nc = c[l] * ca - s[l] * sa;
-                let ns = s[l] * ca + c[l] * sa;
-                c[l] = nc;
-                s[l] = ns;
+            for (ti, dt) in d.iter().enumerate().take(tc) {
+                step_lanes(vdt, k, dt, &mut x, &mut y, &mut th, &mut c, &mut s);
+                let t = t_base + ti;
+                for l in 0..m {
+                    let b = (g + l) * stride + t + 1;
+                    states[b] = x[l];
+                    states[b + w] = y[l];
+                    states[b + 2 * w] = th[l];
+                    states[b + 3 * w] = c[l];
+                    states[b + 4 * w] = s[l];
+                }
             }
-            for l in 0..m {
-                let b = (g + l) * stride + t + 1;
-                states[b] = x[l];
-                states[b + w] = y[l];
-                states[b + 2 * w] = th[l];
-                states[b + 3 * w] = c[l];
-                states[b + 4 * w] = s[l];
-            }
+            t_base += tc;
         }
         g += m;
     }
@@ -344,21 +371,31 @@ impl Rollouts {
 /// Non-finite costs get weight 0; if every cost is non-finite the weights are uniform.
 /// Returns `(min cost, effective sample size)`.
 pub fn softmax_weights(evals: &[Eval], lambda: f64, out: &mut Vec<f64>) -> (f64, f64) {
+    softmax_iter(evals.iter().map(|e| e.cost as f64), lambda, out)
+}
+
+/// [`softmax_weights`] over plain f64 costs.
+pub fn softmax_costs(costs: &[f64], lambda: f64, out: &mut Vec<f64>) -> (f64, f64) {
+    softmax_iter(costs.iter().copied(), lambda, out)
+}
+
+fn softmax_iter<I>(costs: I, lambda: f64, out: &mut Vec<f64>) -> (f64, f64)
+where
+    I: Iterator<Item = f64> + Clone,
+{
     out.clear();
-    let min = evals
-        .iter()
-        .map(|e| e.cost as f64)
+    let n = costs.clone().count();
+    let min = costs
+        .clone()
         .filter(|c| c.is_finite())
         .fold(f64::INFINITY, f64::min);
-    if !min.is_finite() || evals.is_empty() {
-        let n = evals.len().max(1) as f64;
-        out.extend(evals.iter().map(|_| 1.0 / n));
-        return (f64::INFINITY, evals.len() as f64);
+    if !min.is_finite() || n == 0 {
+        out.extend((0..n).map(|_| 1.0 / n as f64));
+        return (f64::INFINITY, n as f64);
     }
     let inv = 1.0 / lambda;
     let mut sum = 0.0;
-    for e in evals {
-        let c = e.cost as f64;
+    for c in costs {
         let w = if c.is_finite() {
             (-(c - min) * inv).exp()
         } else {
@@ -440,5 +477,64 @@ mod tests {
         }; 4];
         softmax_weights(&bad, 0.5, &mut w);
         assert!(w.iter().all(|&x| x == 0.25));
+    }
+}
+
+#[cfg(test)]
+mod perf {
+    use super::*;
+    use crate::control::noise::Noise;
+    use crate::cost::{PathCost, PathCostParams};
+    use crate::sampler::block_rng;
+    use std::time::Instant;
+
+    /// This thread's CPU time in ns (Linux /proc, 10 ms ticks), or wall time elsewhere.
+    fn cpu_ns(wall: Instant) -> f64 {
+        std::fs::read_to_string("/proc/thread-self/stat")
+            .ok()
+            .and_then(|t| {
+                let f: Vec<&str> = t.rsplit(')').next()?.split_whitespace().collect();
+                let u: f64 = f.get(11)?.parse().ok()?;
+                let s: f64 = f.get(12)?.parse().ok()?;
+                Some((u + s) * 1e7)
+            })
+            .unwrap_or_else(|| wall.elapsed().as_nanos() as f64)
+    }
+
+    #[test]
+    #[ignore]
+    fn breakdown() {
+        let (cm, _, goal) = crate::control::bench::scene().unwrap();
+        let cost = PathCost::new(&cm, &goal, &PathCostParams::default()).unwrap();
+        let m = RolloutModel::new(0.2, 1.0, 0.324, std::f64::consts::FRAC_PI_6).unwrap();
+        let (k, t) = (2560, 15);
+        let mut ro = Rollouts::new(k, t);
+        let reps = 3000;
+        let noise = Noise::gaussian(0.1);
+        let w = Instant::now();
+        let t0 = cpu_ns(w);
+        for r in 0..reps {
+            let mut rng = block_rng(r, 0);
+            for v in ro.noise.iter_mut() {
+                *v = noise.sample(&mut rng);
+            }
+        }
+        let per = (cpu_ns(w) - t0) / (reps as f64 * (k * t) as f64);
+        println!("noise {per:.2} ns");
+        for (i, c) in ro.controls.iter_mut().enumerate() {
+            *c = ((i * 7919 % 101) as f32 / 50.0 - 1.0) * 0.5;
+        }
+        let t0 = cpu_ns(w);
+        for _ in 0..reps {
+            rollout_block(&m, &[0.0, 0.0, 0.1], t, &ro.controls, ro.states.data_mut());
+        }
+        let per = (cpu_ns(w) - t0) / (reps as f64 * (k * t) as f64);
+        println!("rollout {per:.2} ns");
+        let t0 = cpu_ns(w);
+        for _ in 0..reps {
+            cost_block(&cost, t, ro.states.data_mut(), &mut ro.evals[..k]);
+        }
+        let per = (cpu_ns(w) - t0) / (reps as f64 * (k * t) as f64);
+        println!("cost {per:.2} ns");
     }
 }

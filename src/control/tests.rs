@@ -40,9 +40,10 @@ fn scene() -> Costmap {
     .unwrap()
 }
 
-const KINDS: [ControllerKind; 4] = [
+const KINDS: [ControllerKind; 5] = [
     ControllerKind::Mppi,
     ControllerKind::LogMppi,
+    ControllerKind::SvgMppi,
     ControllerKind::CuMppi,
     ControllerKind::CuLogMppi,
 ];
@@ -152,13 +153,10 @@ fn example_configs_parse() {
     for e in std::fs::read_dir(&dir).unwrap() {
         let path = e.unwrap().path();
         let cfg = ControllerConfig::load(&path).unwrap();
-        if cfg.kind == ControllerKind::SvgMppi {
-            continue;
-        }
         cfg.build(Some(bank())).unwrap();
         seen += 1;
     }
-    assert!(seen >= 4);
+    assert!(seen >= 5);
     // Defaults round-trip through TOML.
     let c = ControllerConfig::new(ControllerKind::SvgMppi);
     let text = toml::to_string(&c).unwrap();
@@ -235,4 +233,14 @@ proptest! {
             prop_assert!(d.min_cost.is_finite());
         }
     }
+}
+
+#[test]
+fn fractional_shift_interpolates() {
+    let mut u = [0.0, 1.0, 2.0, 3.0];
+    shift_by(&mut u, 0.5);
+    assert_eq!(u, [0.5, 1.5, 2.5, 3.0]);
+    let mut v = [0.0, 1.0, 2.0, 3.0];
+    shift_left(&mut v);
+    assert_eq!(v, [1.0, 2.0, 3.0, 3.0]);
 }

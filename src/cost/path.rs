@@ -263,7 +263,9 @@ mod tests {
         }
     }
 
-    fn straight(n: usize, y0: f32) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
+    type Soa = (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>);
+
+    fn straight(n: usize, y0: f32) -> Soa {
         let x: Vec<f32> = (0..n).map(|k| k as f32 * 0.2).collect();
         (x, vec![y0; n], vec![0.0; n], vec![1.0; n], vec![0.0; n])
     }

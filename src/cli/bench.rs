@@ -1,0 +1,78 @@
+//! `cuniform bench`: time the control step of one controller on the fixed costmap scene.
+
+use crate::control::bench::{run as run_bench, BenchSpec};
+use crate::control::ControllerKind;
+use crate::error::{Error, Result};
+
+/// Arguments of `cuniform bench`.
+#[derive(clap::Args, Debug)]
+pub struct BenchArgs {
+    /// Controller: mppi, log_mppi, svg_mppi, cu_mppi or cu_log_mppi.
+    #[arg(long, default_value = "cu_mppi")]
+    pub controller: String,
+    /// MPPI-stage samples K (SVG-MPPI: final-stage samples).
+    #[arg(long, default_value_t = 2500)]
+    pub samples: usize,
+    /// C-Uniform candidates N per tick (CU variants).
+    #[arg(long = "cu-samples", default_value_t = 2500)]
+    pub cu_samples: usize,
+    /// Horizon T in steps.
+    #[arg(long, default_value_t = 15)]
+    pub steps: usize,
+    /// Print the report as JSON.
+    #[arg(long)]
+    pub json: bool,
+    /// Timed control steps.
+    #[arg(long, default_value_t = 200)]
+    pub iters: usize,
+}
+
+/// Parse a controller name (`-` and `_` are interchangeable).
+pub fn parse_kind(name: &str) -> Result<ControllerKind> {
+    Ok(match name.replace('-', "_").as_str() {
+        "mppi" => ControllerKind::Mppi,
+        "log_mppi" => ControllerKind::LogMppi,
+        "svg_mppi" => ControllerKind::SvgMppi,
+        "cu_mppi" => ControllerKind::CuMppi,
+        "cu_log_mppi" => ControllerKind::CuLogMppi,
+        other => {
+            return Err(Error::Input(format!(
+                "unknown controller `{other}` (mppi, log_mppi, svg_mppi, cu_mppi, cu_log_mppi)"
+            )))
+        }
+    })
+}
+
+/// Run the benchmark and print the report (JSON with `--json`, else one line per figure).
+pub fn run(args: &BenchArgs) -> Result<()> {
+    let spec = BenchSpec {
+        controller: parse_kind(&args.controller)?,
+        samples: args.samples,
+        cu_samples: args.cu_samples,
+        steps: args.steps,
+        iters: args.iters,
+        ..BenchSpec::default()
+    };
+    let r = run_bench(&spec)?;
+    if args.json {
+        println!(
+            "{}",
+            serde_json::to_string_pretty(&r).expect("report serialises")
+        );
+    } else {
+        println!(
+            "{}: median {:.3} ms, p99 {:.3} ms, max {:.3} ms, {:.2} ns/sample-step \
+             (rollout {:.2}), {} rollouts x {} steps, {} threads",
+            r.controller,
+            r.median_ms,
+            r.p99_ms,
+            r.max_ms,
+            r.ns_per_sample_step,
+            r.rollout_ns_per_sample_step,
+            r.rollouts_per_step,
+            r.steps,
+            r.threads
+        );
+    }
+    Ok(())
+}
