@@ -79,8 +79,32 @@ pub struct BenchReport {
     pub steps: usize,
     /// Timed steps.
     pub iters: usize,
+    /// Mean CPU time per step (ms, process user + system, Linux only, 10 ms tick resolution
+    /// over the whole run): on a loaded machine this is the figure that is not inflated by
+    /// preemption.
+    pub cpu_mean_ms: Option<f64>,
+    /// Load average (1 min) when the run ended, Linux only.
+    pub load_avg: Option<f64>,
     /// rayon threads used.
     pub threads: usize,
+}
+
+/// Process CPU time (user + system) in seconds from `/proc/self/stat`.
+fn process_cpu_s() -> Option<f64> {
+    let t = std::fs::read_to_string("/proc/self/stat").ok()?;
+    let f: Vec<&str> = t.rsplit(')').next()?.split_whitespace().collect();
+    let u: f64 = f.get(11)?.parse().ok()?;
+    let s: f64 = f.get(12)?.parse().ok()?;
+    Some((u + s) / 100.0)
+}
+
+fn load_avg() -> Option<f64> {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()?
+        .split_whitespace()
+        .next()?
+        .parse()
+        .ok()
 }
 
 /// The benchmark scene: costmap, start pose and goal.
@@ -158,7 +182,11 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
     let mut rollout = Vec::with_capacity(spec.iters);
     let mut select = Vec::with_capacity(spec.iters);
     let mut rollouts = 0;
+    let mut cpu0 = None;
     for i in 0..spec.warmup + spec.iters {
+        if i == spec.warmup {
+            cpu0 = process_cpu_s();
+        }
         let t0 = Instant::now();
         let cmd = ctl.step(&state, &problem)?;
         let dt = t0.elapsed().as_secs_f64() * 1e3;
@@ -177,6 +205,10 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
             ctl.reset();
         }
     }
+    let cpu_mean_ms = match (cpu0, process_cpu_s()) {
+        (Some(a), Some(b)) => Some((b - a) * 1e3 / spec.iters as f64),
+        _ => None,
+    };
     let sort = |v: &mut Vec<f64>| v.sort_by(|a, b| a.total_cmp(b));
     sort(&mut times);
     sort(&mut rollout);
@@ -194,6 +226,8 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
         rollouts_per_step: rollouts,
         steps: spec.steps,
         iters: spec.iters,
+        cpu_mean_ms,
+        load_avg: load_avg(),
         threads: rayon::current_num_threads(),
     })
 }

@@ -5,7 +5,7 @@
 
 use super::mppi::MppiCore;
 use super::noise::Noise;
-use super::rollout::{cost_block, Rollouts, TrajBuffer, SAMPLE_BLOCK};
+use super::rollout::{cost_block, run_inline, Rollouts, TrajBuffer, SAMPLE_BLOCK};
 use super::{
     check_state, mix_seed, shift_by, Command, Controller, ControllerConfig, CuParams, Diagnostics,
     Problem,
@@ -125,11 +125,20 @@ impl Controller for CuMppi {
         let steps = self.placed.steps();
         let stride = TrajBuffer::stride(steps);
         self.evals.resize(n + 1, Eval::default());
-        self.placed
-            .data_mut()
-            .par_chunks(SAMPLE_BLOCK * stride)
-            .zip(self.evals[..n].par_chunks_mut(SAMPLE_BLOCK))
-            .for_each(|(s, e)| cost_block(cost, steps, s, e));
+        let placed = self.placed.data_mut();
+        let evals = &mut self.evals[..n];
+        let work = |(s, e): (&[f32], &mut [Eval])| cost_block(cost, steps, s, e);
+        if run_inline(n) {
+            placed
+                .chunks(SAMPLE_BLOCK * stride)
+                .zip(evals.chunks_mut(SAMPLE_BLOCK))
+                .for_each(work);
+        } else {
+            placed
+                .par_chunks(SAMPLE_BLOCK * stride)
+                .zip(evals.par_chunks_mut(SAMPLE_BLOCK))
+                .for_each(work);
+        }
 
         // 2. The previous optimum, shifted, as candidate N.
         let t_n = self.core.steps();

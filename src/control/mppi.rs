@@ -2,7 +2,7 @@
 //! temperature lambda, weighted-average update, clamping to the steering limit, warm start by
 //! shifting. [`MppiCore`] is the MPPI stage that log-MPPI and the CU variants reuse.
 
-use super::noise::Noise;
+use super::noise::{FastRng, Noise};
 use super::rollout::{softmax_weights, RolloutModel, Rollouts, TrajBuffer};
 use super::{
     check_state, mix_seed, shift_by, Command, Controller, ControllerConfig, Diagnostics, Problem,
@@ -11,7 +11,6 @@ use super::{
 use crate::cost::Cost;
 use crate::dynamics::State;
 use crate::error::Result;
-use crate::sampler::block_rng;
 use std::time::Instant;
 
 /// Outcome of one [`MppiCore::solve`].
@@ -106,7 +105,7 @@ impl MppiCore {
             let s = mix_seed(seed, it as u64, 1);
             self.rollouts
                 .run(&self.model, x0, cost, |b, first, eps, ctl| {
-                    let mut rng = block_rng(s, b);
+                    let mut rng = FastRng::for_block(s, b);
                     for (i, (e, c)) in eps.chunks_mut(t_n).zip(ctl.chunks_mut(t_n)).enumerate() {
                         let z = zero && first + i == 0;
                         for t in 0..t_n {

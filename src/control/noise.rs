@@ -14,9 +14,64 @@
 //! so at sigma = 0.1 its effective std is about 0.32 rad. It is kept as the default for
 //! log-MPPI because it is what the log-MPPI paper and the CU-MPPI authors ran.
 
-use rand::Rng;
+use rand::{Rng, RngCore};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
+
+/// xoshiro256++: a small, fast generator for the noise hot loop (about 4x cheaper per draw
+/// than ChaCha8 here). Each sample block seeds one from its ChaCha8 [`crate::sampler::block_rng`]
+/// stream, so results stay reproducible and independent of the thread count.
+#[derive(Debug, Clone)]
+pub struct FastRng {
+    s: [u64; 4],
+}
+
+impl FastRng {
+    /// Seed from another generator (four words; an all-zero state is avoided).
+    pub fn from_rng<R: RngCore + ?Sized>(rng: &mut R) -> Self {
+        let mut s = [0u64; 4];
+        for w in s.iter_mut() {
+            *w = rng.next_u64();
+        }
+        if s == [0; 4] {
+            s[0] = 0x9E37_79B9_7F4A_7C15;
+        }
+        Self { s }
+    }
+
+    /// The generator for block `block` of a run seeded with `seed`.
+    pub fn for_block(seed: u64, block: usize) -> Self {
+        Self::from_rng(&mut crate::sampler::block_rng(seed, block))
+    }
+}
+
+impl RngCore for FastRng {
+    #[inline]
+    fn next_u32(&mut self) -> u32 {
+        (self.next_u64() >> 32) as u32
+    }
+
+    #[inline]
+    fn next_u64(&mut self) -> u64 {
+        let s = &mut self.s;
+        let r = s[0].wrapping_add(s[3]).rotate_left(23).wrapping_add(s[0]);
+        let t = s[1] << 17;
+        s[2] ^= s[0];
+        s[3] ^= s[1];
+        s[1] ^= s[2];
+        s[0] ^= s[3];
+        s[2] ^= t;
+        s[3] = s[3].rotate_left(45);
+        r
+    }
+
+    fn fill_bytes(&mut self, dst: &mut [u8]) {
+        for chunk in dst.chunks_mut(8) {
+            let v = self.next_u64().to_le_bytes();
+            chunk.copy_from_slice(&v[..chunk.len()]);
+        }
+    }
+}
 
 /// Which log-normal parameterisation log-MPPI noise uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]

@@ -353,18 +353,39 @@ impl Rollouts {
         let controls = &mut self.controls[..k * t_n];
         let evals = &mut self.evals[..k];
         let states = self.states.data_mut();
-        noise
-            .par_chunks_mut(nb)
-            .zip(controls.par_chunks_mut(nb))
-            .zip(states.par_chunks_mut(SAMPLE_BLOCK * stride))
-            .zip(evals.par_chunks_mut(SAMPLE_BLOCK))
-            .enumerate()
-            .for_each(|(b, (((n, u), s), e))| {
-                fill(b, b * SAMPLE_BLOCK, n, u);
-                rollout_block(model, x0, t_n, u, s);
-                cost_block(cost, t_n, s, e);
-            });
+        let work = |(b, (((n, u), s), e)): (
+            usize,
+            (((&mut [f32], &mut [f32]), &mut [f32]), &mut [Eval]),
+        )| {
+            fill(b, b * SAMPLE_BLOCK, n, u);
+            rollout_block(model, x0, t_n, u, s);
+            cost_block(cost, t_n, s, e);
+        };
+        if run_inline(k) {
+            // One block, or one thread: skip the pool's wake-up latency (same results).
+            noise
+                .chunks_mut(nb)
+                .zip(controls.chunks_mut(nb))
+                .zip(states.chunks_mut(SAMPLE_BLOCK * stride))
+                .zip(evals.chunks_mut(SAMPLE_BLOCK))
+                .enumerate()
+                .for_each(work);
+        } else {
+            noise
+                .par_chunks_mut(nb)
+                .zip(controls.par_chunks_mut(nb))
+                .zip(states.par_chunks_mut(SAMPLE_BLOCK * stride))
+                .zip(evals.par_chunks_mut(SAMPLE_BLOCK))
+                .enumerate()
+                .for_each(work);
+        }
     }
+}
+
+/// Whether a batch of `k` samples should run on the calling thread: a single block, or a
+/// single-thread rayon pool (where handing work to the pool only adds wake-up latency).
+pub fn run_inline(k: usize) -> bool {
+    k <= SAMPLE_BLOCK || rayon::current_num_threads() == 1
 }
 
 /// Softmax weights `w_k = exp(-(S_k - min S) / lambda) / sum` in f64 (log-sum-exp stable).
@@ -485,7 +506,6 @@ mod perf {
     use super::*;
     use crate::control::noise::Noise;
     use crate::cost::{PathCost, PathCostParams};
-    use crate::sampler::block_rng;
     use std::time::Instant;
 
     /// This thread's CPU time in ns (Linux /proc, 10 ms ticks), or wall time elsewhere.
@@ -507,14 +527,17 @@ mod perf {
         let (cm, _, goal) = crate::control::bench::scene().unwrap();
         let cost = PathCost::new(&cm, &goal, &PathCostParams::default()).unwrap();
         let m = RolloutModel::new(0.2, 1.0, 0.324, std::f64::consts::FRAC_PI_6).unwrap();
-        let (k, t) = (2560, 15);
+        let k: usize = std::env::var("BK")
+            .map(|v| v.parse().unwrap())
+            .unwrap_or(2560);
+        let t = 15;
         let mut ro = Rollouts::new(k, t);
-        let reps = 3000;
+        let reps = 7_680_000 / k;
         let noise = Noise::gaussian(0.1);
         let w = Instant::now();
         let t0 = cpu_ns(w);
         for r in 0..reps {
-            let mut rng = block_rng(r, 0);
+            let mut rng = crate::control::noise::FastRng::for_block(r as u64, 0);
             for v in ro.noise.iter_mut() {
                 *v = noise.sample(&mut rng);
             }

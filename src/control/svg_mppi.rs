@@ -15,6 +15,7 @@
 //!    `lambda (1 - alpha) (U_prev - U_guide)^T Sigma^-1 V`, and takes the softmax-weighted mean.
 //!    Quirk (on by default): the solution is not shifted between ticks.
 
+use super::noise::FastRng;
 use super::rollout::{softmax_costs, RolloutModel, Rollouts, TrajBuffer};
 use super::{
     check_state, mix_seed, shift_by, Command, Controller, ControllerConfig, Diagnostics, Problem,
@@ -109,7 +110,7 @@ impl SvgMppi {
         let biased = k - ((k as f64 * rate).floor() as usize).min(k);
         let max = model.max_steer as f32;
         ro.run(model, x0, cost, |b, first, eps, ctl| {
-            let mut rng = block_rng(seed, b);
+            let mut rng = FastRng::for_block(seed, b);
             for (i, (e, c)) in eps.chunks_mut(t_n).zip(ctl.chunks_mut(t_n)).enumerate() {
                 let around = first + i < biased;
                 for t in 0..t_n {
