@@ -277,6 +277,15 @@ pub fn cost_block(cost: &dyn Cost, steps: usize, states: &[f32], evals: &mut [Ev
     }
 }
 
+/// One block's slices: (block index, (((noise, controls), states), evals)).
+type BlockItem<'a> = (
+    usize,
+    (
+        ((&'a mut [f32], &'a mut [f32]), &'a mut [f32]),
+        &'a mut [Eval],
+    ),
+);
+
 /// The preallocated workspace of one batch of sampled rollouts.
 #[derive(Debug, Clone, Default)]
 pub struct Rollouts {
@@ -353,10 +362,7 @@ impl Rollouts {
         let controls = &mut self.controls[..k * t_n];
         let evals = &mut self.evals[..k];
         let states = self.states.data_mut();
-        let work = |(b, (((n, u), s), e)): (
-            usize,
-            (((&mut [f32], &mut [f32]), &mut [f32]), &mut [Eval]),
-        )| {
+        let work = |(b, (((n, u), s), e)): BlockItem<'_>| {
             fill(b, b * SAMPLE_BLOCK, n, u);
             rollout_block(model, x0, t_n, u, s);
             cost_block(cost, t_n, s, e);
