@@ -5,10 +5,10 @@
 
 use super::mppi::MppiCore;
 use super::noise::Noise;
-use super::rollout::{cost_block, Rollouts, TrajBuffer, SAMPLE_BLOCK};
+use super::rollout::{cost_block, run_inline, Rollouts, TrajBuffer, SAMPLE_BLOCK};
 use super::{
-    check_state, mix_seed, shift_left, Command, Controller, ControllerConfig, CuParams,
-    Diagnostics, Problem,
+    check_state, mix_seed, shift_by, Command, Controller, ControllerConfig, CuParams, Diagnostics,
+    Problem,
 };
 use crate::cost::Eval;
 use crate::dynamics::State;
@@ -27,6 +27,7 @@ pub struct CuMppi {
     params: CuParams,
     name: &'static str,
     seed: u64,
+    shift: f64,
     tick: u64,
     scratch: Vec<usize>,
     idx: Vec<usize>,
@@ -73,6 +74,7 @@ impl CuMppi {
             params: cfg.cu,
             name,
             seed: cfg.seed,
+            shift: cfg.model.shift(),
             tick: 0,
             scratch: Vec::new(),
             idx: Vec::with_capacity(n),
@@ -123,11 +125,20 @@ impl Controller for CuMppi {
         let steps = self.placed.steps();
         let stride = TrajBuffer::stride(steps);
         self.evals.resize(n + 1, Eval::default());
-        self.placed
-            .data_mut()
-            .par_chunks(SAMPLE_BLOCK * stride)
-            .zip(self.evals[..n].par_chunks_mut(SAMPLE_BLOCK))
-            .for_each(|(s, e)| cost_block(cost, steps, s, e));
+        let placed = self.placed.data_mut();
+        let evals = &mut self.evals[..n];
+        let work = |(s, e): (&[f32], &mut [Eval])| cost_block(cost, steps, s, e);
+        if run_inline(n) {
+            placed
+                .chunks(SAMPLE_BLOCK * stride)
+                .zip(evals.chunks_mut(SAMPLE_BLOCK))
+                .for_each(work);
+        } else {
+            placed
+                .par_chunks(SAMPLE_BLOCK * stride)
+                .zip(evals.par_chunks_mut(SAMPLE_BLOCK))
+                .for_each(work);
+        }
 
         // 2. The previous optimum, shifted, as candidate N.
         let t_n = self.core.steps();
@@ -191,7 +202,7 @@ impl Controller for CuMppi {
         self.core.record(state, &info, &mut self.diag);
         let cmd = self.core.command();
         self.prev.copy_from_slice(&self.core.u);
-        shift_left(&mut self.prev);
+        shift_by(&mut self.prev, self.shift);
         self.has_prev = true;
         self.tick += 1;
         self.diag.rollouts = n_cand + self.core.samples * self.core.iterations;

@@ -2,16 +2,15 @@
 //! temperature lambda, weighted-average update, clamping to the steering limit, warm start by
 //! shifting. [`MppiCore`] is the MPPI stage that log-MPPI and the CU variants reuse.
 
-use super::noise::Noise;
+use super::noise::{FastRng, Noise};
 use super::rollout::{softmax_weights, RolloutModel, Rollouts, TrajBuffer};
 use super::{
-    check_state, mix_seed, shift_left, Command, Controller, ControllerConfig, Diagnostics, Problem,
+    check_state, mix_seed, shift_by, Command, Controller, ControllerConfig, Diagnostics, Problem,
     UpdateRule,
 };
 use crate::cost::Cost;
 use crate::dynamics::State;
 use crate::error::Result;
-use crate::sampler::block_rng;
 use std::time::Instant;
 
 /// Outcome of one [`MppiCore::solve`].
@@ -106,7 +105,7 @@ impl MppiCore {
             let s = mix_seed(seed, it as u64, 1);
             self.rollouts
                 .run(&self.model, x0, cost, |b, first, eps, ctl| {
-                    let mut rng = block_rng(s, b);
+                    let mut rng = FastRng::for_block(s, b);
                     for (i, (e, c)) in eps.chunks_mut(t_n).zip(ctl.chunks_mut(t_n)).enumerate() {
                         let z = zero && first + i == 0;
                         for t in 0..t_n {
@@ -187,6 +186,7 @@ pub struct Mppi {
     name: &'static str,
     seed: u64,
     warm_start: bool,
+    shift: f64,
     tick: u64,
     diag: Diagnostics,
 }
@@ -204,6 +204,7 @@ impl Mppi {
             name,
             seed: cfg.seed,
             warm_start: cfg.mppi.warm_start,
+            shift: cfg.model.shift(),
             tick: 0,
             diag: Diagnostics::default(),
         })
@@ -231,7 +232,7 @@ impl Controller for Mppi {
         self.core.record(state, &info, &mut self.diag);
         let cmd = self.core.command();
         if self.warm_start {
-            shift_left(&mut self.core.u);
+            shift_by(&mut self.core.u, self.shift);
         }
         self.tick += 1;
         self.diag.rollouts = self.core.samples * self.core.iterations;
