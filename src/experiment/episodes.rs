@@ -159,6 +159,23 @@ pub fn run_jobs(
     Ok(rows)
 }
 
+/// Re-run one episode with its path recorded (for figures); identical to the row's episode.
+pub fn run_recorded(
+    experiment: &str,
+    scenario: &Scenario,
+    method: &Method,
+    trial: usize,
+    sim: &SimParams,
+    cost: &PathCostParams,
+) -> Result<crate::sim::Episode> {
+    let seed = episode_seed(experiment, &scenario.name, trial, &method.name);
+    let mut config = method.config.clone();
+    config.seed = seed;
+    config.cost = *cost;
+    let mut ctrl = config.build(method.bank.clone())?;
+    run_episode(ctrl.as_mut(), scenario, sim, cost, seed, true, None)
+}
+
 /// Whether a controller kind needs a C-Uniform bank.
 pub fn needs_bank(kind: ControllerKind) -> bool {
     matches!(kind, ControllerKind::CuMppi | ControllerKind::CuLogMppi)

@@ -2,7 +2,9 @@
 //! (Sec. VI-E). Each writes `rows.json` (one row per episode), `table.md` and figures into its
 //! output folder; `--quick` runs a few scenarios and trials for tests and smoke runs.
 
-use super::episodes::{kind_name, needs_bank, run_jobs, EpisodeRow, Job, Method, Shard};
+use super::episodes::{
+    kind_name, needs_bank, run_jobs, run_recorded, EpisodeRow, Job, Method, Shard,
+};
 use crate::control::{ControllerConfig, ControllerKind};
 use crate::cost::PathCostParams;
 use crate::error::{Error, Result};
@@ -150,16 +152,32 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
         heading_tolerance_deg: sc.heading_tolerance_deg.unwrap_or(-1.0),
         ..PathCostParams::default()
     };
+    let sim = SimParams::default();
     let rows = run_jobs(
         "c2c",
         &scenarios,
         &ms,
         &jobs(scenarios.len(), ms.len(), trials),
-        &SimParams::default(),
+        &sim,
         &cost_for,
         o.shard,
         o.show,
     )?;
+    if o.shard.index == 1 {
+        // Figures: trial 0 of every Sigma-as-std method, one picture per goal.
+        for sc in &scenarios {
+            let paths = ms
+                .iter()
+                .filter(|m| !m.name.ends_with("/var"))
+                .map(|m| {
+                    let ep = run_recorded("c2c", sc, m, 0, &sim, &cost_for(sc, m))?;
+                    Ok((format!("{} ({:?})", m.name, ep.outcome), ep.path))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let file = o.out.join(format!("{}.png", sc.name.replace('/', "_")));
+            crate::plot::episodes(&file, &format!("{} (trial 0)", sc.name), sc, &paths, &[])?;
+        }
+    }
     finish(o, "c2c", rows)
 }
 

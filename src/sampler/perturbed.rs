@@ -22,12 +22,11 @@ impl NoiseSampler {
     /// A sampler for `system` with `noise`, clamped to the system's action range; `name`
     /// labels it in reports (e.g. `mppi(0.10)`).
     pub fn new(system: &System, noise: Noise, name: &str) -> Result<Self> {
-        let max_steer = system
-            .actions
-            .iter()
-            .fold(0.0f64, |m, a| m.max(a.abs()));
+        let max_steer = system.actions.iter().fold(0.0f64, |m, a| m.max(a.abs()));
         if max_steer <= 0.0 {
-            return Err(Error::Input("noise sampler needs a non-zero action range".into()));
+            return Err(Error::Input(
+                "noise sampler needs a non-zero action range".into(),
+            ));
         }
         Ok(Self {
             system: system.clone(),
