@@ -20,6 +20,7 @@ fn opts(out: &std::path::Path) -> SuiteOptions<'static> {
         show: false,
         bank: &bank,
         trials: None,
+        kinds: None,
     }
 }
 

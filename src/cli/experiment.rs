@@ -40,6 +40,9 @@ pub struct SuiteArgs {
     /// Trajectories in the bank.
     #[arg(long, default_value_t = 100_000)]
     pub bank_size: usize,
+    /// Only these controllers (comma-separated: mppi,log_mppi,svg_mppi,cu_mppi,cu_log_mppi).
+    #[arg(long, value_delimiter = ',')]
+    pub controllers: Option<Vec<String>>,
 }
 
 /// Run an experiment subcommand.
@@ -57,6 +60,15 @@ pub fn run(c: &ExperimentCommand) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("results/{name}")));
+    let kinds = match &a.controllers {
+        Some(names) => Some(
+            names
+                .iter()
+                .map(|n| super::run::kind_by_name(n))
+                .collect::<Result<Vec<_>>>()?,
+        ),
+        None => None,
+    };
     let o = SuiteOptions {
         quick: a.quick,
         shard,
@@ -64,6 +76,7 @@ pub fn run(c: &ExperimentCommand) -> Result<()> {
         show: show_progress(),
         bank: &bank,
         trials: a.trials,
+        kinds,
     };
     let res = match c {
         ExperimentCommand::C2c(_) => suite::c2c(&o)?,

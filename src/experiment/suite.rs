@@ -36,6 +36,14 @@ pub struct SuiteOptions<'a> {
     pub bank: &'a BankBuilder<'a>,
     /// Override the trial count (`None`: the paper's).
     pub trials: Option<usize>,
+    /// Restrict the controller kinds (`None`: every kind the experiment runs).
+    pub kinds: Option<Vec<ControllerKind>>,
+}
+
+impl SuiteOptions<'_> {
+    fn kinds<'k>(&'k self, default: &'k [ControllerKind]) -> &'k [ControllerKind] {
+        self.kinds.as_deref().unwrap_or(default)
+    }
 }
 
 /// The methods of the paper: every kind, for each Sigma and sample count given.
@@ -145,7 +153,7 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
     };
     let sigmas: &[f64] = if o.quick { &[0.1] } else { &[0.05, 0.1] };
     let readings: &[bool] = if o.quick { &[false] } else { &[false, true] };
-    let ms = methods(kinds, sigmas, &[2500], readings, steps, o.bank)?;
+    let ms = methods(o.kinds(kinds), sigmas, &[2500], readings, steps, o.bank)?;
     let trials = o.trials.unwrap_or(if o.quick { 1 } else { 10 });
     let cost_for = |sc: &Scenario, _: &Method| PathCostParams {
         goal_tolerance: sc.goal_tolerance,
@@ -196,7 +204,7 @@ pub fn dynamic(o: &SuiteOptions<'_>) -> Result<Results> {
     };
     let sigmas: &[f64] = if o.quick { &[0.1] } else { &[0.05, 0.1] };
     let samples: &[usize] = if o.quick { &[1000] } else { &[5000, 2500] };
-    let ms = methods(kinds, sigmas, samples, &[false], 15, o.bank)?;
+    let ms = methods(o.kinds(kinds), sigmas, samples, &[false], 15, o.bank)?;
     let trials = o.trials.unwrap_or(1);
     let sim = SimParams {
         position_noise: 0.02,
@@ -231,7 +239,7 @@ pub fn barn(o: &SuiteOptions<'_>) -> Result<Results> {
     } else {
         &ALL_KINDS
     };
-    let ms = methods(kinds, &[0.1], &[1500], &[false], 15, o.bank)?;
+    let ms = methods(o.kinds(kinds), &[0.1], &[1500], &[false], 15, o.bank)?;
     let trials = o.trials.unwrap_or(1);
     let cost_for = |sc: &Scenario, _: &Method| position_goal_cost(sc);
     let rows = run_jobs(
@@ -335,9 +343,17 @@ pub fn table(res: &Results) -> String {
             _ => r.scenario.clone(),
         }
     };
-    let mut agg: BTreeMap<(String, String), Agg> = BTreeMap::new();
+    // BARN groups in difficulty order; other groups alphabetically.
+    let rank = |g: &str| match g {
+        "easy" => 0,
+        "medium" => 1,
+        "hard" => 2,
+        _ => 3,
+    };
+    let mut agg: BTreeMap<(u8, String, String), Agg> = BTreeMap::new();
     for r in &res.rows {
-        let a = agg.entry((group_of(r), r.method.clone())).or_default();
+        let g = group_of(r);
+        let a = agg.entry((rank(&g), g, r.method.clone())).or_default();
         a.n += 1;
         a.ctrl_ms += r.control_median_ms;
         if r.outcome == crate::sim::Outcome::Collision {
@@ -374,7 +390,7 @@ pub fn table(res: &Results) -> String {
         s.push_str("---|");
     }
     s.push('\n');
-    for ((g, m), a) in &agg {
+    for ((_, g, m), a) in &agg {
         let mean = |v: f64, n: usize| {
             if n > 0 {
                 format!("{:.2}", v / n as f64)
