@@ -21,6 +21,7 @@ fn opts(out: &std::path::Path) -> SuiteOptions<'static> {
         bank: &bank,
         trials: None,
         kinds: None,
+        layouts: None,
     }
 }
 

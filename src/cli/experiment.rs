@@ -40,6 +40,9 @@ pub struct SuiteArgs {
     /// Trajectories in the bank.
     #[arg(long, default_value_t = 100_000)]
     pub bank_size: usize,
+    /// Sudden-obstacle experiment: layouts per obstacle count (paper: 10).
+    #[arg(long)]
+    pub layouts: Option<usize>,
     /// Only these controllers (comma-separated: mppi,log_mppi,svg_mppi,cu_mppi,cu_log_mppi).
     #[arg(long, value_delimiter = ',')]
     pub controllers: Option<Vec<String>>,
@@ -77,6 +80,7 @@ pub fn run(c: &ExperimentCommand) -> Result<()> {
         bank: &bank,
         trials: a.trials,
         kinds,
+        layouts: a.layouts,
     };
     let res = match c {
         ExperimentCommand::C2c(_) => suite::c2c(&o)?,

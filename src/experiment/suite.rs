@@ -38,6 +38,8 @@ pub struct SuiteOptions<'a> {
     pub trials: Option<usize>,
     /// Restrict the controller kinds (`None`: every kind the experiment runs).
     pub kinds: Option<Vec<ControllerKind>>,
+    /// Sudden-obstacle experiment: layouts per obstacle count (`None`: the paper's 10).
+    pub layouts: Option<usize>,
 }
 
 impl SuiteOptions<'_> {
@@ -195,7 +197,7 @@ pub fn dynamic(o: &SuiteOptions<'_>) -> Result<Results> {
     let scenarios: Vec<Scenario> = if o.quick {
         vec![dynamic::environment(10, 0, 1.0)]
     } else {
-        dynamic::all()
+        dynamic::with_layouts(o.layouts.unwrap_or(dynamic::LAYOUTS))
     };
     let kinds: &[ControllerKind] = if o.quick {
         &[ControllerKind::Mppi, ControllerKind::CuMppi]

@@ -53,9 +53,14 @@ pub fn environment(count: usize, layout: usize, threshold: f64) -> Scenario {
 
 /// All 50 x 4 environments, in a fixed order.
 pub fn all() -> Vec<Scenario> {
+    with_layouts(LAYOUTS)
+}
+
+/// The environments of the first `layouts` layouts per obstacle count (x 4 thresholds).
+pub fn with_layouts(layouts: usize) -> Vec<Scenario> {
     let mut v = Vec::new();
     for &c in &COUNTS {
-        for l in 0..LAYOUTS {
+        for l in 0..layouts.min(LAYOUTS) {
             for &t in &THRESHOLDS {
                 v.push(environment(c, l, t));
             }
