@@ -2,10 +2,15 @@
 //!
 //! Computes the level sets of the default system, evaluates every sampler's uniformity, prints a
 //! summary table and writes `report.json`, `report.md`, `uniformity.png` and one Fig. 1 view per
-//! sampler into the output folder.
+//! sampler into the output folder; then runs CU-MPPI and MPPI on the full-circle C2C task and
+//! on one BARN world, prints their outcomes and writes `closed_loop.md` and one picture each.
 
 use super::common::{SamplerArgs, SamplerKind};
+use crate::control::{ControllerConfig, ControllerKind};
 use crate::error::Result;
+use crate::experiment::bank::BankSource;
+use crate::experiment::episodes::kind_name;
+use crate::experiment::single;
 use crate::fileio::write_atomic;
 use crate::report;
 use clap::{Args, ValueEnum};
@@ -26,6 +31,12 @@ pub struct DemoArgs {
     /// Random seed.
     #[arg(long, default_value_t = 2025)]
     pub seed: u64,
+    /// Source of CU-MPPI's trajectory bank.
+    #[arg(long, default_value = "uniform")]
+    pub bank: String,
+    /// BARN world of the closed-loop part.
+    #[arg(long, default_value_t = 150)]
+    pub barn_world: usize,
 }
 
 /// Run `cuniform demo`.
@@ -71,6 +82,36 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         &series,
     )?;
     println!("{md}");
+
+    // Closed loop: CU-MPPI against MPPI on the full-circle C2C task and one BARN world.
+    let source = BankSource::parse(&a.bank)?;
+    let bank = |steps: usize| source.build(20_000, steps, a.seed);
+    let barn_world = format!("barn/{}", a.barn_world);
+    let mut table = String::from(
+        "| scenario | controller | outcome | time (s) | path (m) | median control step (ms) |\n|---|---|---|---|---|---|\n",
+    );
+    for name in ["c2c/full_circle", barn_world.as_str()] {
+        let sc = super::run::scenario_by_name(name)?;
+        for kind in [ControllerKind::CuMppi, ControllerKind::Mppi] {
+            let png = a.out.join(format!(
+                "{}_{}.png",
+                name.replace('/', "_"),
+                kind_name(kind)
+            ));
+            let (_, ep) =
+                single::run_with_picture(ControllerConfig::new(kind), &sc, &bank, a.seed, &png)?;
+            table.push_str(&format!(
+                "| {name} | {} | {:?} | {:.1} | {:.1} | {:.2} |\n",
+                kind_name(kind),
+                ep.outcome,
+                ep.time,
+                ep.path_length,
+                ep.control_median_ms
+            ));
+        }
+    }
+    write_atomic(&a.out.join("closed_loop.md"), table.as_bytes())?;
+    println!("{table}");
     println!("wrote {}", a.out.display());
     Ok(())
 }

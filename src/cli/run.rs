@@ -1,12 +1,10 @@
 //! `cuniform run`: one episode with a picture.
 
 use crate::control::{ControllerConfig, ControllerKind};
-use crate::cost::PathCostParams;
 use crate::error::{Error, Result};
 use crate::experiment::bank::BankSource;
-use crate::experiment::episodes::needs_bank;
+use crate::experiment::single;
 use crate::scenario::{self, barn, dynamic, Scenario};
-use crate::sim::{run_episode, SimParams};
 use clap::Args;
 use std::path::PathBuf;
 
@@ -88,75 +86,14 @@ pub fn kind_by_name(name: &str) -> Result<ControllerKind> {
 /// Run `cuniform run`.
 pub fn run(a: &RunArgs) -> Result<()> {
     let sc = scenario_by_name(&a.scenario)?;
-    let mut config = match &a.controller_config {
+    let config = match &a.controller_config {
         Some(p) => ControllerConfig::load(p)?,
         None => ControllerConfig::new(kind_by_name(&a.controller)?),
     };
-    config.seed = a.seed;
-    let is_c2c = sc.name.starts_with("c2c/");
-    if is_c2c {
-        config.model.steps = crate::config::steps_for(4.5, config.model.dt);
-    }
-    let mut cost = PathCostParams {
-        goal_tolerance: sc.goal_tolerance,
-        heading_tolerance_deg: sc.heading_tolerance_deg.unwrap_or(-1.0),
-        ..config.cost
-    };
-    if !is_c2c {
-        cost.goal_weights.heading = 0.0;
-    }
-    config.cost = cost;
-    let bank = if needs_bank(config.kind) {
-        Some(BankSource::parse(&a.bank)?.build(100_000, config.model.steps, 2025)?)
-    } else {
-        None
-    };
-    let mut ctrl = config.build(bank)?;
-    let mut samples: Vec<Vec<(f64, f64)>> = Vec::new();
-    let mut observe = |_tick: usize,
-                       _s: &crate::dynamics::State,
-                       c: &dyn crate::control::Controller,
-                       _m: &crate::world::Costmap| {
-        let buf = c.samples();
-        samples.clear();
-        let shown = buf.len().min(200);
-        for i in 0..shown {
-            samples.push(
-                (0..=buf.steps())
-                    .map(|t| {
-                        let s = buf.state(i, t);
-                        (s[0], s[1])
-                    })
-                    .collect(),
-            );
-        }
-    };
-    let ep = run_episode(
-        ctrl.as_mut(),
-        &sc,
-        &SimParams::default(),
-        &cost,
-        a.seed,
-        true,
-        Some(&mut observe),
-    )?;
-    let title = format!(
-        "{} on {}: {:?} after {:.1} s, {:.1} m",
-        ctrl.name(),
-        sc.name,
-        ep.outcome,
-        ep.time,
-        ep.path_length
-    );
-    crate::plot::episodes(
-        &a.out,
-        &title,
-        &sc,
-        &[(ctrl.name().to_string(), ep.path.clone())],
-        &samples,
-    )?;
+    let source = BankSource::parse(&a.bank)?;
+    let bank = |steps: usize| source.build(100_000, steps, 2025);
+    let (title, mut ep) = single::run_with_picture(config, &sc, &bank, a.seed, &a.out)?;
     if a.json {
-        let mut ep = ep;
         ep.path.clear();
         super::common::print_json(&ep)
     } else {

@@ -3,5 +3,6 @@
 
 pub mod bank;
 pub mod episodes;
+pub mod single;
 pub mod suite;
 pub mod uniformity;

@@ -1,0 +1,94 @@
+//! One closed-loop episode with a picture (what `cuniform run` and the demo show).
+
+use crate::control::{Controller, ControllerConfig};
+use crate::cost::PathCostParams;
+use crate::dynamics::State;
+use crate::error::Result;
+use crate::experiment::episodes::needs_bank;
+use crate::sampler::TrajectoryBank;
+use crate::scenario::Scenario;
+use crate::sim::{run_episode, Episode, SimParams};
+use crate::world::Costmap;
+use std::path::Path;
+use std::sync::Arc;
+
+/// The controller config and cost the experiments use for `scenario`: C2C tasks get 4.5 s
+/// horizons and the scenario's pose tolerances; other tasks have position-only goals.
+pub fn configure(
+    mut config: ControllerConfig,
+    scenario: &Scenario,
+) -> (ControllerConfig, PathCostParams) {
+    let is_c2c = scenario.name.starts_with("c2c/");
+    if is_c2c {
+        config.model.steps = crate::config::steps_for(4.5, config.model.dt);
+    }
+    let mut cost = PathCostParams {
+        goal_tolerance: scenario.goal_tolerance,
+        heading_tolerance_deg: scenario.heading_tolerance_deg.unwrap_or(-1.0),
+        ..config.cost
+    };
+    if !is_c2c {
+        cost.goal_weights.heading = 0.0;
+    }
+    config.cost = cost;
+    (config, cost)
+}
+
+/// Run `config` on `scenario` with path recording and draw the path, the last tick's sampled
+/// trajectories and the obstacles into `png`. `bank` builds the C-Uniform bank for CU variants.
+pub fn run_with_picture(
+    config: ControllerConfig,
+    scenario: &Scenario,
+    bank: &dyn Fn(usize) -> Result<Arc<TrajectoryBank>>,
+    seed: u64,
+    png: &Path,
+) -> Result<(String, Episode)> {
+    let (mut config, cost) = configure(config, scenario);
+    config.seed = seed;
+    let bank = if needs_bank(config.kind) {
+        Some(bank(config.model.steps)?)
+    } else {
+        None
+    };
+    let mut ctrl = config.build(bank)?;
+    let mut samples: Vec<Vec<(f64, f64)>> = Vec::new();
+    let mut observe = |_tick: usize, _s: &State, c: &dyn Controller, _m: &Costmap| {
+        let buf = c.samples();
+        samples.clear();
+        for i in 0..buf.len().min(200) {
+            samples.push(
+                (0..=buf.steps())
+                    .map(|t| {
+                        let s = buf.state(i, t);
+                        (s[0], s[1])
+                    })
+                    .collect(),
+            );
+        }
+    };
+    let ep = run_episode(
+        ctrl.as_mut(),
+        scenario,
+        &SimParams::default(),
+        &cost,
+        seed,
+        true,
+        Some(&mut observe),
+    )?;
+    let title = format!(
+        "{} on {}: {:?} after {:.1} s, {:.1} m",
+        ctrl.name(),
+        scenario.name,
+        ep.outcome,
+        ep.time,
+        ep.path_length
+    );
+    crate::plot::episodes(
+        png,
+        &title,
+        scenario,
+        &[(ctrl.name().to_string(), ep.path.clone())],
+        &samples,
+    )?;
+    Ok((title, ep))
+}
