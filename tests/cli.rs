@@ -232,3 +232,92 @@ fn every_subcommand_has_help() {
         assert!(String::from_utf8_lossy(&o.stdout).contains("Usage"));
     }
 }
+
+#[test]
+fn run_and_report_merge() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("run.png");
+    let o = cuniform(&[
+        "run",
+        "--scenario",
+        "barn/3",
+        "--controller",
+        "mppi",
+        "--out",
+        png.to_str().unwrap(),
+        "--json",
+    ]);
+    let v = json(&o);
+    assert!(v["outcome"].is_string());
+    assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
+
+    // Two shards of the quick BARN run, merged.
+    let out = dir.path().join("barn");
+    for s in ["1/2", "2/2"] {
+        let o = cuniform(&[
+            "experiment",
+            "barn",
+            "--quick",
+            "--controllers",
+            "mppi",
+            "--shard",
+            s,
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let merged = dir.path().join("merged");
+    let o = cuniform(&[
+        "report",
+        "merge",
+        out.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let rows: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(merged.join("rows.json")).unwrap()).unwrap();
+    assert_eq!(rows["rows"].as_array().unwrap().len(), 3);
+    assert_eq!(rows["shard"], "merged");
+}
+
+#[test]
+fn closed_loop_bad_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("x.png");
+    let p = png.to_str().unwrap();
+    for args in [
+        vec!["run", "--scenario", "barn/999", "--out", p],
+        vec!["run", "--scenario", "moon/1", "--out", p],
+        vec!["run", "--controller", "pid", "--out", p],
+        vec![
+            "experiment",
+            "barn",
+            "--quick",
+            "--shard",
+            "0/2",
+            "--out",
+            p,
+        ],
+        vec![
+            "experiment",
+            "barn",
+            "--quick",
+            "--bank",
+            "magic",
+            "--out",
+            p,
+        ],
+    ] {
+        let o = cuniform(&args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        assert!(stderr(&o).starts_with("error:"), "{args:?}: {}", stderr(&o));
+    }
+    assert!(!png.exists());
+    let bad = dir.path().join("bad.json");
+    std::fs::write(&bad, "{\"not\": \"results\"}").unwrap();
+    let o = cuniform(&["report", "merge", bad.to_str().unwrap(), "--out", p]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("not an experiment results file"));
+}
