@@ -5,10 +5,12 @@
 //! baseline lives here; the flow-network sampler is in [`crate::flow`].
 
 mod bank;
+mod io;
 mod perturbed;
 mod uniform;
 
 pub use bank::TrajectoryBank;
+pub use io::{read_trajectories, write_trajectories, TrajectoryFile};
 pub use perturbed::NoiseSampler;
 pub use uniform::UniformSampler;
 
