@@ -3,6 +3,7 @@
 //! Every subcommand has `--help`. With `--json` a subcommand prints exactly one JSON object on
 //! stdout. Errors print `error: ...` on stderr and exit with code 2.
 
+pub mod bank;
 pub mod bench;
 mod common;
 pub mod demo;
@@ -43,6 +44,8 @@ pub enum Command {
     /// Figures.
     #[command(subcommand)]
     Plot(plot::PlotCommand),
+    /// Pre-sample the robot-frame trajectory bank CU-MPPI draws from.
+    Bank(bank::BankArgs),
     /// Time the control step of a controller on a fixed costmap scene.
     Bench(bench::BenchArgs),
     /// One closed-loop episode with a picture.
@@ -65,6 +68,7 @@ pub fn main() -> ExitCode {
         Command::Sample(a) => sample::run(a),
         Command::Uniformity(a) => uniformity::run(a),
         Command::Plot(p) => plot::run(p),
+        Command::Bank(a) => bank::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Run(a) => run::run(a),
         Command::Experiment(c) => experiment::run(c),

@@ -1,8 +1,19 @@
-//! Where CU-MPPI's trajectory bank comes from.
+//! Where CU-MPPI's trajectory bank comes from, and `cuniform bank` files.
+//!
+//! A bank holds robot-frame trajectories from the origin: control sequences and the states they
+//! produce under the true bicycle dynamics. Because the kinematic bicycle is SE(2)-equivariant,
+//! a trajectory sampled from the origin and moved to the current pose has the distribution the
+//! sampler gives from that pose, so the bank is sampled once and only transformed at run time.
 
-use crate::config;
+use crate::config::{self, System};
+use crate::dynamics::Dynamics;
 use crate::error::{Error, Result};
-use crate::sampler::{Sampler, TrajectoryBank, UniformSampler};
+use crate::flow::{FlowNetwork, FlowOptions, FlowSampler, SpreadMode};
+use crate::levelset::LevelSets;
+use crate::sampler::{
+    read_trajectories, Sampler, Trajectories, TrajectoryBank, TrajectoryFile, UniformSampler,
+};
+use std::path::PathBuf;
 use std::sync::Arc;
 
 /// Sources of robot-frame trajectories for the CU variants' bank.
@@ -10,23 +21,135 @@ use std::sync::Arc;
 pub enum BankSource {
     /// Uniformly random actions (a baseline bank, not C-Uniform).
     Uniform,
+    /// Flow-network C-Uniform on the bicycle's coarse grid, built for the requested horizon;
+    /// its action sequences are re-rolled through the true dynamics.
+    Flow {
+        /// Spreading of the flow.
+        spread: SpreadMode,
+    },
+    /// A trajectory file written by `cuniform bank` (truncated to the requested horizon).
+    File(PathBuf),
 }
 
 impl BankSource {
-    /// Parse a `--bank` argument.
+    /// Parse a `--bank` argument: `uniform`, `flow`, `flow-balanced` or a trajectory file path.
     pub fn parse(s: &str) -> Result<Self> {
         match s {
             "uniform" => Ok(Self::Uniform),
-            other => Err(Error::Input(format!("--bank `{other}`: expected uniform"))),
+            "flow" => Ok(Self::Flow {
+                spread: SpreadMode::None,
+            }),
+            "flow-balanced" => Ok(Self::Flow {
+                spread: SpreadMode::Balanced { sweeps: 30 },
+            }),
+            path if path.ends_with(".traj") => Ok(Self::File(PathBuf::from(path))),
+            other => Err(Error::Input(format!(
+                "--bank `{other}`: expected uniform, flow, flow-balanced or a .traj file"
+            ))),
         }
     }
 
-    /// Build a bank of `n` trajectories of `steps` steps for the paper's bicycle.
+    /// Robot-frame trajectories of `steps` steps for the paper's bicycle.
+    pub fn trajectories(&self, n: usize, steps: usize, seed: u64) -> Result<Trajectories> {
+        match self {
+            Self::Uniform => {
+                let sys = config::resolve("ks")?.with_steps(steps);
+                UniformSampler::new(&sys).sample(n, steps, seed)
+            }
+            Self::Flow { spread } => {
+                let sys = config::resolve("ks-coarse")?.with_steps(steps);
+                let ls = LevelSets::compute(&sys, false)?;
+                let net = FlowNetwork::build(&ls, &FlowOptions { spread: *spread }, false)?;
+                let mut t = FlowSampler::new(&net).sample(n, steps, seed)?;
+                reroll(&sys, &mut t);
+                Ok(t)
+            }
+            Self::File(path) => {
+                let f = read_trajectories(path)?;
+                truncate(f.trajectories, steps, n).map_err(|m| Error::format(path, m))
+            }
+        }
+    }
+
+    /// Build a bank of `n` trajectories of `steps` steps.
     pub fn build(&self, n: usize, steps: usize, seed: u64) -> Result<Arc<TrajectoryBank>> {
-        let sys = config::resolve("ks")?.with_steps(steps);
-        let trajs = match self {
-            Self::Uniform => UniformSampler::new(&sys).sample(n, steps, seed)?,
-        };
-        Ok(Arc::new(TrajectoryBank::new(&trajs)?))
+        Ok(Arc::new(TrajectoryBank::new(
+            &self.trajectories(n, steps, seed)?,
+        )?))
+    }
+}
+
+/// Replace the states of `t` by the true rollout of its actions from the origin.
+pub fn reroll(system: &System, t: &mut Trajectories) {
+    let w = t.steps + 1;
+    for i in 0..t.n {
+        let mut s = [0.0; 3];
+        t.states[i * w] = s;
+        for k in 0..t.steps {
+            s = system.model.step(&s, t.actions[i * t.steps + k], system.dt);
+            t.states[i * w + k + 1] = s;
+        }
+    }
+}
+
+/// The first `n` trajectories of `t`, cut to `steps` steps.
+fn truncate(t: Trajectories, steps: usize, n: usize) -> std::result::Result<Trajectories, String> {
+    if t.steps < steps {
+        return Err(format!(
+            "the bank holds {} steps, {steps} are needed",
+            t.steps
+        ));
+    }
+    let n = n.min(t.n);
+    let mut out = Trajectories::zeros(n, steps);
+    for i in 0..n {
+        out.states[i * (steps + 1)..(i + 1) * (steps + 1)]
+            .copy_from_slice(&t.states_of(i)[..=steps]);
+        out.actions[i * steps..(i + 1) * steps].copy_from_slice(&t.actions_of(i)[..steps]);
+    }
+    Ok(out)
+}
+
+/// What `cuniform bank` writes: the trajectories with their provenance.
+pub fn bank_file(
+    source: &BankSource,
+    name: &str,
+    n: usize,
+    steps: usize,
+    seed: u64,
+) -> Result<TrajectoryFile> {
+    let config = config::resolve("ks")?.with_steps(steps).config;
+    Ok(TrajectoryFile {
+        config,
+        sampler: name.to_string(),
+        seed,
+        trajectories: source.trajectories(n, steps, seed)?,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sampler::write_trajectories;
+
+    #[test]
+    fn flow_bank_is_dynamically_consistent_and_files_truncate() {
+        let src = BankSource::parse("flow").unwrap();
+        let t = src.trajectories(500, 6, 1).unwrap();
+        let sys = config::resolve("ks-coarse").unwrap();
+        for i in [0, 250, 499] {
+            let s = t.states_of(i);
+            for (k, &u) in t.actions_of(i).iter().enumerate() {
+                assert_eq!(sys.model.step(&s[k], u, sys.dt), s[k + 1]);
+            }
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("b.traj");
+        write_trajectories(&bank_file(&src, "flow", 100, 6, 1).unwrap(), &p).unwrap();
+        let from_file = BankSource::parse(p.to_str().unwrap()).unwrap();
+        let cut = from_file.trajectories(50, 4, 0).unwrap();
+        assert_eq!((cut.n, cut.steps), (50, 4));
+        assert!(from_file.trajectories(10, 9, 0).is_err());
+        assert!(BankSource::parse("nonsense").is_err());
     }
 }

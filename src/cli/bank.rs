@@ -1,0 +1,82 @@
+//! `cuniform bank`: pre-sample the robot-frame trajectory bank CU-MPPI draws from.
+
+use super::common::print_json;
+use crate::config::steps_for;
+use crate::error::{Error, Result};
+use crate::experiment::bank::{bank_file, BankSource};
+use crate::sampler::write_trajectories;
+use clap::Args;
+use serde::Serialize;
+use std::path::PathBuf;
+
+/// Arguments of `cuniform bank`.
+#[derive(Args, Debug)]
+pub struct BankArgs {
+    /// Source: `flow`, `flow-balanced` or `uniform`.
+    #[arg(long, default_value = "flow")]
+    pub sampler: String,
+    /// Number of trajectories.
+    #[arg(long, default_value_t = 100_000)]
+    pub n: usize,
+    /// Horizon in seconds (steps = floor(horizon / 0.2)).
+    #[arg(long, default_value_t = 4.5)]
+    pub horizon: f64,
+    /// Seed.
+    #[arg(long, default_value_t = 2025)]
+    pub seed: u64,
+    /// Output trajectory file (`.traj`).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Print one JSON summary object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Serialize)]
+struct Summary {
+    sampler: String,
+    n: usize,
+    steps: usize,
+    out: PathBuf,
+}
+
+/// Run `cuniform bank`.
+pub fn run(a: &BankArgs) -> Result<()> {
+    if a.n == 0 {
+        return Err(Error::Input("--n must be at least 1".into()));
+    }
+    if !(a.horizon.is_finite() && a.horizon > 0.0) {
+        return Err(Error::Input(format!(
+            "--horizon must be positive, got {}",
+            a.horizon
+        )));
+    }
+    if a.out.extension().and_then(|e| e.to_str()) != Some("traj") {
+        return Err(Error::Input("--out must end in .traj".into()));
+    }
+    let steps = steps_for(a.horizon, 0.2);
+    if steps == 0 {
+        return Err(Error::Input("--horizon is shorter than one step".into()));
+    }
+    let source = BankSource::parse(&a.sampler)?;
+    let f = bank_file(&source, &a.sampler, a.n, steps, a.seed)?;
+    write_trajectories(&f, &a.out)?;
+    let s = Summary {
+        sampler: a.sampler.clone(),
+        n: a.n,
+        steps,
+        out: a.out.clone(),
+    };
+    if a.json {
+        print_json(&s)
+    } else {
+        println!(
+            "{} {} trajectories of {} steps written to {}",
+            s.n,
+            s.sampler,
+            s.steps,
+            a.out.display()
+        );
+        Ok(())
+    }
+}
