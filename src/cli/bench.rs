@@ -76,3 +76,38 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: BenchArgs,
+    }
+
+    #[test]
+    fn parses_and_runs() {
+        let cli = Cli::try_parse_from([
+            "bench",
+            "--controller",
+            "cu-log-mppi",
+            "--samples",
+            "50",
+            "--cu-samples",
+            "40",
+            "--steps",
+            "10",
+            "--json",
+            "--iters",
+            "3",
+        ])
+        .unwrap();
+        assert!(cli.args.json);
+        assert_eq!(cli.args.cu_samples, 40);
+        run(&cli.args).unwrap();
+        assert!(parse_kind("nope").is_err());
+    }
+}

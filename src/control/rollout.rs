@@ -565,5 +565,24 @@ mod perf {
         }
         let per = (cpu_ns(w) - t0) / (reps as f64 * (k * t) as f64);
         println!("cost {per:.2} ns");
+        let sys = crate::config::resolve("ks-coarse").unwrap();
+        use crate::sampler::Sampler;
+        let tr = crate::sampler::UniformSampler::new(&sys)
+            .sample(5000, 15, 1)
+            .unwrap();
+        let bank = crate::sampler::TrajectoryBank::new(&tr).unwrap();
+        let mut scratch = Vec::new();
+        let mut rng = crate::sampler::block_rng(0, 0);
+        let idx: Vec<usize> = bank.draw(2500, &mut rng, &mut scratch).to_vec();
+        let mut out = TrajBuffer::default();
+        let reps = 2000;
+        let t0 = cpu_ns(w);
+        for _ in 0..reps {
+            bank.place(&idx, &[1.0, 2.0, 0.5], &mut out).unwrap();
+        }
+        println!(
+            "place 2500x16 {:.1} us",
+            (cpu_ns(w) - t0) / reps as f64 / 1e3
+        );
     }
 }

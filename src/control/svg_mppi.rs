@@ -52,6 +52,9 @@ pub struct SvgMppi {
     costs: Vec<f64>,
     weights: Vec<f64>,
     phi: Vec<f64>,
+    std: Vec<f64>,
+    coef: Vec<f64>,
+    u: Vec<f64>,
     diag: Diagnostics,
 }
 
@@ -84,6 +87,9 @@ impl SvgMppi {
             costs: Vec::with_capacity(p.samples.max(p.grad_samples)),
             weights: Vec::with_capacity(p.samples.max(p.grad_samples)),
             phi: vec![0.0; m * t],
+            std: vec![0.0; t],
+            coef: vec![0.0; t],
+            u: vec![0.0; t],
             diag: Diagnostics::default(),
         })
     }
@@ -152,7 +158,7 @@ impl SvgMppi {
         }
         self.hist_u.clear();
         self.hist_cost.clear();
-        let g_std = vec_std(self.p.grad_cov, t_n);
+        self.std.fill(self.p.grad_cov.sqrt());
         let inv_gc = 1.0 / self.p.grad_cov;
         self.grad_ro.resize(self.p.grad_samples, t_n);
         for it in 0..self.p.iterations {
@@ -165,7 +171,7 @@ impl SvgMppi {
                     x0,
                     cost,
                     guide,
-                    &g_std,
+                    &self.std,
                     self.p.non_biased_rate,
                     seed,
                 );
@@ -243,10 +249,6 @@ impl SvgMppi {
             self.var[t] = v.clamp(self.p.min_cov, self.p.max_cov);
         }
     }
-}
-
-fn vec_std(var: f64, n: usize) -> Vec<f64> {
-    vec![var.sqrt(); n]
 }
 
 /// SVGD direction `phi_i = 1/M sum_j [k(x_j, x_i) grad_j + grad_{x_j} k(x_j, x_i)]` with an RBF
@@ -351,7 +353,9 @@ impl Controller for SvgMppi {
         let t_sel = t0.elapsed().as_nanos() as u64;
 
         // Final MPPI stage around the previous solution.
-        let std: Vec<f64> = self.var.iter().map(|v| v.sqrt()).collect();
+        for (sd, v) in self.std.iter_mut().zip(&self.var) {
+            *sd = v.sqrt();
+        }
         let seed = mix_seed(self.seed, self.tick, 0);
         Self::sample(
             &self.model,
@@ -359,22 +363,22 @@ impl Controller for SvgMppi {
             state,
             cost,
             &self.u_prev,
-            &std,
+            &self.std,
             self.p.non_biased_rate,
             seed,
         );
         let t_roll = Instant::now();
         let nominal = &self.guides[best * t_n..(best + 1) * t_n];
-        let coef: Vec<f64> = (0..t_n)
-            .map(|t| {
-                let u_hat = if self.p.use_nominal_solution {
-                    nominal[t]
-                } else {
-                    0.0
-                };
-                self.p.lambda * (1.0 - self.p.alpha) * (self.u_prev[t] - u_hat) / self.var[t]
-            })
-            .collect();
+        for t in 0..t_n {
+            let u_hat = if self.p.use_nominal_solution {
+                nominal[t]
+            } else {
+                0.0
+            };
+            self.coef[t] =
+                self.p.lambda * (1.0 - self.p.alpha) * (self.u_prev[t] - u_hat) / self.var[t];
+        }
+        let coef = &self.coef;
         let k = self.main.len();
         self.costs.clear();
         for (e, v) in self
@@ -388,7 +392,8 @@ impl Controller for SvgMppi {
             self.costs.push(e.cost as f64 + ctl);
         }
         let (min, ess) = softmax_costs(&self.costs, self.p.lambda, &mut self.weights);
-        let mut u = vec![0.0; t_n];
+        let u = &mut self.u;
+        u.fill(0.0);
         for (w, v) in self.weights.iter().zip(self.main.controls.chunks(t_n)) {
             for t in 0..t_n {
                 u[t] += w * v[t] as f64;
@@ -408,11 +413,11 @@ impl Controller for SvgMppi {
         d.nominal.clear();
         d.nominal.extend(nominal.iter().map(|g| g.clamp(-max, max)));
         d.optimal.clear();
-        d.optimal.extend_from_slice(&u);
+        d.optimal.extend_from_slice(u);
         d.optimal_states.clear();
         let mut s = *state;
         d.optimal_states.push(s);
-        for &c in &u {
+        for &c in u.iter() {
             s = self.model.step(&s, c);
             d.optimal_states.push(s);
         }
@@ -427,7 +432,7 @@ impl Controller for SvgMppi {
             steering: u[0],
             speed: self.model.speed,
         };
-        self.u_prev.copy_from_slice(&u);
+        self.u_prev.copy_from_slice(u);
         if !self.p.no_shift {
             shift_by(&mut self.u_prev, self.shift);
         }

@@ -137,10 +137,12 @@ impl TrajectoryBank {
             let (ly, r) = r.split_at(w);
             let (lth, r) = r.split_at(w);
             let (lc, ls) = r.split_at(w);
+            let ls = &ls[..w];
             let (dx, r) = dst.split_at_mut(w);
             let (dy, r) = r.split_at_mut(w);
             let (dth, r) = r.split_at_mut(w);
             let (dc, ds) = r.split_at_mut(w);
+            let ds = &mut ds[..w];
             for t in 0..w {
                 dx[t] = px + pc * lx[t] - ps * ly[t];
                 dy[t] = py + ps * lx[t] + pc * ly[t];
