@@ -369,14 +369,16 @@ impl Controller for SvgMppi {
         );
         let t_roll = Instant::now();
         let nominal = &self.guides[best * t_n..(best + 1) * t_n];
-        for t in 0..t_n {
-            let u_hat = if self.p.use_nominal_solution {
-                nominal[t]
-            } else {
-                0.0
-            };
-            self.coef[t] =
-                self.p.lambda * (1.0 - self.p.alpha) * (self.u_prev[t] - u_hat) / self.var[t];
+        let scale = self.p.lambda * (1.0 - self.p.alpha);
+        for (((c, &up), &g), &v) in self
+            .coef
+            .iter_mut()
+            .zip(&self.u_prev)
+            .zip(nominal)
+            .zip(&self.var)
+        {
+            let u_hat = if self.p.use_nominal_solution { g } else { 0.0 };
+            *c = scale * (up - u_hat) / v;
         }
         let coef = &self.coef;
         let k = self.main.len();
