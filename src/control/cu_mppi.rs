@@ -4,7 +4,7 @@
 //! The first control of the MPPI solution is applied.
 
 use super::mppi::MppiCore;
-use super::noise::Noise;
+use super::noise::{FastRng, Noise};
 use super::rollout::{cost_block, run_inline, Rollouts, TrajBuffer, SAMPLE_BLOCK};
 use super::{
     check_state, mix_seed, shift_by, Command, Controller, ControllerConfig, CuParams, Diagnostics,
@@ -13,7 +13,7 @@ use super::{
 use crate::cost::Eval;
 use crate::dynamics::State;
 use crate::error::{Error, Result};
-use crate::sampler::{block_rng, TrajectoryBank};
+use crate::sampler::TrajectoryBank;
 use rand::Rng;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -109,7 +109,7 @@ impl Controller for CuMppi {
         check_state(state)?;
         let t0 = Instant::now();
         let cost = problem.cost;
-        let mut rng = block_rng(mix_seed(self.seed, self.tick, 2), 0);
+        let mut rng = FastRng::for_block(mix_seed(self.seed, self.tick, 2), 0);
 
         // 1. Draw and place N bank trajectories, score them in parallel blocks.
         let n_req = self.params.samples;

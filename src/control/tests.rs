@@ -244,3 +244,64 @@ fn fractional_shift_interpolates() {
     shift_left(&mut v);
     assert_eq!(v, [1.0, 2.0, 3.0, 3.0]);
 }
+
+#[test]
+fn cu_mppi_keeps_the_previous_optimum_when_it_is_best() {
+    // Open space, goal straight ahead: after the first tick the shifted MPPI optimum is at
+    // least as good as a random uniform-bank trajectory, so it is selected at some tick.
+    let cm = Costmap::empty(-10.0, -10.0, 0.1, 200, 200).unwrap();
+    let cost = PathCost::new(&cm, &[6.0, 0.0, 0.0], &PathCostParams::default()).unwrap();
+    let mut cfg = small(ControllerKind::CuMppi, 8);
+    cfg.cu.samples = 20;
+    let mut c = build(&cfg);
+    let mut picked_prev = false;
+    let mut s = [0.0, 0.0, 0.0];
+    for _ in 0..5 {
+        c.step(&s, &Problem::new(&cost)).unwrap();
+        let d = c.diagnostics();
+        picked_prev |= d.selected == Some(20);
+        assert!(d.rollouts >= 300 + 20);
+        s = d.optimal_states[1];
+    }
+    assert!(picked_prev);
+}
+
+#[test]
+fn sampled_trajectories_are_finite_and_within_bounds() {
+    let cm = scene();
+    let cost = PathCost::new(&cm, &[4.0, 1.0, 0.0], &PathCostParams::default()).unwrap();
+    for kind in KINDS {
+        let mut cfg = small(kind, 2);
+        cfg.mppi.sigma = 3.0; // far wider than the steering range
+        let mut c = build(&cfg);
+        c.step(&[0.0, 0.0, 0.0], &Problem::new(&cost)).unwrap();
+        let buf = c.samples();
+        assert!(!buf.is_empty());
+        let max_turn = 0.2 / 0.324 * 30f64.to_radians().tan() + 1e-4;
+        for i in 0..buf.len() {
+            let v = buf.view(i);
+            assert!(v.x.iter().chain(v.y).chain(v.th).all(|a| a.is_finite()));
+            for t in 1..v.th.len() {
+                assert!(
+                    ((v.th[t] - v.th[t - 1]) as f64).abs() <= max_turn,
+                    "{kind:?}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn svg_variances_stay_in_range() {
+    let cm = scene();
+    let cost = PathCost::new(&cm, &[4.0, 1.0, 0.0], &PathCostParams::default()).unwrap();
+    let cfg = small(ControllerKind::SvgMppi, 4);
+    let mut c = SvgMppi::new(&cfg).unwrap();
+    for _ in 0..3 {
+        c.step(&[0.0, 0.0, 0.0], &Problem::new(&cost)).unwrap();
+        assert!(c
+            .variances()
+            .iter()
+            .all(|&v| (cfg.svg.min_cov..=cfg.svg.max_cov).contains(&v)));
+    }
+}
