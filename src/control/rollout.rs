@@ -234,6 +234,7 @@ pub fn rollout_block(
             states[b + 4 * w] = s0;
         }
         let mut d = [[0.0f32; LANES]; MAX_GATHER];
+        let mut out = [[[0.0f32; LANES]; MAX_GATHER]; 5];
         let mut t_base = 0;
         while t_base < t_n {
             let tc = MAX_GATHER.min(t_n - t_base);
@@ -245,14 +246,20 @@ pub fn rollout_block(
             }
             for (ti, dt) in d.iter().enumerate().take(tc) {
                 step_lanes(vdt, k, dt, &mut x, &mut y, &mut th, &mut c, &mut s);
-                let t = t_base + ti;
-                for l in 0..m {
-                    let b = (g + l) * stride + t + 1;
-                    states[b] = x[l];
-                    states[b + w] = y[l];
-                    states[b + 2 * w] = th[l];
-                    states[b + 3 * w] = c[l];
-                    states[b + 4 * w] = s[l];
+                out[0][ti] = x;
+                out[1][ti] = y;
+                out[2][ti] = th;
+                out[3][ti] = c;
+                out[4][ti] = s;
+            }
+            // Transpose the chunk into each lane's trajectory (contiguous writes).
+            for l in 0..m {
+                let r = &mut states[(g + l) * stride..(g + l + 1) * stride];
+                for (comp, o) in out.iter().enumerate() {
+                    let dst = &mut r[comp * w + t_base + 1..comp * w + t_base + 1 + tc];
+                    for (v, src) in dst.iter_mut().zip(o) {
+                        *v = src[l];
+                    }
                 }
             }
             t_base += tc;
@@ -538,7 +545,9 @@ mod perf {
             .unwrap_or(2560);
         let t = 15;
         let mut ro = Rollouts::new(k, t);
-        let reps = 7_680_000 / k;
+        let reps = std::env::var("BREPS")
+            .map(|v| v.parse().unwrap())
+            .unwrap_or(7_680_000 / k);
         let noise = Noise::gaussian(0.1);
         let w = Instant::now();
         let t0 = cpu_ns(w);

@@ -208,16 +208,19 @@ impl Cost for PathCost<'_> {
     #[inline]
     fn evaluate(&self, t: &TrajView<'_>) -> Eval {
         let n = t.len();
+        let k0 = self.start.min(n);
         let mut j = 0.0f32;
         let mut min_goal = f32::INFINITY;
-        let mut k = self.start;
-        // Phase 1: no collision yet.
-        while k < n {
-            let obs = self.costmap.cost_at(t.x[k], t.y[k]);
-            let (g, reached) = self.goal.eval(t.x[k], t.y[k], t.cos[k], t.sin[k]);
+        let states = t.x[k0..]
+            .iter()
+            .zip(&t.y[k0..])
+            .zip(&t.cos[k0..])
+            .zip(&t.sin[k0..]);
+        for (i, (((&x, &y), &c), &s)) in states.enumerate() {
+            let obs = self.costmap.cost_at(x, y);
+            let (g, reached) = self.goal.eval(x, y, c, s);
             j += self.w_obs * obs + self.w_goal * g;
             min_goal = min_goal.min(g);
-            k += 1;
             if reached {
                 return Eval {
                     cost: j + self.w_term * min_goal,
@@ -225,8 +228,8 @@ impl Cost for PathCost<'_> {
                 };
             }
             if obs >= 1.0 {
-                // Phase 2: every later stage pays C_collision and the frozen goal cost.
-                let later = (n - k) as f32;
+                // Every later stage pays C_collision and the frozen goal cost.
+                let later = (n - (k0 + i + 1)) as f32;
                 j += later * (self.w_obs * self.c_coll + self.w_goal * g);
                 return Eval {
                     cost: j + self.w_term * min_goal,

@@ -143,12 +143,21 @@ impl TrajectoryBank {
             let (dth, r) = r.split_at_mut(w);
             let (dc, ds) = r.split_at_mut(w);
             let ds = &mut ds[..w];
-            for t in 0..w {
-                dx[t] = px + pc * lx[t] - ps * ly[t];
-                dy[t] = py + ps * lx[t] + pc * ly[t];
-                dth[t] = pth + lth[t];
-                dc[t] = pc * lc[t] - ps * ls[t];
-                ds[t] = ps * lc[t] + pc * ls[t];
+            // One simple loop per output so each vectorises.
+            for ((d, &a), &b) in dx.iter_mut().zip(lx).zip(ly) {
+                *d = px + pc * a - ps * b;
+            }
+            for ((d, &a), &b) in dy.iter_mut().zip(lx).zip(ly) {
+                *d = py + ps * a + pc * b;
+            }
+            for (d, &a) in dth.iter_mut().zip(lth) {
+                *d = pth + a;
+            }
+            for ((d, &a), &b) in dc.iter_mut().zip(lc).zip(ls) {
+                *d = pc * a - ps * b;
+            }
+            for ((d, &a), &b) in ds.iter_mut().zip(lc).zip(ls) {
+                *d = ps * a + pc * b;
             }
         }
         Ok(())

@@ -182,6 +182,9 @@ pub struct Costmap {
     resolution: f64,
     width: usize,
     height: usize,
+    /// `1 - origin / resolution`, see [`Costmap::cost_at`].
+    off_x: f32,
+    off_y: f32,
     outside: f32,
     cost: Vec<f32>,
     /// Signed distance per cell (m), kept for inspection and plotting.
@@ -283,6 +286,8 @@ impl Costmap {
             resolution,
             width,
             height,
+            off_x: (1.0 - origin_x / resolution) as f32,
+            off_y: (1.0 - origin_y / resolution) as f32,
             outside: inflation.outside_cost as f32,
             cost,
             sdf,
@@ -311,13 +316,13 @@ impl Costmap {
     /// Cost at world point `(x, y)`: the cell's cost, or the outside cost off the map.
     #[inline(always)]
     pub fn cost_at(&self, x: f32, y: f32) -> f32 {
-        let fx = (x - self.origin_x) * self.inv_res;
-        let fy = (y - self.origin_y) * self.inv_res;
-        // `>= 0` also rejects NaN; the casts truncate, which is floor for non-negative values.
-        if fx >= 0.0 && fy >= 0.0 {
-            let (i, j) = (fx as usize, fy as usize);
-            if i < self.width && j < self.height {
-                return self.cost[j * self.width + i];
+        // Cell index shifted by one so that truncation toward zero acts as floor for every
+        // in-map point: (-1, 0) maps to -1, NaN to 0 - 1, saturated values wrap out of range.
+        let ix = ((x * self.inv_res + self.off_x) as i32).wrapping_sub(1) as u32 as usize;
+        let iy = ((y * self.inv_res + self.off_y) as i32).wrapping_sub(1) as u32 as usize;
+        if ix < self.width && iy < self.height {
+            if let Some(&c) = self.cost.get(iy * self.width + ix) {
+                return c;
             }
         }
         self.outside
@@ -472,6 +477,33 @@ mod tests {
         // Off the map is lethal by default; NaN too.
         assert!(a.collides(-0.1, 0.0));
         assert!(a.collides(f32::NAN, 0.0));
+    }
+
+    #[test]
+    fn lookup_matches_floor_indexing() {
+        let inf = InflationParams::default();
+        let circles = [Circle {
+            x: 0.3,
+            y: -0.2,
+            r: 0.4,
+        }];
+        let cm = Costmap::from_circles(&circles, -1.3, -0.7, 0.05, 37, 29, &inf).unwrap();
+        let (w, h) = cm.size();
+        for k in 0..4000 {
+            let x = -1.6 + (k % 67) as f64 * 0.0371;
+            let y = -1.0 + (k / 67) as f64 * 0.0377;
+            let fx = ((x - -1.3) / 0.05).floor();
+            let fy = ((y - -0.7) / 0.05).floor();
+            let expect = if fx >= 0.0 && fy >= 0.0 && (fx as usize) < w && (fy as usize) < h {
+                cm.costs()[fy as usize * w + fx as usize]
+            } else {
+                1.0
+            };
+            assert_eq!(cm.cost_at(x as f32, y as f32), expect, "{x} {y}");
+        }
+        assert_eq!(cm.cost_at(f32::INFINITY, 0.0), 1.0);
+        assert_eq!(cm.cost_at(f32::NEG_INFINITY, 0.0), 1.0);
+        assert_eq!(cm.cost_at(-1e30, -1e30), 1.0);
     }
 
     #[test]
