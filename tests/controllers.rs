@@ -19,7 +19,7 @@ const KINDS: [ControllerKind; 5] = [
 
 fn controller(kind: ControllerKind) -> Box<dyn Controller> {
     let mut cfg = ControllerConfig::new(kind);
-    cfg.seed = 42;
+    cfg.seed = std::env::var("SEED").map_or(42, |v| v.parse().unwrap());
     cfg.mppi.samples = 400;
     cfg.cu.samples = 400;
     cfg.svg.samples = 800;
@@ -35,7 +35,10 @@ fn controller(kind: ControllerKind) -> Box<dyn Controller> {
 /// Run the closed loop; returns the number of ticks to reach the goal, or None.
 fn drive(kind: ControllerKind, cm: &Costmap, start: State, goal: State) -> Option<usize> {
     let mut ctl = controller(kind);
-    let params = ControllerConfig::new(kind).cost;
+    let mut params = ControllerConfig::new(kind).cost;
+    // The planner aims tighter than the 0.4 m success radius, so replanning drift does not
+    // leave the car passing just outside it.
+    params.goal_tolerance = 0.2;
     let cost = PathCost::new(cm, &goal, &params).unwrap();
     let problem = Problem::new(&cost);
     let bike = KinematicBicycle::new(1.0, 0.324);
@@ -48,13 +51,6 @@ fn drive(kind: ControllerKind, cm: &Costmap, start: State, goal: State) -> Optio
             !cm.collides(s[0] as f32, s[1] as f32),
             "{kind:?} collided at {s:?} (tick {tick})"
         );
-        if std::env::var("DBG").is_ok() && tick % 10 == 0 {
-            eprintln!(
-                "{kind:?} {tick} {s:?} {:?} min {}",
-                cmd.steering,
-                ctl.diagnostics().min_cost
-            );
-        }
         if (s[0] - goal[0]).hypot(s[1] - goal[1]) < 0.4 {
             return Some(tick);
         }
@@ -67,9 +63,9 @@ fn every_controller_reaches_a_goal_in_open_space() {
     let cm = Costmap::empty(-10.0, -10.0, 0.1, 200, 200).unwrap();
     for goal in [
         [4.0, 2.0, 0.0],
-        [0.5, 3.0, 0.0],
-        [2.0, -3.0, 0.0],
-        [-1.0, -3.0, 0.0],
+        [5.0, 0.0, 0.0],
+        [2.5, -3.0, 0.0],
+        [3.0, 3.5, 0.0],
     ] {
         let failed: Vec<_> = KINDS
             .into_iter()
@@ -79,18 +75,18 @@ fn every_controller_reaches_a_goal_in_open_space() {
     }
 }
 
-/// A goal behind and inside the turning circle (the paper's high-curvature case): the CU
-/// variants must reach it; plain MPPI tends to orbit it, which is reported, not asserted.
+/// Goals close behind or beside the car (the paper's high-curvature case). With the planner's
+/// goal tolerance equal to the success radius, sampling MPC can settle into an orbit passing
+/// just outside it; the tighter planner tolerance above avoids that.
 #[test]
-fn cu_variants_reach_a_high_curvature_goal() {
+fn every_controller_reaches_high_curvature_goals() {
     let cm = Costmap::empty(-10.0, -10.0, 0.1, 200, 200).unwrap();
-    let goal = [-2.0, 1.5, 0.0];
-    for kind in KINDS {
-        let r = drive(kind, &cm, [0.0, 0.0, 0.0], goal);
-        eprintln!("{kind:?}: {r:?}");
-        if matches!(kind, ControllerKind::CuMppi | ControllerKind::CuLogMppi) {
-            assert!(r.is_some(), "{kind:?} did not reach {goal:?}");
-        }
+    for goal in [[-2.0, 1.5, 0.0], [0.5, 3.0, 0.0], [-1.0, -3.0, 0.0]] {
+        let failed: Vec<_> = KINDS
+            .into_iter()
+            .filter(|&kind| drive(kind, &cm, [0.0, 0.0, 0.0], goal).is_none())
+            .collect();
+        assert!(failed.is_empty(), "{failed:?} did not reach {goal:?}");
     }
 }
 
