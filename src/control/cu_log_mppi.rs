@@ -35,6 +35,9 @@ impl Controller for CuLogMppi {
     fn samples(&self) -> &TrajBuffer {
         self.0.samples()
     }
+    fn candidates(&self) -> Option<&TrajBuffer> {
+        self.0.candidates()
+    }
     fn reset(&mut self) {
         self.0.reset()
     }

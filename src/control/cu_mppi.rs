@@ -2,6 +2,11 @@
 //! pose, add the previous MPPI optimum (shifted by one step) as a candidate, take the cheapest
 //! (ties broken uniformly at random, seeded), and run MPPI with fixed Sigma around its controls.
 //! The first control of the MPPI solution is applied.
+//!
+//! Bank trajectories are scored on their own states (placed by SE(2), as the released code
+//! does), the previous optimum on a rollout of the controller's model; both skip state 0 by
+//! default so the costs are comparable. A bank shorter than the horizon has its last control
+//! repeated for the nominal.
 
 use super::mppi::MppiCore;
 use super::noise::{FastRng, Noise};
@@ -219,18 +224,15 @@ impl Controller for CuMppi {
         &self.core.rollouts.states
     }
 
+    fn candidates(&self) -> Option<&TrajBuffer> {
+        Some(&self.placed)
+    }
+
     fn reset(&mut self) {
         self.core.u.fill(0.0);
         self.prev.fill(0.0);
         self.has_prev = false;
         self.tick = 0;
         self.scratch.clear();
-    }
-}
-
-impl CuMppi {
-    /// The C-Uniform candidates placed at the last pose (for plotting).
-    pub fn candidates(&self) -> &TrajBuffer {
-        &self.placed
     }
 }

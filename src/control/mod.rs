@@ -27,7 +27,7 @@ pub use config::{
 pub use cu_log_mppi::CuLogMppi;
 pub use cu_mppi::CuMppi;
 pub use log_mppi::LogMppi;
-pub use mppi::{Mppi, MppiCore};
+pub use mppi::{Mppi, MppiCore, SolveInfo};
 pub use svg_mppi::SvgMppi;
 
 use crate::cost::Cost;
@@ -111,6 +111,11 @@ pub trait Controller: Send {
 
     /// The main batch of sampled trajectories of the last step (world frame), for plotting.
     fn samples(&self) -> &TrajBuffer;
+
+    /// CU variants: the C-Uniform candidates placed at the last pose (world frame).
+    fn candidates(&self) -> Option<&TrajBuffer> {
+        None
+    }
 
     /// Forget the warm start and the tick counter (the RNG restarts from the seed).
     fn reset(&mut self);

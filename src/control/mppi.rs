@@ -126,7 +126,8 @@ impl MppiCore {
                 UpdateRule::Clipped => (&self.rollouts.controls[..k * t_n], Some(uf)),
             };
             for (w, row) in self.weights.iter().zip(eps.chunks(t_n)) {
-                if *w == 0.0 {
+                // Negligible weights (their total effect is below K * 1e-12 rad) are skipped.
+                if *w < 1e-12 {
                     continue;
                 }
                 for t in 0..t_n {

@@ -204,38 +204,51 @@ impl<'a> PathCost<'a> {
     }
 }
 
+/// States per chunk: the goal terms of a chunk are computed in one vectorisable pass, then
+/// scanned for the collision / goal rules.
+const CHUNK: usize = 16;
+
 impl Cost for PathCost<'_> {
     #[inline]
     fn evaluate(&self, t: &TrajView<'_>) -> Eval {
         let n = t.len();
-        let k0 = self.start.min(n);
         let mut j = 0.0f32;
         let mut min_goal = f32::INFINITY;
-        let states = t.x[k0..]
-            .iter()
-            .zip(&t.y[k0..])
-            .zip(&t.cos[k0..])
-            .zip(&t.sin[k0..]);
-        for (i, (((&x, &y), &c), &s)) in states.enumerate() {
-            let obs = self.costmap.cost_at(x, y);
-            let (g, reached) = self.goal.eval(x, y, c, s);
-            j += self.w_obs * obs + self.w_goal * g;
-            min_goal = min_goal.min(g);
-            if reached {
-                return Eval {
-                    cost: j + self.w_term * min_goal,
-                    collided: false,
-                };
+        let mut k = self.start.min(n);
+        let mut g = [0.0f32; CHUNK];
+        let mut reached = [false; CHUNK];
+        while k < n {
+            let m = CHUNK.min(n - k);
+            let x = &t.x[k..k + m];
+            let y = &t.y[k..k + m];
+            let c = &t.cos[k..k + m];
+            let s = &t.sin[k..k + m];
+            for i in 0..m {
+                let (gi, ri) = self.goal.eval(x[i], y[i], c[i], s[i]);
+                g[i] = gi;
+                reached[i] = ri;
             }
-            if obs >= 1.0 {
-                // Every later stage pays C_collision and the frozen goal cost.
-                let later = (n - (k0 + i + 1)) as f32;
-                j += later * (self.w_obs * self.c_coll + self.w_goal * g);
-                return Eval {
-                    cost: j + self.w_term * min_goal,
-                    collided: true,
-                };
+            for i in 0..m {
+                let obs = self.costmap.cost_at(x[i], y[i]);
+                j += self.w_obs * obs + self.w_goal * g[i];
+                min_goal = min_goal.min(g[i]);
+                if reached[i] {
+                    return Eval {
+                        cost: j + self.w_term * min_goal,
+                        collided: false,
+                    };
+                }
+                if obs >= 1.0 {
+                    // Every later stage pays C_collision and the frozen goal cost.
+                    let later = (n - (k + i + 1)) as f32;
+                    j += later * (self.w_obs * self.c_coll + self.w_goal * g[i]);
+                    return Eval {
+                        cost: j + self.w_term * min_goal,
+                        collided: true,
+                    };
+                }
             }
+            k += m;
         }
         let term = if min_goal.is_finite() { min_goal } else { 0.0 };
         Eval {
