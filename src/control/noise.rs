@@ -12,7 +12,9 @@
 //! The ROS form passes the std where a variance is expected and then feeds the mean and std of
 //! LN(0, v) to a sampler that wants the underlying normal's parameters (a "double transform"),
 //! so at sigma = 0.1 its effective std is about 0.32 rad. It is kept as the default for
-//! log-MPPI because it is what the log-MPPI paper and the CU-MPPI authors ran.
+//! log-MPPI because it is what the log-MPPI paper and the CU-MPPI authors ran. Here `v` is tied
+//! to the steering std (`v = sigma`); the released code derives it from the mean of its std
+//! vector (0.1), and whether its 0.05 runs changed `v` too is not known.
 
 use rand::{Rng, RngCore};
 use rand_distr::{Distribution, StandardNormal};

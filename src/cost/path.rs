@@ -342,4 +342,47 @@ mod tests {
         assert!((e.cost - expect).abs() < 1e-4, "{} vs {expect}", e.cost);
         assert!(PathCost::new(&cm, &[f64::NAN, 0.0, 0.0], &p).is_err());
     }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn finite_nonnegative_and_flags_collisions(
+            pts in proptest::collection::vec((-6.0f32..6.0, -6.0f32..6.0, -7.0f32..7.0), 2..30),
+            gx in -3.0f64..3.0,
+            gy in -3.0f64..3.0,
+        ) {
+            let cm = Costmap::from_circles(
+                &[Circle { x: 1.0, y: 1.0, r: 0.8 }],
+                -4.0,
+                -4.0,
+                0.1,
+                80,
+                80,
+                &InflationParams::default(),
+            )
+            .unwrap();
+            let p = PathCostParams::default();
+            let cost = PathCost::new(&cm, &[gx, gy, 0.3], &p).unwrap();
+            let x: Vec<f32> = pts.iter().map(|p| p.0).collect();
+            let y: Vec<f32> = pts.iter().map(|p| p.1).collect();
+            let th: Vec<f32> = pts.iter().map(|p| p.2).collect();
+            let c: Vec<f32> = th.iter().map(|t| t.cos()).collect();
+            let s: Vec<f32> = th.iter().map(|t| t.sin()).collect();
+            let e = cost.evaluate(&view(&x, &y, &th, &c, &s));
+            proptest::prop_assert!(e.cost.is_finite() && e.cost >= 0.0);
+            // Reference scan of the rules.
+            let mut collided = false;
+            for k in 1..x.len() {
+                if cost.goal().eval(x[k], y[k], c[k], s[k]).1 {
+                    break;
+                }
+                if cm.collides(x[k], y[k]) {
+                    collided = true;
+                    break;
+                }
+            }
+            proptest::prop_assert_eq!(e.collided, collided);
+        }
+    }
 }
