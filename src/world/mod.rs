@@ -76,6 +76,47 @@ impl OccupancyGrid {
         g
     }
 
+    /// From Nav2 / ROS `OccupancyGrid` values (row-major, 0..100, -1 unknown): cells with a value
+    /// above `threshold` are occupied; unknown cells are occupied if `unknown_occupied` (the
+    /// released CU-MPPI code maps unknown to 100).
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_values(
+        values: &[i8],
+        threshold: i8,
+        unknown_occupied: bool,
+        origin_x: f64,
+        origin_y: f64,
+        resolution: f64,
+        width: usize,
+        height: usize,
+    ) -> Result<Self> {
+        if values.len() != width * height {
+            return Err(Error::Input(format!(
+                "{} costmap values for a {width} x {height} grid",
+                values.len()
+            )));
+        }
+        let g = Self {
+            origin_x,
+            origin_y,
+            resolution,
+            width,
+            height,
+            occupied: values
+                .iter()
+                .map(|&v| {
+                    if v < 0 {
+                        unknown_occupied
+                    } else {
+                        v > threshold
+                    }
+                })
+                .collect(),
+        };
+        g.validate()?;
+        Ok(g)
+    }
+
     /// World coordinates of the centre of cell (i, j).
     pub fn center(&self, i: usize, j: usize) -> (f64, f64) {
         (
@@ -504,6 +545,18 @@ mod tests {
         assert_eq!(cm.cost_at(f32::INFINITY, 0.0), 1.0);
         assert_eq!(cm.cost_at(f32::NEG_INFINITY, 0.0), 1.0);
         assert_eq!(cm.cost_at(-1e30, -1e30), 1.0);
+    }
+
+    #[test]
+    fn nav2_values_threshold() {
+        let v = [0i8, 50, 95, -1, 100, 10];
+        let g = OccupancyGrid::from_values(&v, 90, true, 0.0, 0.0, 0.05, 3, 2).unwrap();
+        assert_eq!(g.occupied, vec![false, false, true, true, true, false]);
+        let g = OccupancyGrid::from_values(&v, 90, false, 0.0, 0.0, 0.05, 3, 2).unwrap();
+        assert!(!g.occupied[3]);
+        assert!(OccupancyGrid::from_values(&v, 90, true, 0.0, 0.0, 0.05, 2, 2).is_err());
+        let cm = Costmap::from_occupancy(&g, &InflationParams::default()).unwrap();
+        assert!(cm.collides(0.11, 0.01));
     }
 
     #[test]
