@@ -129,6 +129,11 @@ impl OccupancyGrid {
         if self.width == 0 || self.height == 0 {
             return Err(Error::Input("occupancy grid has no cells".into()));
         }
+        if (self.width as u64) * (self.height as u64) >= u32::MAX as u64 {
+            return Err(Error::Input(
+                "occupancy grid has too many cells (>= 2^32)".into(),
+            ));
+        }
         if self.occupied.len() != self.width * self.height {
             return Err(Error::Input(format!(
                 "occupancy grid holds {} cells, expected {} x {}",
@@ -250,6 +255,9 @@ impl Costmap {
         if width == 0 || height == 0 {
             return Err(Error::Input("costmap has no cells".into()));
         }
+        if (width as u64) * (height as u64) >= u32::MAX as u64 {
+            return Err(Error::Input("costmap has too many cells (>= 2^32)".into()));
+        }
         if circles
             .iter()
             .any(|c| !(c.x.is_finite() && c.y.is_finite() && c.r.is_finite() && c.r >= 0.0))
@@ -354,19 +362,31 @@ impl Costmap {
         )
     }
 
+    /// Cell index of world point `(x, y)` (`u32::MAX` off the map). Branch-free, so loops
+    /// over many points vectorise; pair with [`Costmap::cost_of`].
+    #[inline(always)]
+    pub fn index_of(&self, x: f32, y: f32) -> u32 {
+        // Shifted by one cell so that truncation toward zero acts as floor for every in-map
+        // point: (-1, 0) maps to -1, NaN to 0 - 1, saturated values wrap out of range.
+        let ix = ((x * self.inv_res + self.off_x) as i32).wrapping_sub(1) as u32;
+        let iy = ((y * self.inv_res + self.off_y) as i32).wrapping_sub(1) as u32;
+        if ix < self.width as u32 && iy < self.height as u32 {
+            iy * self.width as u32 + ix
+        } else {
+            u32::MAX
+        }
+    }
+
+    /// Cost of cell `idx` from [`Costmap::index_of`] (the outside cost for `u32::MAX`).
+    #[inline(always)]
+    pub fn cost_of(&self, idx: u32) -> f32 {
+        self.cost.get(idx as usize).copied().unwrap_or(self.outside)
+    }
+
     /// Cost at world point `(x, y)`: the cell's cost, or the outside cost off the map.
     #[inline(always)]
     pub fn cost_at(&self, x: f32, y: f32) -> f32 {
-        // Cell index shifted by one so that truncation toward zero acts as floor for every
-        // in-map point: (-1, 0) maps to -1, NaN to 0 - 1, saturated values wrap out of range.
-        let ix = ((x * self.inv_res + self.off_x) as i32).wrapping_sub(1) as u32 as usize;
-        let iy = ((y * self.inv_res + self.off_y) as i32).wrapping_sub(1) as u32 as usize;
-        if ix < self.width && iy < self.height {
-            if let Some(&c) = self.cost.get(iy * self.width + ix) {
-                return c;
-            }
-        }
-        self.outside
+        self.cost_of(self.index_of(x, y))
     }
 
     /// Whether a state at `(x, y)` collides (cost 1).
