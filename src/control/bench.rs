@@ -5,6 +5,20 @@
 //! 9 m ahead; the robot runs in closed loop (bicycle stepped at 0.1 s with each command) and
 //! restarts from the start pose when it reaches the goal or collides, so warm starts and bank
 //! placements are realistic. Only [`Controller::step`] is timed.
+//!
+//! Figures measured on the project's shared 2-core AMD EPYC VM, `RAYON_NUM_THREADS=1`, load
+//! average 1.6 (other jobs running), 2026-12-14:
+//!
+//! | what | median | p99 |
+//! |---|---|---|
+//! | CU-MPPI, 2500 C-Uniform + 2500 MPPI x 15 | 0.89 ms | 1.11 ms |
+//! | CU-LogMPPI, same sizes | 1.04 ms | 1.24 ms |
+//! | MPPI, 2500 x 15 | 0.60 ms | 0.74 ms |
+//! | log-MPPI, 2500 x 15 | 0.74 ms | 0.95 ms |
+//! | SVG-MPPI, reference size (9010 rollouts x 15) | 2.5 ms | 4-6.6 ms |
+//!
+//! criterion (`benches/rollout.rs`, same machine): rollout 4.9 ns and cost 3.8 ns per
+//! sample-step (rollout + cost 8.9 ns), bank placement of 2500 x 16 states 65 us.
 
 use super::{Controller, ControllerConfig, ControllerKind, Problem};
 use crate::config::resolve;

@@ -534,6 +534,8 @@ mod perf {
             .unwrap_or_else(|| wall.elapsed().as_nanos() as f64)
     }
 
+    /// Manual per-component figures (CPU time):
+    /// `RAYON_NUM_THREADS=1 cargo test --release --lib breakdown -- --ignored --nocapture`.
     #[test]
     #[ignore]
     fn breakdown() {
