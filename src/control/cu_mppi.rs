@@ -2,9 +2,14 @@
 //! pose, add the previous MPPI optimum (shifted by one step) as a candidate, take the cheapest
 //! (ties broken uniformly at random, seeded), and run MPPI with fixed Sigma around its controls.
 //! The first control of the MPPI solution is applied.
+//!
+//! Bank trajectories are scored on their own states (placed by SE(2), as the released code
+//! does), the previous optimum on a rollout of the controller's model; both skip state 0 by
+//! default so the costs are comparable. A bank shorter than the horizon has its last control
+//! repeated for the nominal.
 
 use super::mppi::MppiCore;
-use super::noise::Noise;
+use super::noise::{FastRng, Noise};
 use super::rollout::{cost_block, run_inline, Rollouts, TrajBuffer, SAMPLE_BLOCK};
 use super::{
     check_state, mix_seed, shift_by, Command, Controller, ControllerConfig, CuParams, Diagnostics,
@@ -13,7 +18,7 @@ use super::{
 use crate::cost::Eval;
 use crate::dynamics::State;
 use crate::error::{Error, Result};
-use crate::sampler::{block_rng, TrajectoryBank};
+use crate::sampler::TrajectoryBank;
 use rand::Rng;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -109,7 +114,7 @@ impl Controller for CuMppi {
         check_state(state)?;
         let t0 = Instant::now();
         let cost = problem.cost;
-        let mut rng = block_rng(mix_seed(self.seed, self.tick, 2), 0);
+        let mut rng = FastRng::for_block(mix_seed(self.seed, self.tick, 2), 0);
 
         // 1. Draw and place N bank trajectories, score them in parallel blocks.
         let n_req = self.params.samples;
@@ -219,18 +224,15 @@ impl Controller for CuMppi {
         &self.core.rollouts.states
     }
 
+    fn candidates(&self) -> Option<&TrajBuffer> {
+        Some(&self.placed)
+    }
+
     fn reset(&mut self) {
         self.core.u.fill(0.0);
         self.prev.fill(0.0);
         self.has_prev = false;
         self.tick = 0;
         self.scratch.clear();
-    }
-}
-
-impl CuMppi {
-    /// The C-Uniform candidates placed at the last pose (for plotting).
-    pub fn candidates(&self) -> &TrajBuffer {
-        &self.placed
     }
 }

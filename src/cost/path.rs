@@ -204,35 +204,51 @@ impl<'a> PathCost<'a> {
     }
 }
 
+/// States per chunk: the goal terms of a chunk are computed in one vectorisable pass, then
+/// scanned for the collision / goal rules.
+const CHUNK: usize = 16;
+
 impl Cost for PathCost<'_> {
     #[inline]
     fn evaluate(&self, t: &TrajView<'_>) -> Eval {
         let n = t.len();
         let mut j = 0.0f32;
         let mut min_goal = f32::INFINITY;
-        let mut k = self.start;
-        // Phase 1: no collision yet.
+        let mut k = self.start.min(n);
+        let mut g = [0.0f32; CHUNK];
+        let mut reached = [false; CHUNK];
         while k < n {
-            let obs = self.costmap.cost_at(t.x[k], t.y[k]);
-            let (g, reached) = self.goal.eval(t.x[k], t.y[k], t.cos[k], t.sin[k]);
-            j += self.w_obs * obs + self.w_goal * g;
-            min_goal = min_goal.min(g);
-            k += 1;
-            if reached {
-                return Eval {
-                    cost: j + self.w_term * min_goal,
-                    collided: false,
-                };
+            let m = CHUNK.min(n - k);
+            let x = &t.x[k..k + m];
+            let y = &t.y[k..k + m];
+            let c = &t.cos[k..k + m];
+            let s = &t.sin[k..k + m];
+            for i in 0..m {
+                let (gi, ri) = self.goal.eval(x[i], y[i], c[i], s[i]);
+                g[i] = gi;
+                reached[i] = ri;
             }
-            if obs >= 1.0 {
-                // Phase 2: every later stage pays C_collision and the frozen goal cost.
-                let later = (n - k) as f32;
-                j += later * (self.w_obs * self.c_coll + self.w_goal * g);
-                return Eval {
-                    cost: j + self.w_term * min_goal,
-                    collided: true,
-                };
+            for i in 0..m {
+                let obs = self.costmap.cost_at(x[i], y[i]);
+                j += self.w_obs * obs + self.w_goal * g[i];
+                min_goal = min_goal.min(g[i]);
+                if reached[i] {
+                    return Eval {
+                        cost: j + self.w_term * min_goal,
+                        collided: false,
+                    };
+                }
+                if obs >= 1.0 {
+                    // Every later stage pays C_collision and the frozen goal cost.
+                    let later = (n - (k + i + 1)) as f32;
+                    j += later * (self.w_obs * self.c_coll + self.w_goal * g[i]);
+                    return Eval {
+                        cost: j + self.w_term * min_goal,
+                        collided: true,
+                    };
+                }
             }
+            k += m;
         }
         let term = if min_goal.is_finite() { min_goal } else { 0.0 };
         Eval {
@@ -325,5 +341,48 @@ mod tests {
         let expect = 1.5f32.sqrt() * (0.8 + 0.6 + 0.4) + 20.0 * 1.5f32.sqrt() * 0.4;
         assert!((e.cost - expect).abs() < 1e-4, "{} vs {expect}", e.cost);
         assert!(PathCost::new(&cm, &[f64::NAN, 0.0, 0.0], &p).is_err());
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(64))]
+
+        #[test]
+        fn finite_nonnegative_and_flags_collisions(
+            pts in proptest::collection::vec((-6.0f32..6.0, -6.0f32..6.0, -7.0f32..7.0), 2..30),
+            gx in -3.0f64..3.0,
+            gy in -3.0f64..3.0,
+        ) {
+            let cm = Costmap::from_circles(
+                &[Circle { x: 1.0, y: 1.0, r: 0.8 }],
+                -4.0,
+                -4.0,
+                0.1,
+                80,
+                80,
+                &InflationParams::default(),
+            )
+            .unwrap();
+            let p = PathCostParams::default();
+            let cost = PathCost::new(&cm, &[gx, gy, 0.3], &p).unwrap();
+            let x: Vec<f32> = pts.iter().map(|p| p.0).collect();
+            let y: Vec<f32> = pts.iter().map(|p| p.1).collect();
+            let th: Vec<f32> = pts.iter().map(|p| p.2).collect();
+            let c: Vec<f32> = th.iter().map(|t| t.cos()).collect();
+            let s: Vec<f32> = th.iter().map(|t| t.sin()).collect();
+            let e = cost.evaluate(&view(&x, &y, &th, &c, &s));
+            proptest::prop_assert!(e.cost.is_finite() && e.cost >= 0.0);
+            // Reference scan of the rules.
+            let mut collided = false;
+            for k in 1..x.len() {
+                if cost.goal().eval(x[k], y[k], c[k], s[k]).1 {
+                    break;
+                }
+                if cm.collides(x[k], y[k]) {
+                    collided = true;
+                    break;
+                }
+            }
+            proptest::prop_assert_eq!(e.collided, collided);
+        }
     }
 }

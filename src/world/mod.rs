@@ -76,6 +76,47 @@ impl OccupancyGrid {
         g
     }
 
+    /// From Nav2 / ROS `OccupancyGrid` values (row-major, 0..100, -1 unknown): cells with a value
+    /// above `threshold` are occupied; unknown cells are occupied if `unknown_occupied` (the
+    /// released CU-MPPI code maps unknown to 100).
+    #[allow(clippy::too_many_arguments)]
+    pub fn from_values(
+        values: &[i8],
+        threshold: i8,
+        unknown_occupied: bool,
+        origin_x: f64,
+        origin_y: f64,
+        resolution: f64,
+        width: usize,
+        height: usize,
+    ) -> Result<Self> {
+        if values.len() != width * height {
+            return Err(Error::Input(format!(
+                "{} costmap values for a {width} x {height} grid",
+                values.len()
+            )));
+        }
+        let g = Self {
+            origin_x,
+            origin_y,
+            resolution,
+            width,
+            height,
+            occupied: values
+                .iter()
+                .map(|&v| {
+                    if v < 0 {
+                        unknown_occupied
+                    } else {
+                        v > threshold
+                    }
+                })
+                .collect(),
+        };
+        g.validate()?;
+        Ok(g)
+    }
+
     /// World coordinates of the centre of cell (i, j).
     pub fn center(&self, i: usize, j: usize) -> (f64, f64) {
         (
@@ -87,6 +128,11 @@ impl OccupancyGrid {
     fn validate(&self) -> Result<()> {
         if self.width == 0 || self.height == 0 {
             return Err(Error::Input("occupancy grid has no cells".into()));
+        }
+        if (self.width as u64) * (self.height as u64) >= u32::MAX as u64 {
+            return Err(Error::Input(
+                "occupancy grid has too many cells (>= 2^32)".into(),
+            ));
         }
         if self.occupied.len() != self.width * self.height {
             return Err(Error::Input(format!(
@@ -182,6 +228,9 @@ pub struct Costmap {
     resolution: f64,
     width: usize,
     height: usize,
+    /// `1 - origin / resolution`, see [`Costmap::cost_at`].
+    off_x: f32,
+    off_y: f32,
     outside: f32,
     cost: Vec<f32>,
     /// Signed distance per cell (m), kept for inspection and plotting.
@@ -205,6 +254,9 @@ impl Costmap {
         inflation.validate()?;
         if width == 0 || height == 0 {
             return Err(Error::Input("costmap has no cells".into()));
+        }
+        if (width as u64) * (height as u64) >= u32::MAX as u64 {
+            return Err(Error::Input("costmap has too many cells (>= 2^32)".into()));
         }
         if circles
             .iter()
@@ -283,6 +335,8 @@ impl Costmap {
             resolution,
             width,
             height,
+            off_x: (1.0 - origin_x / resolution) as f32,
+            off_y: (1.0 - origin_y / resolution) as f32,
             outside: inflation.outside_cost as f32,
             cost,
             sdf,
@@ -308,19 +362,31 @@ impl Costmap {
         )
     }
 
+    /// Cell index of world point `(x, y)` (`u32::MAX` off the map). Branch-free, so loops
+    /// over many points vectorise; pair with [`Costmap::cost_of`].
+    #[inline(always)]
+    pub fn index_of(&self, x: f32, y: f32) -> u32 {
+        // Shifted by one cell so that truncation toward zero acts as floor for every in-map
+        // point: (-1, 0) maps to -1, NaN to 0 - 1, saturated values wrap out of range.
+        let ix = ((x * self.inv_res + self.off_x) as i32).wrapping_sub(1) as u32;
+        let iy = ((y * self.inv_res + self.off_y) as i32).wrapping_sub(1) as u32;
+        if ix < self.width as u32 && iy < self.height as u32 {
+            iy * self.width as u32 + ix
+        } else {
+            u32::MAX
+        }
+    }
+
+    /// Cost of cell `idx` from [`Costmap::index_of`] (the outside cost for `u32::MAX`).
+    #[inline(always)]
+    pub fn cost_of(&self, idx: u32) -> f32 {
+        self.cost.get(idx as usize).copied().unwrap_or(self.outside)
+    }
+
     /// Cost at world point `(x, y)`: the cell's cost, or the outside cost off the map.
     #[inline(always)]
     pub fn cost_at(&self, x: f32, y: f32) -> f32 {
-        let fx = (x - self.origin_x) * self.inv_res;
-        let fy = (y - self.origin_y) * self.inv_res;
-        // `>= 0` also rejects NaN; the casts truncate, which is floor for non-negative values.
-        if fx >= 0.0 && fy >= 0.0 {
-            let (i, j) = (fx as usize, fy as usize);
-            if i < self.width && j < self.height {
-                return self.cost[j * self.width + i];
-            }
-        }
-        self.outside
+        self.cost_of(self.index_of(x, y))
     }
 
     /// Whether a state at `(x, y)` collides (cost 1).
@@ -472,6 +538,45 @@ mod tests {
         // Off the map is lethal by default; NaN too.
         assert!(a.collides(-0.1, 0.0));
         assert!(a.collides(f32::NAN, 0.0));
+    }
+
+    #[test]
+    fn lookup_matches_floor_indexing() {
+        let inf = InflationParams::default();
+        let circles = [Circle {
+            x: 0.3,
+            y: -0.2,
+            r: 0.4,
+        }];
+        let cm = Costmap::from_circles(&circles, -1.3, -0.7, 0.05, 37, 29, &inf).unwrap();
+        let (w, h) = cm.size();
+        for k in 0..4000 {
+            let x = -1.6 + (k % 67) as f64 * 0.0371;
+            let y = -1.0 + (k / 67) as f64 * 0.0377;
+            let fx = ((x - -1.3) / 0.05).floor();
+            let fy = ((y - -0.7) / 0.05).floor();
+            let expect = if fx >= 0.0 && fy >= 0.0 && (fx as usize) < w && (fy as usize) < h {
+                cm.costs()[fy as usize * w + fx as usize]
+            } else {
+                1.0
+            };
+            assert_eq!(cm.cost_at(x as f32, y as f32), expect, "{x} {y}");
+        }
+        assert_eq!(cm.cost_at(f32::INFINITY, 0.0), 1.0);
+        assert_eq!(cm.cost_at(f32::NEG_INFINITY, 0.0), 1.0);
+        assert_eq!(cm.cost_at(-1e30, -1e30), 1.0);
+    }
+
+    #[test]
+    fn nav2_values_threshold() {
+        let v = [0i8, 50, 95, -1, 100, 10];
+        let g = OccupancyGrid::from_values(&v, 90, true, 0.0, 0.0, 0.05, 3, 2).unwrap();
+        assert_eq!(g.occupied, vec![false, false, true, true, true, false]);
+        let g = OccupancyGrid::from_values(&v, 90, false, 0.0, 0.0, 0.05, 3, 2).unwrap();
+        assert!(!g.occupied[3]);
+        assert!(OccupancyGrid::from_values(&v, 90, true, 0.0, 0.0, 0.05, 2, 2).is_err());
+        let cm = Costmap::from_occupancy(&g, &InflationParams::default()).unwrap();
+        assert!(cm.collides(0.11, 0.01));
     }
 
     #[test]
