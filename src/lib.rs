@@ -18,6 +18,7 @@ pub mod flow;
 pub mod grid;
 pub mod levelset;
 pub mod metrics;
+pub mod neural;
 pub mod plot;
 pub mod progress;
 pub mod report;

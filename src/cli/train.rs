@@ -1,0 +1,143 @@
+//! `cuniform train`: compute the level sets of a system, train a Neural C-Uniform policy on them
+//! and write the model (safetensors) and, optionally, a JSON-lines training log.
+
+use crate::config;
+use crate::error::{Error, Result};
+use crate::levelset::LevelSets;
+use crate::neural::{self, Assignment, Norm, TrainConfig};
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+/// Arguments of `cuniform train`.
+#[derive(clap::Args, Debug)]
+pub struct TrainArgs {
+    /// System: a built-in name (`ks`, `ks-coarse`, `dubins`, `random-walk`, ...) or a `.toml` file.
+    #[arg(long, default_value = "ks")]
+    pub config: String,
+    /// Training options as a TOML file (fields of `TrainConfig`); flags below override it.
+    #[arg(long)]
+    pub train_config: Option<PathBuf>,
+    /// Output model file (safetensors).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// JSON-lines training log (one object per level and epoch).
+    #[arg(long)]
+    pub log: Option<PathBuf>,
+    /// Epochs (default 20).
+    #[arg(long)]
+    pub epochs: Option<usize>,
+    /// Seed of weights, padding jitter and batch order (default 0).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Number of policy actions (default 45).
+    #[arg(long)]
+    pub actions: Option<usize>,
+    /// Kernel sharpness beta (default 20).
+    #[arg(long)]
+    pub beta: Option<f64>,
+    /// Sparse soft-assignment radius (default 0.5).
+    #[arg(long)]
+    pub cutoff: Option<f64>,
+    /// Adam learning rate (default 1e-4).
+    #[arg(long)]
+    pub lr: Option<f64>,
+    /// Dense soft assignment (slow; for checking).
+    #[arg(long)]
+    pub dense: bool,
+    /// The reference's behaviour: BatchNorm and an untrained (uniform) first step.
+    #[arg(long)]
+    pub faithful: bool,
+    /// Train only these transitions k (L_k -> L_{k+1}), comma separated.
+    #[arg(long, value_delimiter = ',')]
+    pub levels: Option<Vec<usize>>,
+    /// Skip the per-level one-step uniformity evaluation.
+    #[arg(long)]
+    pub no_eval: bool,
+    /// No progress bars.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+impl TrainArgs {
+    /// The training configuration these arguments describe.
+    pub fn train_config(&self) -> Result<TrainConfig> {
+        let mut cfg = match &self.train_config {
+            Some(p) => {
+                let text = std::fs::read_to_string(p).map_err(|e| Error::io(p, e))?;
+                toml::from_str(&text).map_err(|e| Error::Parse {
+                    path: p.clone(),
+                    message: e.to_string(),
+                })?
+            }
+            None if self.faithful => TrainConfig::faithful(),
+            None => TrainConfig::default(),
+        };
+        if self.faithful {
+            cfg.norm = Norm::Batch;
+            cfg.train_first = false;
+        }
+        if let Some(v) = self.epochs {
+            cfg.epochs = v;
+        }
+        if let Some(v) = self.seed {
+            cfg.seed = v;
+        }
+        if let Some(v) = self.actions {
+            cfg.actions.count = v;
+        }
+        if let Some(v) = self.beta {
+            cfg.beta = v;
+        }
+        if let Some(v) = self.cutoff {
+            cfg.cutoff = v;
+        }
+        if let Some(v) = self.lr {
+            cfg.lr = v;
+        }
+        if self.dense {
+            cfg.assignment = Assignment::Dense;
+        }
+        if self.levels.is_some() {
+            cfg.levels = self.levels.clone();
+        }
+        if self.no_eval {
+            cfg.evaluate = false;
+        }
+        if self.log.is_some() {
+            cfg.log = self.log.clone();
+        }
+        cfg.validate()?;
+        Ok(cfg)
+    }
+}
+
+/// Run `cuniform train`.
+pub fn run(args: &TrainArgs) -> Result<()> {
+    let show = !args.quiet && std::io::stderr().is_terminal();
+    let system = config::resolve(&args.config)?;
+    let cfg = args.train_config()?;
+    let ls = LevelSets::compute(&system, show)?;
+    eprintln!("level sets |L_t|: {:?}", ls.sizes());
+    let (model, report) = neural::train(&cfg, &ls, show)?;
+    model.save(&args.out)?;
+    let per_epoch = report.seconds / report.epochs.len().max(1) as f64;
+    eprintln!(
+        "trained {} epochs in {:.1} s ({per_epoch:.1} s/epoch), kept epoch {}; wrote {}",
+        report.epochs.len(),
+        report.seconds,
+        report.best_epoch,
+        args.out.display()
+    );
+    if !report.final_one_step.is_empty() {
+        eprintln!("transition  one-step(model)  one-step(uniform actions)");
+        for ((k, m), b) in report
+            .transitions
+            .iter()
+            .zip(&report.final_one_step)
+            .zip(&report.baseline_one_step)
+        {
+            eprintln!("L{k:>2}->L{:<2}   {m:.4}           {b:.4}", k + 1);
+        }
+    }
+    Ok(())
+}

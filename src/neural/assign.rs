@@ -1,0 +1,296 @@
+//! Soft assignment of next states to representatives, and the entropy loss with its analytic
+//! gradient (plain Rust; the network only ever sees the resulting dLoss/dpi).
+//!
+//! The kernel is `K(y, r) = exp(-beta * ||psi(y) - psi(r)||_2)` with `psi = [x, y, sin, cos]`
+//! (`[x, y, 0, 0]` for planar systems), the Laplacian kernel of the reference. The sparse index
+//! keeps only representatives with `||psi(y) - psi(r)|| < cutoff` (a kiddo k-d tree radius query);
+//! the dense index keeps all of them and exists to check the sparse one.
+
+use crate::dynamics::State;
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use serde::{Deserialize, Serialize};
+
+/// `ln(p + EPS)` guards empty representatives, as in the reference.
+pub(crate) const EPS: f64 = 1e-8;
+
+/// How next states are soft-assigned to representatives.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Assignment {
+    /// Only representatives within the cutoff radius (k-d tree radius search).
+    #[default]
+    Sparse,
+    /// Every representative (O(B * A * |L_{k+1}|) per batch; for checking only).
+    Dense,
+}
+
+/// Kernel coordinates `psi` of a state.
+#[inline]
+pub(crate) fn psi(s: &State, dims: usize) -> [f32; 4] {
+    if dims == 3 {
+        let (sin, cos) = s[2].sin_cos();
+        [s[0] as f32, s[1] as f32, sin as f32, cos as f32]
+    } else {
+        [s[0] as f32, s[1] as f32, 0.0, 0.0]
+    }
+}
+
+/// Network input features: `[x, y, cos psi, sin psi]`, or `[x, y]` for planar systems.
+#[inline]
+pub(crate) fn push_features(s: &State, dims: usize, out: &mut Vec<f32>) {
+    out.push(s[0] as f32);
+    out.push(s[1] as f32);
+    if dims == 3 {
+        let (sin, cos) = s[2].sin_cos();
+        out.push(cos as f32);
+        out.push(sin as f32);
+    }
+}
+
+/// Number of input features for a system of `dims` dimensions.
+pub(crate) fn feature_count(dims: usize) -> usize {
+    if dims == 3 {
+        4
+    } else {
+        2
+    }
+}
+
+/// The representatives of one level set, indexed for kernel queries.
+pub(crate) struct RepIndex {
+    reps: Vec<[f32; 4]>,
+    tree: Option<ImmutableKdTree<f32, 4>>,
+    beta: f32,
+    cutoff: f32,
+}
+
+impl RepIndex {
+    /// Index `reps` for `mode`, kernel sharpness `beta` and (sparse) radius `cutoff`.
+    pub fn new(reps: Vec<[f32; 4]>, mode: Assignment, beta: f64, cutoff: f64) -> Self {
+        let tree = match mode {
+            Assignment::Sparse => {
+                Some(ImmutableKdTree::new_from_slice(&reps).expect("finite representatives"))
+            }
+            Assignment::Dense => None,
+        };
+        Self {
+            reps,
+            tree,
+            beta: beta as f32,
+            cutoff: cutoff as f32,
+        }
+    }
+
+    /// Number of representatives.
+    pub fn len(&self) -> usize {
+        self.reps.len()
+    }
+
+    /// Append `(r, K(y, r))` for the representatives assigned to `y`.
+    pub fn neighbours(&self, y: &[f32; 4], out: &mut Vec<(u32, f32)>) {
+        let dist = |r: &[f32; 4]| {
+            let mut d2 = 0.0f32;
+            for i in 0..4 {
+                let d = y[i] - r[i];
+                d2 += d * d;
+            }
+            d2.sqrt()
+        };
+        match &self.tree {
+            Some(tree) => {
+                let found = tree
+                    .query(y)
+                    .within::<SquaredEuclidean<f32>>(self.cutoff * self.cutoff)
+                    .unsorted()
+                    .execute();
+                for hit in found {
+                    let r = hit.item;
+                    let d = dist(&self.reps[r as usize]);
+                    out.push((r, (-self.beta * d).exp()));
+                }
+            }
+            None => {
+                for (r, rep) in self.reps.iter().enumerate() {
+                    out.push((r as u32, (-self.beta * dist(rep)).exp()));
+                }
+            }
+        }
+    }
+}
+
+/// Pairs of one batch in CSR form: row `j = state * A + action` owns
+/// `entries[offsets[j]..offsets[j + 1]]`.
+#[derive(Debug, Default)]
+pub(crate) struct Pairs {
+    /// Row starts (`rows + 1` values).
+    pub offsets: Vec<usize>,
+    /// `(representative, kernel weight)`.
+    pub entries: Vec<(u32, f32)>,
+}
+
+impl Pairs {
+    /// Kernel pairs of the next states `psis` (one per row), computed in parallel.
+    pub fn build(index: &RepIndex, psis: &[[f32; 4]]) -> Self {
+        use rayon::prelude::*;
+        let chunks: Vec<(Vec<usize>, Vec<(u32, f32)>)> = psis
+            .par_chunks(64)
+            .map(|rows| {
+                let mut lens = Vec::with_capacity(rows.len());
+                let mut entries = Vec::new();
+                for y in rows {
+                    let before = entries.len();
+                    index.neighbours(y, &mut entries);
+                    lens.push(entries.len() - before);
+                }
+                (lens, entries)
+            })
+            .collect();
+        let mut offsets = Vec::with_capacity(psis.len() + 1);
+        offsets.push(0);
+        let total: usize = chunks.iter().map(|c| c.1.len()).sum();
+        let mut entries = Vec::with_capacity(total);
+        for (lens, e) in chunks {
+            for l in lens {
+                offsets.push(offsets.last().expect("non-empty") + l);
+            }
+            entries.extend_from_slice(&e);
+        }
+        Self { offsets, entries }
+    }
+
+    /// The entries of row `j`.
+    #[inline]
+    pub fn row(&self, j: usize) -> &[(u32, f32)] {
+        &self.entries[self.offsets[j]..self.offsets[j + 1]]
+    }
+}
+
+/// Soft counts of one level, accumulated over its batches (detached between batches).
+#[derive(Debug, Clone)]
+pub(crate) struct Counts {
+    /// `c_r` for every representative.
+    pub c: Vec<f64>,
+    /// Level weight `w`.
+    pub weight: f64,
+}
+
+impl Counts {
+    /// Zero counts for `n` representatives with loss weight `weight`.
+    pub fn new(n: usize, weight: f64) -> Self {
+        Self {
+            c: vec![0.0; n],
+            weight,
+        }
+    }
+
+    /// Add the batch's mass `sum_sa pi(a|s) K(y_sa, r)`, then return the loss
+    /// `w * sum_r p_r ln(p_r + eps)` on the accumulated counts and dLoss/dpi for the batch
+    /// (one value per row of `pairs`, aligned with `pi`).
+    pub fn accumulate(&mut self, pi: &[f32], pairs: &Pairs) -> (f64, Vec<f32>) {
+        for (j, &p) in pi.iter().enumerate() {
+            let p = p as f64;
+            for &(r, k) in pairs.row(j) {
+                self.c[r as usize] += p * k as f64;
+            }
+        }
+        let (loss, dl_dc) = self.loss_and_grad();
+        let g = (0..pi.len())
+            .map(|j| {
+                pairs
+                    .row(j)
+                    .iter()
+                    .map(|&(r, k)| k as f64 * dl_dc[r as usize])
+                    .sum::<f64>() as f32
+            })
+            .collect();
+        (loss, g)
+    }
+
+    /// Loss and dLoss/dc_r = (w / S) (g_r - sum_q p_q g_q), g_q = ln(p_q + eps) + p_q/(p_q + eps).
+    pub fn loss_and_grad(&self) -> (f64, Vec<f64>) {
+        let s: f64 = self.c.iter().sum();
+        if s <= 0.0 {
+            return (0.0, vec![0.0; self.c.len()]);
+        }
+        let mut loss = 0.0;
+        let mut mean = 0.0;
+        let g: Vec<f64> = self
+            .c
+            .iter()
+            .map(|&c| {
+                let p = c / s;
+                let l = (p + EPS).ln();
+                loss += p * l;
+                let g = l + p / (p + EPS);
+                mean += p * g;
+                g
+            })
+            .collect();
+        let f = self.weight / s;
+        (
+            self.weight * loss,
+            g.into_iter().map(|g| f * (g - mean)).collect(),
+        )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn analytic_gradient_matches_finite_differences() {
+        let reps: Vec<[f32; 4]> = (0..7)
+            .map(|i| [i as f32 * 0.05, 0.01 * i as f32, 0.0, 1.0])
+            .collect();
+        let index = RepIndex::new(reps, Assignment::Dense, 20.0, 0.5);
+        let ys: Vec<[f32; 4]> = (0..6).map(|i| [0.03 * i as f32, 0.02, 0.1, 0.99]).collect();
+        let pairs = Pairs::build(&index, &ys);
+        let pi: Vec<f32> = vec![0.1, 0.3, 0.05, 0.2, 0.25, 0.1];
+        let mut base = Counts::new(index.len(), 1.7);
+        base.c[3] = 0.4; // earlier (detached) batches
+        let (_, g) = base.clone().accumulate(&pi, &pairs);
+        for j in 0..pi.len() {
+            let h = 1e-3f32;
+            let mut up = pi.clone();
+            up[j] += h;
+            let mut dn = pi.clone();
+            dn[j] -= h;
+            let lu = base.clone().accumulate(&up, &pairs).0;
+            let ld = base.clone().accumulate(&dn, &pairs).0;
+            let fd = (lu - ld) / (2.0 * h as f64);
+            assert!(
+                (fd - g[j] as f64).abs() < 1e-3 * (1.0 + fd.abs()),
+                "{j}: {fd} vs {}",
+                g[j]
+            );
+        }
+    }
+
+    #[test]
+    fn sparse_pairs_are_the_dense_pairs_within_the_cutoff() {
+        let reps: Vec<[f32; 4]> = (0..200)
+            .map(|i| {
+                let a = i as f32 * 0.1;
+                [
+                    (i % 20) as f32 * 0.07,
+                    (i / 20) as f32 * 0.07,
+                    a.sin(),
+                    a.cos(),
+                ]
+            })
+            .collect();
+        let dense = RepIndex::new(reps.clone(), Assignment::Dense, 20.0, 0.5);
+        let sparse = RepIndex::new(reps, Assignment::Sparse, 20.0, 0.5);
+        let y = [0.5, 0.3, 0.6f32.sin(), 0.6f32.cos()];
+        let mut d = Vec::new();
+        dense.neighbours(&y, &mut d);
+        d.retain(|&(_, k)| k > (-20.0f32 * 0.5).exp() * 1.0001);
+        let mut s = Vec::new();
+        sparse.neighbours(&y, &mut s);
+        s.sort_by_key(|e| e.0);
+        s.retain(|&(_, k)| k > (-20.0f32 * 0.5).exp() * 1.0001);
+        assert!(!s.is_empty());
+        assert_eq!(d, s);
+    }
+}

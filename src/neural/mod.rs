@@ -1,0 +1,191 @@
+//! Neural C-Uniform (paper Sec. IV): a policy network p_theta(u|x) trained, level set by level
+//! set, to maximise the entropy of the next level set's soft-assigned occupancy (Algorithm 1),
+//! and a batched trajectory sampler that rolls it out.
+//!
+//! - [`train`] implements Algorithm 1 with a **sparse** soft assignment (k-d tree radius search)
+//!   and an analytic gradient, fed to the network through a surrogate loss `sum(pi * G)`;
+//!   [`Assignment::Dense`] keeps the reference's dense assignment for checking.
+//! - [`Model`] is the trained network plus its metadata, stored as safetensors.
+//! - [`NeuralSampler`] implements [`crate::sampler::Sampler`] and [`crate::sampler::Policy`].
+//!
+//! burn is confined to the private `net` module; everything here is plain Rust.
+//!
+//! Deviations from the reference, each behind an option of [`TrainConfig`] whose
+//! [`TrainConfig::faithful`] value restores the reference behaviour:
+//! - `train_first`: train L_0 -> L_1 too (the reference never does and samples the first action
+//!   uniformly);
+//! - `norm`: [`Norm::Layer`] instead of BatchNorm, whose batch statistics in training and running
+//!   statistics at inference make the deployed function differ from the trained one;
+//! - everything is seeded (initial weights, padding jitter, batch order).
+
+mod assign;
+mod model;
+mod net;
+mod sampler;
+mod train;
+
+pub use assign::Assignment;
+pub use model::{Model, ModelMeta, MODEL_FORMAT_VERSION};
+pub use net::Norm;
+pub use sampler::NeuralSampler;
+pub use train::{one_step_uniformity, train, EpochRecord, LevelRecord, TrainReport};
+
+use crate::config::{linspace, System};
+use crate::dynamics::Model as Dyn;
+use crate::error::{Error, Result};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// The policy's action set: `linspace(min, max, count)` in config units (degrees for steering,
+/// raw for the random walk). `min`/`max` default to the system's own action range.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicyActions {
+    /// Number of actions A (paper: 45; the released model: 13).
+    pub count: usize,
+    /// Smallest action; `None` takes the system config's `actions.min`.
+    #[serde(default)]
+    pub min: Option<f64>,
+    /// Largest action; `None` takes the system config's `actions.max`.
+    #[serde(default)]
+    pub max: Option<f64>,
+}
+
+impl Default for PolicyActions {
+    fn default() -> Self {
+        Self {
+            count: 45,
+            min: None,
+            max: None,
+        }
+    }
+}
+
+impl PolicyActions {
+    /// The actions in internal units (radians for angular systems) for `system`.
+    pub fn values(&self, system: &System) -> Result<Vec<f64>> {
+        let min = self.min.unwrap_or(system.config.actions.min);
+        let max = self.max.unwrap_or(system.config.actions.max);
+        if self.count == 0 {
+            return Err(Error::config("actions.count", "must be at least 1"));
+        }
+        if !(min.is_finite() && max.is_finite()) || min > max {
+            return Err(Error::config(
+                "actions.min",
+                format!("need finite min <= max, got [{min}, {max}]"),
+            ));
+        }
+        let angular = !matches!(system.model, Dyn::RandomWalk(_));
+        if matches!(system.model, Dyn::Bicycle(_)) && (min <= -90.0 || max >= 90.0) {
+            return Err(Error::config(
+                "actions.max",
+                "steering angles must lie strictly within +-90 degrees",
+            ));
+        }
+        Ok(linspace(min, max, self.count)
+            .into_iter()
+            .map(|v| if angular { v.to_radians() } else { v })
+            .collect())
+    }
+}
+
+/// Training hyper-parameters and options (paper values by default; see the module docs for the
+/// options that differ from the reference and [`TrainConfig::faithful`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Passes over all level-set pairs (paper: 20).
+    pub epochs: usize,
+    /// Adam learning rate (paper: 1e-4).
+    pub lr: f64,
+    /// Adam epsilon (PyTorch's 1e-8; burn's default would be 1e-5).
+    pub adam_epsilon: f64,
+    /// States per batch (paper: 64).
+    pub batch: usize,
+    /// Kernel sharpness beta in `exp(-beta * d)` (paper: 20).
+    pub beta: f64,
+    /// Sparse-assignment radius in psi space (`exp(-20 * 0.5) = 4.5e-5`).
+    pub cutoff: f64,
+    /// Sparse (default) or dense soft assignment.
+    pub assignment: Assignment,
+    /// The policy's action set.
+    pub actions: PolicyActions,
+    /// Hidden width (paper: 256).
+    pub hidden: usize,
+    /// Normalisation layers ([`Norm::Layer`] by default; [`Norm::Batch`] is the paper's).
+    pub norm: Norm,
+    /// Train L_0 -> L_1 as well (the reference does not, and draws the first action uniformly).
+    pub train_first: bool,
+    /// Pad small level sets with seeded sub-cell jitter up to about |L_{T-1}| states.
+    pub pad: bool,
+    /// Seed of the initial weights, the padding jitter and the batch order.
+    pub seed: u64,
+    /// Train only these transitions k (L_k -> L_{k+1}); `None` trains all of them.
+    pub levels: Option<Vec<usize>>,
+    /// Evaluate the one-step uniformity of every level after each epoch (logged).
+    pub evaluate: bool,
+    /// Append one JSON object per level and epoch to this file.
+    pub log: Option<PathBuf>,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            epochs: 20,
+            lr: 1e-4,
+            adam_epsilon: 1e-8,
+            batch: 64,
+            beta: 20.0,
+            cutoff: 0.5,
+            assignment: Assignment::Sparse,
+            actions: PolicyActions::default(),
+            hidden: 256,
+            norm: Norm::Layer,
+            train_first: true,
+            pad: true,
+            seed: 0,
+            levels: None,
+            evaluate: true,
+            log: None,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// The reference's behaviour: BatchNorm, L_0 -> L_1 untrained (uniform first action).
+    pub fn faithful() -> Self {
+        Self {
+            norm: Norm::Batch,
+            train_first: false,
+            ..Self::default()
+        }
+    }
+
+    /// Check every value; errors name the field.
+    pub fn validate(&self) -> Result<()> {
+        let pos = |f: &str, v: f64| {
+            if v.is_finite() && v > 0.0 {
+                Ok(())
+            } else {
+                Err(Error::config(
+                    f,
+                    format!("must be positive and finite, got {v}"),
+                ))
+            }
+        };
+        pos("lr", self.lr)?;
+        pos("adam_epsilon", self.adam_epsilon)?;
+        pos("beta", self.beta)?;
+        pos("cutoff", self.cutoff)?;
+        if self.batch < 2 {
+            return Err(Error::config("batch", "must be at least 2"));
+        }
+        if self.hidden == 0 {
+            return Err(Error::config("hidden", "must be at least 1"));
+        }
+        if self.actions.count == 0 {
+            return Err(Error::config("actions.count", "must be at least 1"));
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,484 @@
+//! Algorithm 1: level-by-level entropy maximisation with accumulated, detached soft counts.
+
+use super::assign::{feature_count, psi, push_features, Counts, Pairs, RepIndex};
+use super::model::{Model, ModelMeta};
+use super::net::{Infer, NetSpec, Trainer, Weights};
+use super::TrainConfig;
+use crate::dynamics::{Dynamics, State};
+use crate::error::{Error, Result};
+use crate::levelset::LevelSets;
+use crate::progress;
+use rand::seq::SliceRandom;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::time::Instant;
+
+/// One level of one epoch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LevelRecord {
+    /// Epoch (0-based).
+    pub epoch: usize,
+    /// Transition k: L_k -> L_{k+1}.
+    pub level: usize,
+    /// Loss of the level's last batch: `w_k * sum_r p_r ln p_r` on the epoch's accumulated counts.
+    pub loss: f64,
+    /// Soft-count entropy over `ln |L_{k+1}|` (the loss without its weight, as a ratio).
+    pub soft_uniformity: f64,
+    /// One-step uniformity of L_{k+1} under the policy after this level (if evaluated).
+    pub one_step: Option<f64>,
+    /// Batches (optimizer steps).
+    pub batches: usize,
+    /// Mean number of representatives soft-assigned to one next state.
+    pub mean_neighbours: f64,
+    /// Seconds spent building kernel pairs.
+    pub pairs_seconds: f64,
+    /// Seconds spent in the network (forward, loss, backward, Adam).
+    pub step_seconds: f64,
+}
+
+/// One epoch.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpochRecord {
+    /// Epoch (0-based).
+    pub epoch: usize,
+    /// Sum of the levels' losses (the best-model criterion).
+    pub total_loss: f64,
+    /// Whether this epoch's weights became the kept model.
+    pub best: bool,
+    /// Wall time of the epoch.
+    pub seconds: f64,
+}
+
+/// Everything measured during training.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct TrainReport {
+    /// Per level and epoch.
+    pub levels: Vec<LevelRecord>,
+    /// Per epoch.
+    pub epochs: Vec<EpochRecord>,
+    /// The epoch whose weights were kept.
+    pub best_epoch: usize,
+    /// Trained transitions k.
+    pub transitions: Vec<usize>,
+    /// One-step uniformity of the uniform-action policy (same actions), per trained transition.
+    pub baseline_one_step: Vec<f64>,
+    /// One-step uniformity of the kept model, per trained transition.
+    pub final_one_step: Vec<f64>,
+    /// Total wall time.
+    pub seconds: f64,
+}
+
+/// One-step uniformity of L_{k+1}: every cell centre of L_k has weight 1, its actions are
+/// weighted by `probs` (one row of `actions.len()` values per state), next states are
+/// hard-assigned to the cells of L_{k+1}, mass landing elsewhere is dropped, and the result is
+/// `H(p) / ln |L_{k+1}|` (1 when |L_{k+1}| = 1, 0 when nothing lands).
+pub fn one_step_uniformity(
+    ls: &LevelSets,
+    k: usize,
+    actions: &[f64],
+    probs: &dyn Fn(&[State]) -> Vec<f32>,
+) -> f64 {
+    let sys = &ls.system;
+    let next = ls.levels[k + 1].len();
+    if next <= 1 {
+        return 1.0;
+    }
+    let na = actions.len();
+    let centers = ls.centers(k);
+    let mut mass = vec![0.0f64; next];
+    let mut ys = vec![[0.0; 3]; na];
+    for chunk in centers.chunks(4096) {
+        let p = probs(chunk);
+        for (i, s) in chunk.iter().enumerate() {
+            sys.model.step_all(s, actions, sys.dt, &mut ys);
+            for (a, y) in ys.iter().enumerate() {
+                if !sys.grid.in_range(y) {
+                    continue;
+                }
+                if let Some(pos) = ls.position(k + 1, sys.grid.key(y)) {
+                    mass[pos] += p[i * na + a] as f64;
+                }
+            }
+        }
+    }
+    entropy_ratio(&mass)
+}
+
+fn entropy_ratio(mass: &[f64]) -> f64 {
+    let total: f64 = mass.iter().sum();
+    if total <= 0.0 {
+        return 0.0;
+    }
+    let h: f64 = mass
+        .iter()
+        .filter(|&&m| m > 0.0)
+        .map(|&m| {
+            let p = m / total;
+            -p * p.ln()
+        })
+        .sum();
+    h / (mass.len() as f64).ln()
+}
+
+/// Source states of transition k: the centres of L_k, plus (when padding) `r` jittered copies of
+/// each, `r = round_half_even((target - |L_k|) / |L_k|)`.
+fn sources(ls: &LevelSets, k: usize, target: usize, pad: bool, rng: &mut ChaCha8Rng) -> Vec<State> {
+    let centers = ls.centers(k);
+    let n = centers.len();
+    let mut out = centers.clone();
+    if pad && target > n {
+        let r = ((target - n) as f64 / n as f64).round_ties_even() as usize;
+        let g = &ls.system.grid;
+        let hx = g.cell_x / 2.01;
+        let hy = g.cell_y / 2.01;
+        let hh = g.cell_heading().map_or(0.0, |h| h / 2.01);
+        for c in &centers {
+            for _ in 0..r {
+                let mut s = *c;
+                s[0] += rng.random_range(-hx..=hx);
+                s[1] += rng.random_range(-hy..=hy);
+                if hh > 0.0 {
+                    s[2] += rng.random_range(-hh..=hh);
+                }
+                out.push(s);
+            }
+        }
+    }
+    out
+}
+
+fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(stream);
+    r
+}
+
+struct Transition {
+    k: usize,
+    sources: Vec<State>,
+    index: RepIndex,
+    weight: f64,
+    log_size: f64,
+}
+
+/// Train a Neural C-Uniform policy on `ls` (Algorithm 1), showing progress bars if `show`.
+///
+/// For every epoch and every trained transition L_k -> L_{k+1}: the (padded, shuffled) states of
+/// L_k are taken in batches; each state's next states under every action are soft-assigned to
+/// the cells of L_{k+1} with weight `pi(a|s) K(y_sa, r)`; the counts accumulate over the level's
+/// batches (earlier batches detached); the loss `w_k sum_r p_r ln(p_r + eps)`, with
+/// `w_k = ln |L_T| / ln |L_{k+1}|`, is minimised with Adam after every batch. The weights of the
+/// epoch with the lowest total loss are kept.
+pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, TrainReport)> {
+    cfg.validate()?;
+    let start = Instant::now();
+    let sys = &ls.system;
+    let dims = sys.model.dims();
+    let actions = cfg.actions.values(sys)?;
+    let na = actions.len();
+    let big_t = ls.steps();
+    let spec = NetSpec {
+        inputs: feature_count(dims),
+        hidden: cfg.hidden,
+        outputs: na,
+        norm: cfg.norm,
+    };
+    let first = if cfg.train_first { 0 } else { 1 };
+    let mut ks: Vec<usize> = (first..big_t).collect();
+    if let Some(only) = &cfg.levels {
+        if let Some(&bad) = only.iter().find(|&&k| k >= big_t) {
+            return Err(Error::config(
+                "levels",
+                format!("transition {bad} does not exist (T = {big_t})"),
+            ));
+        }
+        ks.retain(|k| only.contains(k));
+    }
+    // A single-cell next level has nothing to learn (and ln 1 = 0 would divide by zero).
+    ks.retain(|&k| ls.levels[k + 1].len() > 1);
+    if ks.is_empty() {
+        return Err(Error::Input("no level-set transition to train".into()));
+    }
+    let target = ks.iter().map(|&k| ls.levels[k].len()).max().unwrap_or(1);
+    let log_last = (ls.levels[big_t].len() as f64).ln();
+    let transitions: Vec<Transition> = ks
+        .iter()
+        .map(|&k| {
+            let mut rng = rng_for(cfg.seed, 1 + k as u64);
+            let reps: Vec<[f32; 4]> = ls.centers(k + 1).iter().map(|c| psi(c, dims)).collect();
+            let log_size = (reps.len() as f64).ln();
+            Transition {
+                k,
+                sources: sources(ls, k, target, cfg.pad, &mut rng),
+                index: RepIndex::new(reps, cfg.assignment, cfg.beta, cfg.cutoff),
+                weight: log_last.max(log_size) / log_size,
+                log_size,
+            }
+        })
+        .collect();
+
+    let mut init_rng = rng_for(cfg.seed, 0);
+    let init = Weights::init(&spec, &mut init_rng);
+    let mut trainer = Trainer::new(&spec, &init, cfg.lr, cfg.adam_epsilon);
+    let mut log = match &cfg.log {
+        Some(p) => {
+            if let Some(d) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+                std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
+            }
+            Some((
+                std::fs::File::create(p).map_err(|e| Error::io(p, e))?,
+                p.clone(),
+            ))
+        }
+        None => None,
+    };
+    let mut write_log = |v: serde_json::Value| -> Result<()> {
+        if let Some((f, p)) = log.as_mut() {
+            writeln!(f, "{v}").map_err(|e| Error::io(p.as_path(), e))?;
+        }
+        Ok(())
+    };
+
+    let eval = |w: &Weights, k: usize| {
+        let infer = Infer::new(&spec, w);
+        one_step_uniformity(ls, k, &actions, &|states: &[State]| {
+            infer.probs(&features(states, dims), states.len())
+        })
+    };
+    let uniform = |states: &[State]| vec![1.0 / na as f32; states.len() * na];
+    let mut report = TrainReport {
+        transitions: ks.clone(),
+        ..Default::default()
+    };
+    if cfg.evaluate {
+        report.baseline_one_step = ks
+            .iter()
+            .map(|&k| one_step_uniformity(ls, k, &actions, &uniform))
+            .collect();
+    }
+
+    let mut best: Option<(f64, Weights, usize)> = None;
+    let total_batches: u64 = transitions
+        .iter()
+        .map(|t| t.sources.len().div_ceil(cfg.batch) as u64)
+        .sum();
+    let mut next_states = vec![[0.0; 3]; na];
+    for epoch in 0..cfg.epochs {
+        let t0 = Instant::now();
+        let bar = progress::bar(total_batches, &format!("epoch {}", epoch + 1), show);
+        let mut total = 0.0;
+        for tr in &transitions {
+            bar.set_message(format!("L_{} -> L_{}", tr.k, tr.k + 1));
+            let mut order: Vec<usize> = (0..tr.sources.len()).collect();
+            order.shuffle(&mut rng_for(
+                cfg.seed,
+                (1 << 32) + (epoch as u64) * 65_536 + tr.k as u64,
+            ));
+            let mut bounds: Vec<(usize, usize)> = (0..order.len())
+                .step_by(cfg.batch)
+                .map(|s| (s, (s + cfg.batch).min(order.len())))
+                .collect();
+            // A batch of one breaks BatchNorm: fold it into the previous batch.
+            if bounds.len() >= 2 && bounds[bounds.len() - 1].1 - bounds[bounds.len() - 1].0 == 1 {
+                let last = bounds.pop().expect("two");
+                bounds.last_mut().expect("one").1 = last.1;
+            }
+            let mut counts = Counts::new(tr.index.len(), tr.weight);
+            let (mut loss, mut pairs_s, mut step_s, mut npairs) = (0.0, 0.0, 0.0, 0usize);
+            let mut x = Vec::new();
+            let mut psis = Vec::new();
+            for &(a, b) in &bounds {
+                let tp = Instant::now();
+                x.clear();
+                psis.clear();
+                for &i in &order[a..b] {
+                    let s = &tr.sources[i];
+                    push_features(s, dims, &mut x);
+                    sys.model.step_all(s, &actions, sys.dt, &mut next_states);
+                    psis.extend(next_states.iter().map(|y| psi(y, dims)));
+                }
+                let pairs = Pairs::build(&tr.index, &psis);
+                npairs += pairs.entries.len();
+                let ts = Instant::now();
+                pairs_s += (ts - tp).as_secs_f64();
+                trainer.step(&x, b - a, |pi| {
+                    let (l, g) = counts.accumulate(pi, &pairs);
+                    loss = l;
+                    g
+                });
+                step_s += ts.elapsed().as_secs_f64();
+                bar.inc(1);
+            }
+            total += loss;
+            let one_step = cfg.evaluate.then(|| eval(&trainer.weights(), tr.k));
+            let rec = LevelRecord {
+                epoch,
+                level: tr.k,
+                loss,
+                soft_uniformity: -loss / tr.weight / tr.log_size,
+                one_step,
+                batches: bounds.len(),
+                mean_neighbours: npairs as f64 / (tr.sources.len() * na) as f64,
+                pairs_seconds: pairs_s,
+                step_seconds: step_s,
+            };
+            let mut v = serde_json::to_value(&rec).expect("serialises");
+            v["kind"] = "level".into();
+            write_log(v)?;
+            report.levels.push(rec);
+        }
+        bar.finish_and_clear();
+        let is_best = best.as_ref().is_none_or(|b| total < b.0);
+        if is_best {
+            best = Some((total, trainer.weights(), epoch));
+        }
+        let rec = EpochRecord {
+            epoch,
+            total_loss: total,
+            best: is_best,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+        let mut v = serde_json::to_value(&rec).expect("serialises");
+        v["kind"] = "epoch".into();
+        write_log(v)?;
+        report.epochs.push(rec);
+    }
+    let (weights, best_epoch) = match best {
+        Some((_, w, e)) => (w, e),
+        None => (trainer.weights(), 0),
+    };
+    if cfg.evaluate {
+        report.final_one_step = ks.iter().map(|&k| eval(&weights, k)).collect();
+    }
+    report.best_epoch = best_epoch;
+    report.seconds = start.elapsed().as_secs_f64();
+    let model = Model {
+        system: sys.config.clone(),
+        meta: ModelMeta {
+            actions,
+            dt: sys.dt,
+            trained_steps: big_t,
+            hidden: cfg.hidden,
+            inputs: spec.inputs,
+            norm: cfg.norm,
+            uniform_first: !cfg.train_first,
+            train: TrainConfig {
+                log: None,
+                ..cfg.clone()
+            },
+            best_epoch,
+        },
+        weights,
+    };
+    Ok((model, report))
+}
+
+/// Row-major network features of `states`.
+pub(crate) fn features(states: &[State], dims: usize) -> Vec<f32> {
+    let mut x = Vec::with_capacity(states.len() * feature_count(dims));
+    for s in states {
+        push_features(s, dims, &mut x);
+    }
+    x
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::assign::Assignment;
+    use super::*;
+    use crate::config::resolve;
+
+    /// Counts and loss of one whole level under a uniform policy, sparse vs dense.
+    #[test]
+    fn sparse_matches_dense_on_a_small_level() {
+        let sys = resolve("ks-coarse").unwrap().with_steps(4);
+        let ls = LevelSets::compute(&sys, false).unwrap();
+        let k = 3;
+        let actions = super::super::PolicyActions::default().values(&sys).unwrap();
+        let na = actions.len();
+        let reps: Vec<[f32; 4]> = ls.centers(k + 1).iter().map(|c| psi(c, 3)).collect();
+        let mut rng = rng_for(0, 1);
+        let src = sources(&ls, k, 2 * ls.levels[k].len(), true, &mut rng);
+        assert!(src.len() > ls.levels[k].len());
+        let mut psis = Vec::new();
+        let mut ys = vec![[0.0; 3]; na];
+        for s in &src {
+            sys.model.step_all(s, &actions, sys.dt, &mut ys);
+            psis.extend(ys.iter().map(|y| psi(y, 3)));
+        }
+        let pi = vec![1.0 / na as f32; psis.len()];
+        let run = |mode, cutoff| {
+            let index = RepIndex::new(reps.clone(), mode, 20.0, cutoff);
+            let pairs = Pairs::build(&index, &psis);
+            let mut c = Counts::new(index.len(), 1.3);
+            let (loss, g) = c.accumulate(&pi, &pairs);
+            (c.c, loss, g, pairs.entries.len())
+        };
+        let (cd, ld, gd, nd) = run(Assignment::Dense, 0.0);
+        // At the default cutoff 0.5 the loss and the counts (relative to the largest) agree to
+        // 1e-3; every single count does so at 0.8 (1.1e-3 at 0.7) (edge cells collect relatively more tail).
+        for cutoff in [0.5, 0.8] {
+            let (cs, ls_, gs, ns) = run(Assignment::Sparse, cutoff);
+            assert!(ns * 2 < nd, "sparse keeps {ns} of {nd} pairs");
+            let cmax = cd.iter().cloned().fold(0.0, f64::max);
+            let worst = cs
+                .iter()
+                .zip(&cd)
+                .map(|(a, b)| (a - b).abs() / b.abs())
+                .fold(0.0, f64::max);
+            let worst_norm = cs
+                .iter()
+                .zip(&cd)
+                .map(|(a, b)| (a - b).abs() / cmax)
+                .fold(0.0, f64::max);
+            let lrel = (ls_ - ld).abs() / ld.abs();
+            eprintln!(
+                "cutoff {cutoff}: pairs {ns}/{nd}, loss rel {lrel:.2e}, worst count rel \
+                 {worst:.2e}, worst count / max {worst_norm:.2e}"
+            );
+            assert!(lrel <= 1e-3, "loss {ls_} vs {ld}");
+            assert!(worst_norm <= 1e-3);
+            if cutoff >= 0.8 {
+                assert!(worst <= 1e-3);
+            }
+            // The gradient agrees in norm (it is only used through Adam's normalised step).
+            let norm = |v: &[f32]| v.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
+            let diff: Vec<f32> = gs.iter().zip(&gd).map(|(a, b)| a - b).collect();
+            let grel = norm(&diff) / norm(&gd);
+            eprintln!("cutoff {cutoff}: gradient relative L2 error {grel:.2e}");
+            assert!(grel <= 1e-2, "gradient error {grel}");
+        }
+    }
+
+    #[test]
+    fn padding_is_seeded_and_stays_in_the_cell() {
+        let sys = resolve("ks-coarse").unwrap().with_steps(3);
+        let ls = LevelSets::compute(&sys, false).unwrap();
+        let a = sources(&ls, 1, 100, true, &mut rng_for(5, 2));
+        let b = sources(&ls, 1, 100, true, &mut rng_for(5, 2));
+        assert_eq!(a, b);
+        let n = ls.levels[1].len();
+        let r = ((100 - n) as f64 / n as f64).round_ties_even() as usize;
+        assert_eq!(a.len(), n * (1 + r));
+        for s in &a {
+            assert!(ls.position(1, sys.grid.key(s)).is_some());
+        }
+    }
+
+    #[test]
+    fn one_step_uniformity_of_the_random_walk() {
+        let sys = resolve("random-walk").unwrap().with_steps(2);
+        let ls = LevelSets::compute(&sys, false).unwrap();
+        // From the origin, the 101 actions reach the 101 cells of L_1 exactly once.
+        let u = one_step_uniformity(&ls, 0, &sys.actions, &|s: &[State]| {
+            vec![1.0 / 101.0; s.len() * 101]
+        });
+        assert!((u - 1.0).abs() < 1e-9, "{u}");
+        let u1 = one_step_uniformity(&ls, 1, &sys.actions, &|s: &[State]| {
+            vec![1.0 / 101.0; s.len() * 101]
+        });
+        assert!(u1 < 0.99 && u1 > 0.8, "{u1}");
+    }
+}

@@ -1,0 +1,265 @@
+//! Neural C-Uniform on tiny configs: training improves uniformity, models round-trip, the
+//! sampler is reproducible and follows the dynamics.
+
+use cuniform::config::{resolve, System};
+use cuniform::dynamics::Dynamics;
+use cuniform::levelset::LevelSets;
+use cuniform::neural::{self, Model, NeuralSampler, Norm, PolicyActions, TrainConfig};
+use cuniform::sampler::{Policy, Sampler};
+use cuniform::Error;
+
+fn quick(epochs: usize) -> TrainConfig {
+    TrainConfig {
+        epochs,
+        lr: 2e-3,
+        hidden: 64,
+        ..TrainConfig::default()
+    }
+}
+
+fn random_walk() -> (System, LevelSets) {
+    let sys = resolve("random-walk").unwrap().with_steps(3);
+    let ls = LevelSets::compute(&sys, false).unwrap();
+    (sys, ls)
+}
+
+#[test]
+fn random_walk_training_raises_entropy_and_beats_uniform_actions() {
+    let (_, ls) = random_walk();
+    let cfg = TrainConfig {
+        // The walk's cells are 0.02 apart: a sharper kernel than the car's, and a matching cutoff.
+        beta: 100.0,
+        cutoff: 0.12,
+        actions: PolicyActions {
+            count: 21,
+            min: None,
+            max: None,
+        },
+        ..quick(6)
+    };
+    let (_, report) = neural::train(&cfg, &ls, false).unwrap();
+    let first = report.epochs.first().unwrap().total_loss;
+    let best = report
+        .epochs
+        .iter()
+        .map(|e| e.total_loss)
+        .fold(f64::MAX, f64::min);
+    assert!(best < first, "loss {first} -> {best}");
+    // Transition 0 is already uniform under uniform actions; the later ones must improve.
+    for (i, &k) in report.transitions.iter().enumerate() {
+        let (m, b) = (report.final_one_step[i], report.baseline_one_step[i]);
+        if k > 0 {
+            assert!(m > b, "L{k}->L{}: model {m} vs uniform {b}", k + 1);
+        }
+    }
+}
+
+#[test]
+fn coarse_bicycle_training_beats_uniform_actions() {
+    let sys = resolve("ks-coarse").unwrap().with_steps(4);
+    let ls = LevelSets::compute(&sys, false).unwrap();
+    let cfg = TrainConfig {
+        actions: PolicyActions {
+            count: 13,
+            min: None,
+            max: None,
+        },
+        ..quick(4)
+    };
+    let (model, report) = neural::train(&cfg, &ls, false).unwrap();
+    assert_eq!(report.transitions, vec![0, 1, 2, 3]);
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (m, b) = (
+        mean(&report.final_one_step),
+        mean(&report.baseline_one_step),
+    );
+    assert!(m > b, "mean one-step uniformity: model {m} vs uniform {b}");
+    let soft_first: f64 = report
+        .levels
+        .iter()
+        .filter(|r| r.epoch == 0)
+        .map(|r| r.soft_uniformity)
+        .sum();
+    let soft_best: f64 = report
+        .levels
+        .iter()
+        .filter(|r| r.epoch == report.best_epoch)
+        .map(|r| r.soft_uniformity)
+        .sum();
+    assert!(
+        soft_best >= soft_first,
+        "soft entropy {soft_first} -> {soft_best}"
+    );
+    assert_eq!(model.meta.trained_steps, 4);
+    assert!(!model.meta.uniform_first);
+}
+
+fn tiny_model(norm: Norm) -> Model {
+    let sys = resolve("ks-coarse").unwrap().with_steps(2);
+    let ls = LevelSets::compute(&sys, false).unwrap();
+    let cfg = TrainConfig {
+        norm,
+        train_first: norm == Norm::Layer,
+        evaluate: false,
+        hidden: 16,
+        actions: PolicyActions {
+            count: 7,
+            min: None,
+            max: None,
+        },
+        ..quick(1)
+    };
+    neural::train(&cfg, &ls, false).unwrap().0
+}
+
+#[test]
+fn model_round_trips_and_rejects_mismatches() {
+    let dir = tempfile::tempdir().unwrap();
+    for norm in [Norm::Layer, Norm::Batch] {
+        let model = tiny_model(norm);
+        let path = dir.path().join("m.safetensors");
+        model.save(&path).unwrap();
+        let back = Model::load(&path).unwrap();
+        assert_eq!(back, model);
+        let a = NeuralSampler::new(model).unwrap();
+        let b = NeuralSampler::new(back).unwrap();
+        let states = [[0.1, -0.2, 0.3], [0.5, 0.4, -1.0]];
+        assert_eq!(a.probs_batch(&states), b.probs_batch(&states));
+    }
+    let model = tiny_model(Norm::Layer);
+    let path = dir.path().join("m.safetensors");
+    model.save(&path).unwrap();
+
+    // Different dynamics than requested.
+    let rw = resolve("random-walk").unwrap();
+    let e = Model::load_for(&path, &rw).unwrap_err();
+    assert!(
+        matches!(e, Error::Format { .. }) && e.to_string().contains("dynamics"),
+        "{e}"
+    );
+    // Same dynamics: fine (grid and horizon may differ).
+    Model::load_for(&path, &resolve("ks").unwrap()).unwrap();
+
+    // Wrong version.
+    let bytes = std::fs::read(&path).unwrap();
+    let text = String::from_utf8_lossy(&bytes).into_owned();
+    assert!(text.contains("\"format_version\":\"1\""));
+    let bad = dir.path().join("v.safetensors");
+    let swapped: Vec<u8> = replace(
+        &bytes,
+        b"\"format_version\":\"1\"",
+        b"\"format_version\":\"9\"",
+    );
+    std::fs::write(&bad, swapped).unwrap();
+    let e = Model::load(&bad).unwrap_err();
+    assert!(e.to_string().contains("version 9"), "{e}");
+
+    // Wrong shapes: metadata claims another hidden width.
+    let swapped = replace(&bytes, b"\\\"hidden\\\":16", b"\\\"hidden\\\":17");
+    assert_ne!(swapped, bytes, "metadata holds the hidden width");
+    std::fs::write(&bad, swapped).unwrap();
+    let e = Model::load(&bad).unwrap_err();
+    assert!(e.to_string().contains("shape"), "{e}");
+
+    // Not a model at all.
+    std::fs::write(&bad, b"hello").unwrap();
+    assert!(matches!(Model::load(&bad), Err(Error::Format { .. })));
+}
+
+fn replace(hay: &[u8], from: &[u8], to: &[u8]) -> Vec<u8> {
+    assert_eq!(from.len(), to.len());
+    let mut out = hay.to_vec();
+    if let Some(i) = hay.windows(from.len()).position(|w| w == from) {
+        out[i..i + from.len()].copy_from_slice(to);
+    }
+    out
+}
+
+#[test]
+fn sampler_is_reproducible_follows_dynamics_and_extrapolates() {
+    let model = tiny_model(Norm::Layer);
+    let sys = model.build_system().unwrap();
+    let s = NeuralSampler::new(model).unwrap();
+    assert_eq!(s.name(), "neural");
+    let steps = 6; // trained on 2
+    let a = s.sample(1500, steps, 3).unwrap();
+    assert_eq!(a, s.sample(1500, steps, 3).unwrap());
+    assert_ne!(a, s.sample(1500, steps, 4).unwrap());
+    for i in [0, 777, 1499] {
+        let st = a.states_of(i);
+        assert_eq!(st[0], [0.0; 3]);
+        for (t, &u) in a.actions_of(i).iter().enumerate() {
+            assert!(s.actions().contains(&u));
+            assert_eq!(sys.model.step(&st[t], u, sys.dt), st[t + 1]);
+        }
+    }
+    let mut p = vec![0.0; s.actions().len()];
+    s.probs(3, &[0.2, 0.1, 0.4], &mut p);
+    assert!((p.iter().sum::<f64>() - 1.0).abs() < 1e-5);
+    assert!(s.sample(0, 3, 0).is_err());
+}
+
+#[test]
+fn faithful_model_draws_the_first_action_uniformly() {
+    let model = tiny_model(Norm::Batch);
+    assert!(model.meta.uniform_first);
+    let s = NeuralSampler::new(model).unwrap();
+    let mut p = vec![0.0; 7];
+    s.probs(0, &[0.0; 3], &mut p);
+    assert!(p.iter().all(|&v| (v - 1.0 / 7.0).abs() < 1e-12));
+    let t = s.sample(7000, 1, 0).unwrap();
+    for &u in s.actions() {
+        let n = t.actions.iter().filter(|&&a| a == u).count();
+        assert!((800..1200).contains(&n), "{n}");
+    }
+}
+
+#[test]
+fn cli_trains_and_writes_model_and_log() {
+    use clap::Parser;
+    #[derive(Parser)]
+    struct W {
+        #[command(flatten)]
+        a: cuniform::cli::train::TrainArgs,
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("m.safetensors");
+    let log = dir.path().join("log.jsonl");
+    let toml = dir.path().join("sys.toml");
+    let text = cuniform::config::builtin("ks-coarse")
+        .unwrap()
+        .replace("horizon = 3.0", "horizon = 0.4");
+    std::fs::write(&toml, text).unwrap();
+    let w = W::parse_from([
+        "x",
+        "--config",
+        toml.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--log",
+        log.to_str().unwrap(),
+        "--epochs",
+        "2",
+        "--actions",
+        "5",
+        "--seed",
+        "9",
+        "--quiet",
+    ]);
+    cuniform::cli::train::run(&w.a).unwrap();
+    let m = Model::load(&out).unwrap();
+    assert_eq!(m.meta.train.seed, 9);
+    assert_eq!(m.action_count(), 5);
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&log)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    // 2 epochs x (2 levels + 1 epoch line).
+    assert_eq!(lines.len(), 6);
+    assert!(lines.iter().any(|l| l["kind"] == "epoch"));
+    assert!(lines
+        .iter()
+        .filter(|l| l["kind"] == "level")
+        .all(|l| l["one_step"].as_f64().is_some() && l["loss"].as_f64().is_some()));
+}
