@@ -38,6 +38,7 @@ fn random_walk_training_raises_entropy_and_beats_uniform_actions() {
         ..quick(6)
     };
     let (_, report) = neural::train(&cfg, &ls, false).unwrap();
+    eprintln!("{report:#?}");
     let first = report.epochs.first().unwrap().total_loss;
     let best = report
         .epochs
@@ -67,6 +68,10 @@ fn coarse_bicycle_training_beats_uniform_actions() {
         ..quick(4)
     };
     let (model, report) = neural::train(&cfg, &ls, false).unwrap();
+    eprintln!(
+        "final {:?}\nbaseline {:?}",
+        report.final_one_step, report.baseline_one_step
+    );
     assert_eq!(report.transitions, vec![0, 1, 2, 3]);
     let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
     let (m, b) = (

@@ -5,13 +5,13 @@
 use cuniform::config::resolve;
 use cuniform::dynamics::State;
 use cuniform::levelset::LevelSets;
-use cuniform::neural::{self, one_step_uniformity, Model, NeuralSampler, TrainConfig};
+use cuniform::neural::{self, one_step_uniformity, Model, NeuralSampler, Objective, TrainConfig};
 use cuniform::sampler::{Sampler, Trajectories, UniformSampler};
 use std::path::Path;
 
 /// Trajectory-based uniformity at every step: states hard-assigned to the cells of L_t, counted
 /// per cell, `H / ln |L_t|` (states outside L_t dropped).
-fn trajectory_uniformity(ls: &LevelSets, tr: &Trajectories) -> Vec<f64> {
+fn trajectory_uniformity(ls: &LevelSets, tr: &Trajectories) -> Vec<(f64, f64)> {
     (1..=ls.steps().min(tr.steps))
         .map(|t| {
             let mut c = vec![0.0f64; ls.levels[t].len()];
@@ -27,9 +27,28 @@ fn trajectory_uniformity(ls: &LevelSets, tr: &Trajectories) -> Vec<f64> {
                 .filter(|&&v| v > 0.0)
                 .map(|&v| -(v / total) * (v / total).ln())
                 .sum();
-            h / (c.len() as f64).ln()
+            (h / (c.len() as f64).ln(), total / tr.n as f64)
         })
         .collect()
+}
+
+/// `ln(#cells of L_{k+1} reachable from the centres of L_k with `actions`) / ln |L_{k+1}|`: the
+/// best one-step uniformity any policy can reach on the centre-based metric.
+fn one_step_cap(ls: &LevelSets, k: usize, actions: &[f64]) -> f64 {
+    use cuniform::dynamics::Dynamics;
+    let sys = &ls.system;
+    let mut hit = vec![false; ls.levels[k + 1].len()];
+    let mut ys = vec![[0.0; 3]; actions.len()];
+    for c in ls.centers(k) {
+        sys.model.step_all(&c, actions, sys.dt, &mut ys);
+        for y in &ys {
+            if let Some(p) = ls.position(k + 1, sys.grid.key(y)) {
+                hit[p] = true;
+            }
+        }
+    }
+    let n = hit.iter().filter(|&&h| h).count() as f64;
+    n.ln() / (hit.len() as f64).ln()
 }
 
 #[test]
@@ -39,17 +58,24 @@ fn ship_ks_coarse_model() {
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(5);
+    let name = std::env::var("NEURAL_NAME").unwrap_or_else(|_| "neural-ks-coarse".into());
+    let objective = match std::env::var("NEURAL_OBJECTIVE").as_deref() {
+        Ok("mass") => Objective::Mass,
+        _ => Objective::Paper,
+    };
     let sys = resolve("ks-coarse").unwrap();
     let ls = LevelSets::compute(&sys, true).unwrap();
     eprintln!("|L_t| = {:?}", ls.sizes());
     let cfg = TrainConfig {
         epochs,
         seed: 0,
-        log: Some("models/neural-ks-coarse.log.jsonl".into()),
+        objective,
+        log: Some(format!("models/{name}.log.jsonl").into()),
         ..TrainConfig::default()
     };
     let (model, report) = neural::train(&cfg, &ls, true).unwrap();
-    let out = Path::new("models/neural-ks-coarse.safetensors");
+    let out = format!("models/{name}.safetensors");
+    let out = Path::new(&out);
     model.save(out).unwrap();
     for e in &report.epochs {
         eprintln!(
@@ -78,18 +104,23 @@ fn evaluate(model: &Model, steps: usize) {
         .unwrap();
     let un = trajectory_uniformity(&ls, &tn);
     let uu = trajectory_uniformity(&ls, &tu);
-    eprintln!("k   one-step(model) one-step(uniform)  traj(model) traj(uniform)  [N = {n}]");
+    eprintln!(
+        "k      one-step: model  uniform  cap    trajectory: model  uniform   in L_t: model  uniform  [N = {n}]"
+    );
     for k in 0..steps {
         let m = one_step_uniformity(&ls, k, s.actions(), &|st: &[State]| s.probs_batch(st));
         let u = one_step_uniformity(&ls, k, s.actions(), &|st: &[State]| {
             vec![1.0 / na as f32; st.len() * na]
         });
+        let cap = one_step_cap(&ls, k, s.actions());
         eprintln!(
-            "{:>2}->{:<2} {m:.4}          {u:.4}             {:.4}      {:.4}",
+            "{:>2}->{:<2}          {m:.4}  {u:.4}  {cap:.4}             {:.4}  {:.4}           {:.3}    {:.3}",
             k,
             k + 1,
-            un[k],
-            uu[k]
+            un[k].0,
+            uu[k].0,
+            un[k].1,
+            uu[k].1
         );
     }
 }
@@ -97,6 +128,48 @@ fn evaluate(model: &Model, steps: usize) {
 #[test]
 #[ignore]
 fn evaluate_shipped_model() {
-    let m = Model::load(Path::new("models/neural-ks-coarse.safetensors")).unwrap();
+    let name = std::env::var("NEURAL_NAME").unwrap_or_else(|_| "neural-ks-coarse".into());
+    let m = Model::load(Path::new(&format!("models/{name}.safetensors"))).unwrap();
     evaluate(&m, 20);
+}
+
+/// Per-batch cost at the paper grid (0.03 m, 60 bins) on its largest transition, L_14 -> L_15:
+/// `cargo test --release --test neural_bench -- --ignored --nocapture paper_grid`.
+#[test]
+#[ignore]
+fn paper_grid_batch_timing() {
+    let sys = resolve("ks").unwrap();
+    let t0 = std::time::Instant::now();
+    let ls = LevelSets::compute(&sys, true).unwrap();
+    eprintln!(
+        "level sets in {:.1} s: {:?}",
+        t0.elapsed().as_secs_f64(),
+        ls.sizes()
+    );
+    let batches = 20;
+    for k in [13, 14] {
+        let cfg = TrainConfig {
+            epochs: 1,
+            levels: Some(vec![k]),
+            max_batches: Some(batches),
+            evaluate: false,
+            ..TrainConfig::default()
+        };
+        let (_, report) = neural::train(&cfg, &ls, false).unwrap();
+        let r = &report.levels[0];
+        let per_batch = (r.pairs_seconds + r.step_seconds) / r.batches as f64;
+        let full = ls.levels[14].len().div_ceil(64);
+        eprintln!(
+            "L_{k} -> L_{}: {} batches, {:.1} neighbours per next state, pairs {:.3} s/batch, \
+             network {:.4} s/batch; a full level is {full} batches = {:.0} s, \
+             an epoch of 15 levels about {:.0} s",
+            k + 1,
+            r.batches,
+            r.mean_neighbours,
+            r.pairs_seconds / r.batches as f64,
+            r.step_seconds / r.batches as f64,
+            per_batch * full as f64,
+            per_batch * full as f64 * 15.0
+        );
+    }
 }

@@ -24,6 +24,23 @@ pub enum Assignment {
     Dense,
 }
 
+/// The quantity whose entropy is maximised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Objective {
+    /// The paper's: counts `c_r = sum pi K(y, r)`, entropy of `c / sum c`. Mass landing outside
+    /// L_{k+1} still feeds the boundary cells through kernel tails and is never penalised, so
+    /// rolled-out trajectories drift out of the level sets.
+    #[default]
+    Paper,
+    /// Mass-conserving: every next state carries its probability `pi(a|s)`, spread over the
+    /// representatives in proportion to `K` (normalised per next state), or into an escape sink
+    /// when its cell is not in L_{k+1} (or no representative is within the cutoff); the loss is
+    /// `w sum_r p_r ln p_r` with `p_r = c_r / (states counted)`, so escaping mass lowers the
+    /// entropy and is driven out.
+    Mass,
+}
+
 /// Kernel coordinates `psi` of a state.
 #[inline]
 pub(crate) fn psi(s: &State, dims: usize) -> [f32; 4] {
@@ -123,6 +140,9 @@ impl RepIndex {
 #[derive(Debug, Default)]
 pub(crate) struct Pairs {
     /// Row starts (`rows + 1` values).
+    ///
+    /// (For [`Objective::Mass`] the rows are normalised and escaped rows emptied by
+    /// [`Pairs::normalise`].)
     pub offsets: Vec<usize>,
     /// `(representative, kernel weight)`.
     pub entries: Vec<(u32, f32)>,
@@ -132,7 +152,9 @@ impl Pairs {
     /// Kernel pairs of the next states `psis` (one per row), computed in parallel.
     pub fn build(index: &RepIndex, psis: &[[f32; 4]]) -> Self {
         use rayon::prelude::*;
-        let chunks: Vec<(Vec<usize>, Vec<(u32, f32)>)> = psis
+        // Per chunk: row lengths and entries.
+        type Chunk = (Vec<usize>, Vec<(u32, f32)>);
+        let chunks: Vec<Chunk> = psis
             .par_chunks(64)
             .map(|rows| {
                 let mut lens = Vec::with_capacity(rows.len());
@@ -158,6 +180,22 @@ impl Pairs {
         Self { offsets, entries }
     }
 
+    /// Normalise every row's kernel weights to sum to one, and empty the rows with
+    /// `inside[j] == false` (their mass escapes).
+    pub fn normalise(&mut self, inside: &[bool]) {
+        for j in 0..inside.len() {
+            let row = &mut self.entries[self.offsets[j]..self.offsets[j + 1]];
+            let total: f32 = row.iter().map(|e| e.1).sum();
+            for e in row.iter_mut() {
+                e.1 = if inside[j] && total > 0.0 {
+                    e.1 / total
+                } else {
+                    0.0
+                };
+            }
+        }
+    }
+
     /// The entries of row `j`.
     #[inline]
     pub fn row(&self, j: usize) -> &[(u32, f32)] {
@@ -172,21 +210,28 @@ pub(crate) struct Counts {
     pub c: Vec<f64>,
     /// Level weight `w`.
     pub weight: f64,
+    /// States counted so far (the normaliser of [`Objective::Mass`]).
+    pub states: f64,
+    /// The objective.
+    pub objective: Objective,
 }
 
 impl Counts {
     /// Zero counts for `n` representatives with loss weight `weight`.
-    pub fn new(n: usize, weight: f64) -> Self {
+    pub fn new(n: usize, weight: f64, objective: Objective) -> Self {
         Self {
             c: vec![0.0; n],
             weight,
+            states: 0.0,
+            objective,
         }
     }
 
     /// Add the batch's mass `sum_sa pi(a|s) K(y_sa, r)`, then return the loss
     /// `w * sum_r p_r ln(p_r + eps)` on the accumulated counts and dLoss/dpi for the batch
     /// (one value per row of `pairs`, aligned with `pi`).
-    pub fn accumulate(&mut self, pi: &[f32], pairs: &Pairs) -> (f64, Vec<f32>) {
+    pub fn accumulate(&mut self, pi: &[f32], pairs: &Pairs, states: usize) -> (f64, Vec<f32>) {
+        self.states += states as f64;
         for (j, &p) in pi.iter().enumerate() {
             let p = p as f64;
             for &(r, k) in pairs.row(j) {
@@ -208,6 +253,23 @@ impl Counts {
 
     /// Loss and dLoss/dc_r = (w / S) (g_r - sum_q p_q g_q), g_q = ln(p_q + eps) + p_q/(p_q + eps).
     pub fn loss_and_grad(&self) -> (f64, Vec<f64>) {
+        if self.objective == Objective::Mass {
+            // p_r = c_r / n with n fixed: dL/dc_r = (w / n) (ln(p_r + eps) + p_r / (p_r + eps)).
+            let n = self.states.max(1.0);
+            let mut loss = 0.0;
+            let f = self.weight / n;
+            let g = self
+                .c
+                .iter()
+                .map(|&c| {
+                    let p = c / n;
+                    let l = (p + EPS).ln();
+                    loss += p * l;
+                    f * (l + p / (p + EPS))
+                })
+                .collect();
+            return (self.weight * loss, g);
+        }
         let s: f64 = self.c.iter().sum();
         if s <= 0.0 {
             return (0.0, vec![0.0; self.c.len()]);
@@ -247,24 +309,32 @@ mod tests {
         let ys: Vec<[f32; 4]> = (0..6).map(|i| [0.03 * i as f32, 0.02, 0.1, 0.99]).collect();
         let pairs = Pairs::build(&index, &ys);
         let pi: Vec<f32> = vec![0.1, 0.3, 0.05, 0.2, 0.25, 0.1];
-        let mut base = Counts::new(index.len(), 1.7);
-        base.c[3] = 0.4; // earlier (detached) batches
-        let (_, g) = base.clone().accumulate(&pi, &pairs);
-        for j in 0..pi.len() {
-            let h = 1e-3f32;
-            let mut up = pi.clone();
-            up[j] += h;
-            let mut dn = pi.clone();
-            dn[j] -= h;
-            let lu = base.clone().accumulate(&up, &pairs).0;
-            let ld = base.clone().accumulate(&dn, &pairs).0;
-            let fd = (lu - ld) / (2.0 * h as f64);
-            assert!(
-                (fd - g[j] as f64).abs() < 1e-3 * (1.0 + fd.abs()),
-                "{j}: {fd} vs {}",
-                g[j]
-            );
+        let mut normalised = Pairs::build(&index, &ys);
+        normalised.normalise(&[true, true, false, true, true, true]);
+        for (objective, pairs) in [(Objective::Paper, &pairs), (Objective::Mass, &normalised)] {
+            let mut base = Counts::new(index.len(), 1.7, objective);
+            base.c[3] = 0.4; // earlier (detached) batches
+            base.states = 2.0;
+            let (_, g) = base.clone().accumulate(&pi, pairs, 2);
+            for j in 0..pi.len() {
+                let h = 1e-3f32;
+                let mut up = pi.clone();
+                up[j] += h;
+                let mut dn = pi.clone();
+                dn[j] -= h;
+                let lu = base.clone().accumulate(&up, pairs, 2).0;
+                let ld = base.clone().accumulate(&dn, pairs, 2).0;
+                let fd = (lu - ld) / (2.0 * h as f64);
+                assert!(
+                    (fd - g[j] as f64).abs() < 1e-3 * (1.0 + fd.abs()),
+                    "{objective:?} {j}: {fd} vs {}",
+                    g[j]
+                );
+            }
         }
+        // Escaped rows carry no mass and no gradient.
+        let (_, g) = Counts::new(index.len(), 1.0, Objective::Mass).accumulate(&pi, &normalised, 2);
+        assert_eq!(g[2], 0.0);
     }
 
     #[test]

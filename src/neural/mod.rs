@@ -24,7 +24,7 @@ mod net;
 mod sampler;
 mod train;
 
-pub use assign::Assignment;
+pub use assign::{Assignment, Objective};
 pub use model::{Model, ModelMeta, MODEL_FORMAT_VERSION};
 pub use net::Norm;
 pub use sampler::NeuralSampler;
@@ -108,6 +108,8 @@ pub struct TrainConfig {
     pub cutoff: f64,
     /// Sparse (default) or dense soft assignment.
     pub assignment: Assignment,
+    /// The paper's kernel-count entropy, or the mass-conserving variant that penalises escape.
+    pub objective: Objective,
     /// The policy's action set.
     pub actions: PolicyActions,
     /// Hidden width (paper: 256).
@@ -122,6 +124,8 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Train only these transitions k (L_k -> L_{k+1}); `None` trains all of them.
     pub levels: Option<Vec<usize>>,
+    /// Stop each level after this many batches (timing runs on big grids); `None`: all.
+    pub max_batches: Option<usize>,
     /// Evaluate the one-step uniformity of every level after each epoch (logged).
     pub evaluate: bool,
     /// Append one JSON object per level and epoch to this file.
@@ -138,6 +142,7 @@ impl Default for TrainConfig {
             beta: 20.0,
             cutoff: 0.5,
             assignment: Assignment::Sparse,
+            objective: Objective::Paper,
             actions: PolicyActions::default(),
             hidden: 256,
             norm: Norm::Layer,
@@ -145,6 +150,7 @@ impl Default for TrainConfig {
             pad: true,
             seed: 0,
             levels: None,
+            max_batches: None,
             evaluate: true,
             log: None,
         }

@@ -1,6 +1,6 @@
 //! Algorithm 1: level-by-level entropy maximisation with accumulated, detached soft counts.
 
-use super::assign::{feature_count, psi, push_features, Counts, Pairs, RepIndex};
+use super::assign::{feature_count, psi, push_features, Counts, Objective, Pairs, RepIndex};
 use super::model::{Model, ModelMeta};
 use super::net::{Infer, NetSpec, Trainer, Weights};
 use super::TrainConfig;
@@ -262,7 +262,10 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
     let mut best: Option<(f64, Weights, usize)> = None;
     let total_batches: u64 = transitions
         .iter()
-        .map(|t| t.sources.len().div_ceil(cfg.batch) as u64)
+        .map(|t| {
+            let n = t.sources.len().div_ceil(cfg.batch);
+            cfg.max_batches.map_or(n, |m| n.min(m.max(1))) as u64
+        })
         .sum();
     let mut next_states = vec![[0.0; 3]; na];
     for epoch in 0..cfg.epochs {
@@ -285,26 +288,39 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
                 let last = bounds.pop().expect("two");
                 bounds.last_mut().expect("one").1 = last.1;
             }
-            let mut counts = Counts::new(tr.index.len(), tr.weight);
+            if let Some(m) = cfg.max_batches {
+                bounds.truncate(m.max(1));
+            }
+            let mut counts = Counts::new(tr.index.len(), tr.weight, cfg.objective);
             let (mut loss, mut pairs_s, mut step_s, mut npairs) = (0.0, 0.0, 0.0, 0usize);
             let mut x = Vec::new();
             let mut psis = Vec::new();
+            let mut inside = Vec::new();
             for &(a, b) in &bounds {
                 let tp = Instant::now();
                 x.clear();
                 psis.clear();
+                inside.clear();
                 for &i in &order[a..b] {
                     let s = &tr.sources[i];
                     push_features(s, dims, &mut x);
                     sys.model.step_all(s, &actions, sys.dt, &mut next_states);
                     psis.extend(next_states.iter().map(|y| psi(y, dims)));
+                    if cfg.objective == Objective::Mass {
+                        inside.extend(next_states.iter().map(|y| {
+                            sys.grid.in_range(y) && ls.position(tr.k + 1, sys.grid.key(y)).is_some()
+                        }));
+                    }
                 }
-                let pairs = Pairs::build(&tr.index, &psis);
+                let mut pairs = Pairs::build(&tr.index, &psis);
+                if cfg.objective == Objective::Mass {
+                    pairs.normalise(&inside);
+                }
                 npairs += pairs.entries.len();
                 let ts = Instant::now();
                 pairs_s += (ts - tp).as_secs_f64();
                 trainer.step(&x, b - a, |pi| {
-                    let (l, g) = counts.accumulate(pi, &pairs);
+                    let (l, g) = counts.accumulate(pi, &pairs, b - a);
                     loss = l;
                     g
                 });
@@ -320,7 +336,7 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
                 soft_uniformity: -loss / tr.weight / tr.log_size,
                 one_step,
                 batches: bounds.len(),
-                mean_neighbours: npairs as f64 / (tr.sources.len() * na) as f64,
+                mean_neighbours: npairs as f64 / ((bounds.last().map_or(0, |b| b.1)) * na) as f64,
                 pairs_seconds: pairs_s,
                 step_seconds: step_s,
             };
@@ -412,8 +428,8 @@ mod tests {
         let run = |mode, cutoff| {
             let index = RepIndex::new(reps.clone(), mode, 20.0, cutoff);
             let pairs = Pairs::build(&index, &psis);
-            let mut c = Counts::new(index.len(), 1.3);
-            let (loss, g) = c.accumulate(&pi, &pairs);
+            let mut c = Counts::new(index.len(), 1.3, Objective::Paper);
+            let (loss, g) = c.accumulate(&pi, &pairs, src.len());
             (c.c, loss, g, pairs.entries.len())
         };
         let (cd, ld, gd, nd) = run(Assignment::Dense, 0.0);
