@@ -93,7 +93,18 @@ fn evaluate(model: &Model, steps: usize) {
     let s = NeuralSampler::for_system(model.clone(), &sys).unwrap();
     let na = s.actions().len();
     let n = 20_000;
+    let t0 = std::time::Instant::now();
     let tn = s.sample(n, steps, 1).unwrap();
+    eprintln!(
+        "sampled {n} x {steps} steps in {:.3} s",
+        t0.elapsed().as_secs_f64()
+    );
+    let t0 = std::time::Instant::now();
+    s.sample(1000, 15, 2).unwrap();
+    eprintln!(
+        "sampled 1000 x 15 steps in {:.4} s",
+        t0.elapsed().as_secs_f64()
+    );
     let baseline_sys = {
         let mut c = sys.config.clone();
         c.actions.count = na;

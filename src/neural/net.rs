@@ -260,6 +260,19 @@ impl Mlp {
     }
 }
 
+/// Run `f` on a dedicated one-thread rayon pool, so burn-flex's kernels stay single-threaded
+/// (the rest of the crate parallelises around the network instead).
+fn single_threaded<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    static POOL: std::sync::OnceLock<rayon::ThreadPool> = std::sync::OnceLock::new();
+    POOL.get_or_init(|| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .expect("a one-thread pool")
+    })
+    .install(f)
+}
+
 /// Inference-only network on the (single-threaded use of the) flex CPU backend.
 pub(crate) struct Infer {
     spec: NetSpec,
@@ -302,12 +315,14 @@ impl Infer {
         if n == 0 {
             return Vec::new();
         }
-        let x = t2(x, n, self.spec.inputs, &self.device);
-        let mode = match &self.running {
-            Some(rs) => Mode::BatchEval(rs),
-            None => Mode::Layer,
-        };
-        to_vec(self.mlp.forward(x, &mode).0)
+        single_threaded(|| {
+            let x = t2(x, n, self.spec.inputs, &self.device);
+            let mode = match &self.running {
+                Some(rs) => Mode::BatchEval(rs),
+                None => Mode::Layer,
+            };
+            to_vec(self.mlp.forward(x, &mode).0)
+        })
     }
 }
 
@@ -339,7 +354,21 @@ impl Trainer {
     /// probabilities `pi` (`n * A`, row-major), `grad(pi)` returns dLoss/dpi of the same shape,
     /// and the backward pass runs on the surrogate `sum(pi * G)`, whose gradient with respect to
     /// the parameters is exactly dLoss/dtheta. Returns `pi`.
-    pub fn step(&mut self, x: &[f32], n: usize, grad: impl FnOnce(&[f32]) -> Vec<f32>) -> Vec<f32> {
+    pub fn step(
+        &mut self,
+        x: &[f32],
+        n: usize,
+        grad: impl FnOnce(&[f32]) -> Vec<f32> + Send,
+    ) -> Vec<f32> {
+        single_threaded(|| self.step_inner(x, n, grad))
+    }
+
+    fn step_inner(
+        &mut self,
+        x: &[f32],
+        n: usize,
+        grad: impl FnOnce(&[f32]) -> Vec<f32>,
+    ) -> Vec<f32> {
         let mlp = self.mlp.take().expect("trainer holds its module");
         let xt = t2(x, n, self.spec.inputs, &self.device);
         let mode = if self.spec.norm == Norm::Batch {
