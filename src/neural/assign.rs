@@ -135,6 +135,70 @@ impl RepIndex {
     }
 }
 
+impl RepIndex {
+    /// Neighbours of a group of next states (the images of one source under every action): when
+    /// the group is tight (spread below the cutoff), one radius query around its centroid with
+    /// radius `cutoff + spread` finds a superset of every member's neighbours (triangle
+    /// inequality), and each member then keeps the candidates within the cutoff. Otherwise one
+    /// query per member. Appends to `entries` and one length per member to `lens`.
+    pub fn neighbours_group(
+        &self,
+        ys: &[[f32; 4]],
+        lens: &mut Vec<usize>,
+        entries: &mut Vec<(u32, f32)>,
+    ) {
+        let single = |entries: &mut Vec<(u32, f32)>, lens: &mut Vec<usize>| {
+            for y in ys {
+                let before = entries.len();
+                self.neighbours(y, entries);
+                lens.push(entries.len() - before);
+            }
+        };
+        let Some(tree) = &self.tree else {
+            return single(entries, lens);
+        };
+        let n = ys.len() as f32;
+        let mut c = [0.0f32; 4];
+        for y in ys {
+            for i in 0..4 {
+                c[i] += y[i] / n;
+            }
+        }
+        let d = |a: &[f32; 4], b: &[f32; 4]| {
+            let mut d2 = 0.0f32;
+            for i in 0..4 {
+                let v = a[i] - b[i];
+                d2 += v * v;
+            }
+            d2
+        };
+        let spread = ys.iter().map(|y| d(y, &c)).fold(0.0f32, f32::max).sqrt();
+        if ys.len() < 4 || spread >= self.cutoff {
+            return single(entries, lens);
+        }
+        let radius = self.cutoff + spread * 1.0001 + 1e-6;
+        let cands: Vec<(u32, [f32; 4])> = tree
+            .query(&c)
+            .within::<SquaredEuclidean<f32>>(radius * radius)
+            .unsorted()
+            .execute()
+            .into_iter()
+            .map(|hit| (hit.item, self.reps[hit.item as usize]))
+            .collect();
+        let r2 = self.cutoff * self.cutoff;
+        for y in ys {
+            let before = entries.len();
+            for (r, rep) in &cands {
+                let d2 = d(y, rep);
+                if d2 <= r2 {
+                    entries.push((*r, (-self.beta * d2.sqrt()).exp()));
+                }
+            }
+            lens.push(entries.len() - before);
+        }
+    }
+}
+
 /// Pairs of one batch in CSR form: row `j = state * A + action` owns
 /// `entries[offsets[j]..offsets[j + 1]]`.
 #[derive(Debug, Default)]
@@ -149,20 +213,20 @@ pub(crate) struct Pairs {
 }
 
 impl Pairs {
-    /// Kernel pairs of the next states `psis` (one per row), computed in parallel.
-    pub fn build(index: &RepIndex, psis: &[[f32; 4]]) -> Self {
+    /// Kernel pairs of the next states `psis` (one per row), computed in parallel; rows come in
+    /// groups of `group` (the actions of one source, see [`RepIndex::neighbours_group`]).
+    pub fn build(index: &RepIndex, psis: &[[f32; 4]], group: usize) -> Self {
         use rayon::prelude::*;
+        let group = group.max(1);
         // Per chunk: row lengths and entries.
         type Chunk = (Vec<usize>, Vec<(u32, f32)>);
         let chunks: Vec<Chunk> = psis
-            .par_chunks(64)
+            .par_chunks(8 * group)
             .map(|rows| {
                 let mut lens = Vec::with_capacity(rows.len());
                 let mut entries = Vec::new();
-                for y in rows {
-                    let before = entries.len();
-                    index.neighbours(y, &mut entries);
-                    lens.push(entries.len() - before);
+                for g in rows.chunks(group) {
+                    index.neighbours_group(g, &mut lens, &mut entries);
                 }
                 (lens, entries)
             })
@@ -307,9 +371,9 @@ mod tests {
             .collect();
         let index = RepIndex::new(reps, Assignment::Dense, 20.0, 0.5);
         let ys: Vec<[f32; 4]> = (0..6).map(|i| [0.03 * i as f32, 0.02, 0.1, 0.99]).collect();
-        let pairs = Pairs::build(&index, &ys);
+        let pairs = Pairs::build(&index, &ys, 1);
         let pi: Vec<f32> = vec![0.1, 0.3, 0.05, 0.2, 0.25, 0.1];
-        let mut normalised = Pairs::build(&index, &ys);
+        let mut normalised = Pairs::build(&index, &ys, 1);
         normalised.normalise(&[true, true, false, true, true, true]);
         for (objective, pairs) in [(Objective::Paper, &pairs), (Objective::Mass, &normalised)] {
             let mut base = Counts::new(index.len(), 1.7, objective);
@@ -335,6 +399,43 @@ mod tests {
         // Escaped rows carry no mass and no gradient.
         let (_, g) = Counts::new(index.len(), 1.0, Objective::Mass).accumulate(&pi, &normalised, 2);
         assert_eq!(g[2], 0.0);
+    }
+
+    #[test]
+    fn grouped_queries_find_the_same_pairs() {
+        let reps: Vec<[f32; 4]> = (0..3000)
+            .map(|i| {
+                let a = (i % 37) as f32 * 0.17;
+                [
+                    (i % 50) as f32 * 0.05,
+                    (i / 50) as f32 * 0.05,
+                    a.sin(),
+                    a.cos(),
+                ]
+            })
+            .collect();
+        let index = RepIndex::new(reps, Assignment::Sparse, 20.0, 0.5);
+        let ys: Vec<[f32; 4]> = (0..90)
+            .map(|i| {
+                let h = 0.3 + (i % 45) as f32 * 0.016;
+                [1.0 + (i / 45) as f32 * 0.3, 1.2, h.sin(), h.cos()]
+            })
+            .collect();
+        let one = Pairs::build(&index, &ys, 1);
+        let grouped = Pairs::build(&index, &ys, 45);
+        assert_eq!(one.offsets, grouped.offsets);
+        for j in 0..ys.len() {
+            let mut a = one.row(j).to_vec();
+            let mut b = grouped.row(j).to_vec();
+            a.sort_by_key(|e| e.0);
+            b.sort_by_key(|e| e.0);
+            assert_eq!(a.len(), b.len());
+            for (x, y) in a.iter().zip(&b) {
+                assert_eq!(x.0, y.0);
+                assert!((x.1 - y.1).abs() < 1e-6);
+            }
+        }
+        assert!(!one.entries.is_empty());
     }
 
     #[test]

@@ -312,7 +312,7 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
                         }));
                     }
                 }
-                let mut pairs = Pairs::build(&tr.index, &psis);
+                let mut pairs = Pairs::build(&tr.index, &psis, na);
                 if cfg.objective == Objective::Mass {
                     pairs.normalise(&inside);
                 }
@@ -427,7 +427,7 @@ mod tests {
         let pi = vec![1.0 / na as f32; psis.len()];
         let run = |mode, cutoff| {
             let index = RepIndex::new(reps.clone(), mode, 20.0, cutoff);
-            let pairs = Pairs::build(&index, &psis);
+            let pairs = Pairs::build(&index, &psis, na);
             let mut c = Counts::new(index.len(), 1.3, Objective::Paper);
             let (loss, g) = c.accumulate(&pi, &pairs, src.len());
             (c.c, loss, g, pairs.entries.len())
