@@ -247,11 +247,11 @@ impl Pairs {
     /// Normalise every row's kernel weights to sum to one, and empty the rows with
     /// `inside[j] == false` (their mass escapes).
     pub fn normalise(&mut self, inside: &[bool]) {
-        for j in 0..inside.len() {
+        for (j, &keep) in inside.iter().enumerate() {
             let row = &mut self.entries[self.offsets[j]..self.offsets[j + 1]];
             let total: f32 = row.iter().map(|e| e.1).sum();
             for e in row.iter_mut() {
-                e.1 = if inside[j] && total > 0.0 {
+                e.1 = if keep && total > 0.0 {
                     e.1 / total
                 } else {
                     0.0
