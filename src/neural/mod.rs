@@ -195,3 +195,52 @@ impl TrainConfig {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::resolve;
+
+    #[test]
+    fn train_config_parses_from_toml_with_paper_defaults() {
+        let cfg: TrainConfig =
+            toml::from_str("epochs = 3\nobjective = \"mass\"\n[actions]\ncount = 13\n").unwrap();
+        assert_eq!(cfg.epochs, 3);
+        assert_eq!(cfg.objective, Objective::Mass);
+        assert_eq!(cfg.actions.count, 13);
+        assert_eq!(cfg.batch, 64);
+        assert_eq!(cfg.beta, 20.0);
+        assert_eq!(cfg.lr, 1e-4);
+        assert!(toml::from_str::<TrainConfig>("bogus = 1").is_err());
+        let back: TrainConfig = toml::from_str(&toml::to_string(&cfg).unwrap()).unwrap();
+        assert_eq!(back, cfg);
+    }
+
+    #[test]
+    fn invalid_values_name_the_field() {
+        let bad = |edit: fn(&mut TrainConfig)| {
+            let mut c = TrainConfig::default();
+            edit(&mut c);
+            match c.validate() {
+                Err(Error::Config { field, .. }) => field,
+                other => panic!("{other:?}"),
+            }
+        };
+        assert_eq!(bad(|c| c.lr = 0.0), "lr");
+        assert_eq!(bad(|c| c.cutoff = f64::NAN), "cutoff");
+        assert_eq!(bad(|c| c.batch = 1), "batch");
+        assert_eq!(bad(|c| c.actions.count = 0), "actions.count");
+    }
+
+    #[test]
+    fn default_actions_are_45_over_the_system_range() {
+        let sys = resolve("ks").unwrap();
+        let a = PolicyActions::default().values(&sys).unwrap();
+        assert_eq!(a.len(), 45);
+        assert!((a[0] + 30f64.to_radians()).abs() < 1e-12);
+        assert!((a[44] - 30f64.to_radians()).abs() < 1e-12);
+        let rw = resolve("random-walk").unwrap();
+        let a = PolicyActions::default().values(&rw).unwrap();
+        assert_eq!((a[0], a[44]), (-1.0, 1.0));
+    }
+}
