@@ -66,12 +66,18 @@ fn ship_ks_coarse_model() {
     let sys = resolve("ks-coarse").unwrap();
     let ls = LevelSets::compute(&sys, true).unwrap();
     eprintln!("|L_t| = {:?}", ls.sizes());
+    // NEURAL_FAITHFUL=1: the reference's BatchNorm and uniform first action.
+    let base = if std::env::var("NEURAL_FAITHFUL").is_ok_and(|v| v == "1") {
+        TrainConfig::faithful()
+    } else {
+        TrainConfig::default()
+    };
     let cfg = TrainConfig {
         epochs,
         seed: 0,
         objective,
         log: Some(format!("models/{name}.log.jsonl").into()),
-        ..TrainConfig::default()
+        ..base
     };
     let (model, report) = neural::train(&cfg, &ls, true).unwrap();
     let out = format!("models/{name}.safetensors");
