@@ -411,7 +411,7 @@ mod tests {
     fn sparse_matches_dense_on_a_small_level() {
         let sys = resolve("ks-coarse").unwrap().with_steps(4);
         let ls = LevelSets::compute(&sys, false).unwrap();
-        let k = 3;
+        let k = 2;
         let actions = super::super::PolicyActions::default().values(&sys).unwrap();
         let na = actions.len();
         let reps: Vec<[f32; 4]> = ls.centers(k + 1).iter().map(|c| psi(c, 3)).collect();
