@@ -82,14 +82,15 @@ pub fn policy_mass(ls: &LevelSets, policy: &dyn Policy, k: usize) -> (Vec<f64>, 
     let (mass, esc) = ls.levels[k]
         .par_chunks(512)
         .fold(
-            || (vec![0.0; n_next], 0.0, vec![0.0; na], vec![[0.0; 3]; na]),
+            || (vec![0.0; n_next], 0.0, Vec::new(), vec![[0.0; 3]; na]),
             |(mut mass, mut esc, mut probs, mut next), chunk| {
-                for &cell in chunk {
-                    let c = sys.grid.center(cell);
-                    policy.probs(k, &c, &mut probs);
-                    prop.step_all(&c, &mut next);
-                    for (y, &p) in next.iter().zip(&probs) {
-                        match ls.position(k + 1, sys.grid.key(y)) {
+                let centers: Vec<_> = chunk.iter().map(|&c| sys.grid.center(c)).collect();
+                probs.resize(centers.len() * na, 0.0);
+                policy.probs_batch(k, &centers, &mut probs);
+                for (c, p) in centers.iter().zip(probs.chunks(na)) {
+                    prop.step_all(c, &mut next);
+                    for (y, &p) in next.iter().zip(p) {
+                        match sys.grid.try_key(y).and_then(|key| ls.position(k + 1, key)) {
                             Some(i) => mass[i] += p,
                             None => esc += p,
                         }

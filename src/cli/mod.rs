@@ -14,6 +14,7 @@ pub mod plot;
 pub mod report;
 pub mod run;
 pub mod sample;
+pub mod train;
 pub mod uniformity;
 
 use clap::{Parser, Subcommand};
@@ -46,6 +47,8 @@ pub enum Command {
     Plot(plot::PlotCommand),
     /// Pre-sample the robot-frame trajectory bank CU-MPPI draws from.
     Bank(bank::BankArgs),
+    /// Train a Neural C-Uniform policy on a system's level sets.
+    Train(train::TrainArgs),
     /// Time the control step of a controller on a fixed costmap scene.
     Bench(bench::BenchArgs),
     /// One closed-loop episode with a picture.
@@ -70,6 +73,7 @@ pub fn main() -> ExitCode {
         Command::Plot(p) => plot::run(p),
         Command::Bank(a) => bank::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::Train(a) => train::run(a),
         Command::Run(a) => run::run(a),
         Command::Experiment(c) => experiment::run(c),
         Command::Report(c) => report::run(c),

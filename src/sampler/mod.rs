@@ -79,6 +79,15 @@ pub trait Policy: Sync {
     /// Write p(u_a | state) for every action a into `out` (which sums to one). `level` is the
     /// level set `state` belongs to, for policies that depend on it.
     fn probs(&self, level: usize, state: &State, out: &mut [f64]);
+
+    /// p(u | state) for many states at once, row-major into `out` (`states.len()` rows of A).
+    /// The default calls [`Policy::probs`] per state; network policies batch the inference.
+    fn probs_batch(&self, level: usize, states: &[State], out: &mut [f64]) {
+        let na = out.len() / states.len().max(1);
+        for (s, row) in states.iter().zip(out.chunks_mut(na.max(1))) {
+            self.probs(level, s, row);
+        }
+    }
 }
 
 /// Number of trajectories per seeded block: each block gets its own RNG stream, so results do
