@@ -79,34 +79,45 @@ pub fn policy_mass(ls: &LevelSets, policy: &dyn Policy, k: usize) -> (Vec<f64>, 
         None => sys.propagator(),
     };
     let na = prop.len();
-    let (mass, esc) = ls.levels[k]
-        .par_chunks(512)
-        .fold(
-            || (vec![0.0; n_next], 0.0, Vec::new(), vec![[0.0; 3]; na]),
-            |(mut mass, mut esc, mut probs, mut next), chunk| {
-                let centers: Vec<_> = chunk.iter().map(|&c| sys.grid.center(c)).collect();
-                probs.resize(centers.len() * na, 0.0);
-                policy.probs_batch(k, &centers, &mut probs);
-                for (c, p) in centers.iter().zip(probs.chunks(na)) {
-                    prop.step_all(c, &mut next);
-                    for (y, &p) in next.iter().zip(p) {
-                        match sys.grid.try_key(y).and_then(|key| ls.position(k + 1, key)) {
-                            Some(i) => mass[i] += p,
-                            None => esc += p,
+    // Probabilities are computed sequentially in large batches (a network policy batches its
+    // inference and may hold a lock; calling it from rayon workers could re-enter that lock
+    // through work stealing), then the propagation and assignment run in parallel.
+    let centers = ls.centers(k);
+    let mut mass = vec![0.0; n_next];
+    let mut esc = 0.0;
+    let mut probs = Vec::new();
+    for batch in centers.chunks(16_384) {
+        probs.resize(batch.len() * na, 0.0);
+        policy.probs_batch(k, batch, &mut probs);
+        let (m, e) = batch
+            .par_chunks(512)
+            .zip(probs.par_chunks(512 * na))
+            .fold(
+                || (vec![0.0; n_next], 0.0, vec![[0.0; 3]; na]),
+                |(mut mass, mut esc, mut next), (cells, p)| {
+                    for (c, p) in cells.iter().zip(p.chunks(na)) {
+                        prop.step_all(c, &mut next);
+                        for (y, &p) in next.iter().zip(p) {
+                            match sys.grid.try_key(y).and_then(|key| ls.position(k + 1, key)) {
+                                Some(i) => mass[i] += p,
+                                None => esc += p,
+                            }
                         }
                     }
-                }
-                (mass, esc, probs, next)
-            },
-        )
-        .map(|(m, e, _, _)| (m, e))
-        .reduce(
-            || (vec![0.0; n_next], 0.0),
-            |(mut a, ea), (b, eb)| {
-                a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
-                (a, ea + eb)
-            },
-        );
+                    (mass, esc, next)
+                },
+            )
+            .map(|(m, e, _)| (m, e))
+            .reduce(
+                || (vec![0.0; n_next], 0.0),
+                |(mut a, ea), (b, eb)| {
+                    a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+                    (a, ea + eb)
+                },
+            );
+        mass.iter_mut().zip(&m).for_each(|(x, y)| *x += y);
+        esc += e;
+    }
     (mass, esc)
 }
 

@@ -12,9 +12,12 @@ use std::path::PathBuf;
 /// Arguments of `cuniform bank`.
 #[derive(Args, Debug)]
 pub struct BankArgs {
-    /// Source: `flow`, `flow-balanced` or `uniform`.
-    #[arg(long, default_value = "flow")]
+    /// Source: `neural`, `flow`, `flow-balanced` or `uniform`.
+    #[arg(long, default_value = "neural")]
     pub sampler: String,
+    /// Neural C-Uniform model (implies `--sampler neural`; default: the shipped model).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// Number of trajectories.
     #[arg(long, default_value_t = 100_000)]
     pub n: usize,
@@ -58,7 +61,10 @@ pub fn run(a: &BankArgs) -> Result<()> {
     if steps == 0 {
         return Err(Error::Input("--horizon is shorter than one step".into()));
     }
-    let source = BankSource::parse(&a.sampler)?;
+    let source = match &a.model {
+        Some(m) => BankSource::Neural(m.clone()),
+        None => BankSource::parse(&a.sampler)?,
+    };
     let f = bank_file(&source, &a.sampler, a.n, steps, a.seed)?;
     write_trajectories(&f, &a.out)?;
     let s = Summary {

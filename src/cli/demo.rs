@@ -32,7 +32,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 2025)]
     pub seed: u64,
     /// Source of CU-MPPI's trajectory bank.
-    #[arg(long, default_value = "uniform")]
+    #[arg(long, default_value = "neural")]
     pub bank: String,
     /// BARN world of the closed-loop part.
     #[arg(long, default_value_t = 150)]

@@ -17,6 +17,38 @@ pub enum ExperimentCommand {
     Dynamic(SuiteArgs),
     /// The 300 BARN worlds (paper Sec. VI-E, Table II).
     Barn(SuiteArgs),
+    /// Uniformity of Neural C-Uniform, flow C-Uniform and uniform actions: trained on 3 s,
+    /// evaluated on 4 s (paper Fig. 4), plus the Fig. 1 sample comparison.
+    Uniformity(UniformityArgs),
+}
+
+/// Options of `cuniform experiment uniformity`.
+#[derive(Args, Debug)]
+pub struct UniformityArgs {
+    /// Neural C-Uniform model (default: the shipped `models/neural-ks-coarse.safetensors`).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Train a fresh model (paper defaults) on `--config` before evaluating.
+    #[arg(long)]
+    pub train: bool,
+    /// Epochs when training.
+    #[arg(long, default_value_t = 20)]
+    pub epochs: usize,
+    /// System to train on.
+    #[arg(long, default_value = "ks-coarse")]
+    pub config: String,
+    /// Evaluation horizon in seconds.
+    #[arg(long, default_value_t = 4.0)]
+    pub horizon: f64,
+    /// Trajectories per sampler.
+    #[arg(long, default_value_t = 100_000)]
+    pub n: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 2025)]
+    pub seed: u64,
+    /// Output folder.
+    #[arg(long, default_value = "results/uniformity")]
+    pub out: PathBuf,
 }
 
 /// Options of a closed-loop experiment.
@@ -35,7 +67,7 @@ pub struct SuiteArgs {
     #[arg(long)]
     pub trials: Option<usize>,
     /// Source of the CU variants' trajectory bank.
-    #[arg(long, default_value = "uniform")]
+    #[arg(long, default_value = "neural")]
     pub bank: String,
     /// Trajectories in the bank.
     #[arg(long, default_value_t = 100_000)]
@@ -48,12 +80,45 @@ pub struct SuiteArgs {
     pub controllers: Option<Vec<String>>,
 }
 
+/// Run `cuniform experiment uniformity`.
+fn uniformity(a: &UniformityArgs) -> Result<()> {
+    if a.n == 0 {
+        return Err(crate::error::Error::Input("--n must be at least 1".into()));
+    }
+    let train = if a.train {
+        Some(crate::neural::TrainConfig {
+            epochs: a.epochs,
+            ..crate::neural::TrainConfig::default()
+        })
+    } else {
+        None
+    };
+    let o = crate::experiment::uniformity::UniformityOptions {
+        model: a
+            .model
+            .clone()
+            .unwrap_or_else(crate::experiment::bank::shipped_model),
+        train,
+        system: a.config.clone(),
+        horizon: a.horizon,
+        n: a.n,
+        seed: a.seed,
+        out: a.out.clone(),
+        show: show_progress(),
+    };
+    let reports = crate::experiment::uniformity::experiment(&o)?;
+    print!("{}", crate::report::uniformity_markdown(&reports));
+    println!("wrote {}", a.out.display());
+    Ok(())
+}
+
 /// Run an experiment subcommand.
 pub fn run(c: &ExperimentCommand) -> Result<()> {
     let (name, a) = match c {
         ExperimentCommand::C2c(a) => ("c2c", a),
         ExperimentCommand::Dynamic(a) => ("dynamic", a),
         ExperimentCommand::Barn(a) => ("barn", a),
+        ExperimentCommand::Uniformity(u) => return uniformity(u),
     };
     let shard = Shard::parse(&a.shard)?;
     let source = BankSource::parse(&a.bank)?;
@@ -86,6 +151,7 @@ pub fn run(c: &ExperimentCommand) -> Result<()> {
         ExperimentCommand::C2c(_) => suite::c2c(&o)?,
         ExperimentCommand::Dynamic(_) => suite::dynamic(&o)?,
         ExperimentCommand::Barn(_) => suite::barn(&o)?,
+        ExperimentCommand::Uniformity(_) => unreachable!("handled above"),
     };
     print!("{}", suite::table(&res));
     println!("wrote {}", out.display());

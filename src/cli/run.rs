@@ -22,7 +22,7 @@ pub struct RunArgs {
     #[arg(long)]
     pub controller_config: Option<PathBuf>,
     /// Source of the CU bank.
-    #[arg(long, default_value = "uniform")]
+    #[arg(long, default_value = "neural")]
     pub bank: String,
     /// Output PNG.
     #[arg(long, default_value = "out/run.png")]

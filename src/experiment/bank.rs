@@ -10,6 +10,7 @@ use crate::dynamics::Dynamics;
 use crate::error::{Error, Result};
 use crate::flow::{FlowNetwork, FlowOptions, FlowSampler, SpreadMode};
 use crate::levelset::LevelSets;
+use crate::neural::{Model, NeuralSampler};
 use crate::sampler::{
     read_trajectories, Sampler, Trajectories, TrajectoryBank, TrajectoryFile, UniformSampler,
 };
@@ -27,14 +28,31 @@ pub enum BankSource {
         /// Spreading of the flow.
         spread: SpreadMode,
     },
+    /// Neural C-Uniform: trajectories sampled from a trained policy (any horizon, extrapolating
+    /// beyond the trained one).
+    Neural(PathBuf),
     /// A trajectory file written by `cuniform bank` (truncated to the requested horizon).
     File(PathBuf),
 }
 
+/// The shipped Neural C-Uniform model (`models/neural-ks-coarse.safetensors`), looked up in the
+/// working directory first, then in the source tree the binary was built from.
+pub fn shipped_model() -> PathBuf {
+    let rel = PathBuf::from("models/neural-ks-coarse.safetensors");
+    if rel.exists() {
+        rel
+    } else {
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(rel)
+    }
+}
+
 impl BankSource {
-    /// Parse a `--bank` argument: `uniform`, `flow`, `flow-balanced` or a trajectory file path.
+    /// Parse a `--bank` argument: `neural` (the shipped model), `uniform`, `flow`,
+    /// `flow-balanced`, a `.safetensors` model or a `.traj` trajectory file.
     pub fn parse(s: &str) -> Result<Self> {
         match s {
+            "neural" => Ok(Self::Neural(shipped_model())),
+            path if path.ends_with(".safetensors") => Ok(Self::Neural(PathBuf::from(path))),
             "uniform" => Ok(Self::Uniform),
             "flow" => Ok(Self::Flow {
                 spread: SpreadMode::None,
@@ -44,7 +62,8 @@ impl BankSource {
             }),
             path if path.ends_with(".traj") => Ok(Self::File(PathBuf::from(path))),
             other => Err(Error::Input(format!(
-                "--bank `{other}`: expected uniform, flow, flow-balanced or a .traj file"
+                "--bank `{other}`: expected neural, uniform, flow, flow-balanced, a .safetensors \
+                 model or a .traj file"
             ))),
         }
     }
@@ -63,6 +82,10 @@ impl BankSource {
                 let mut t = FlowSampler::new(&net).sample(n, steps, seed)?;
                 reroll(&sys, &mut t);
                 Ok(t)
+            }
+            Self::Neural(path) => {
+                let sampler = NeuralSampler::new(Model::load(path)?)?;
+                sampler.sample(n, steps, seed)
             }
             Self::File(path) => {
                 let f = read_trajectories(path)?;
@@ -151,5 +174,9 @@ mod tests {
         assert_eq!((cut.n, cut.steps), (50, 4));
         assert!(from_file.trajectories(10, 9, 0).is_err());
         assert!(BankSource::parse("nonsense").is_err());
+        let neural = BankSource::parse("neural").unwrap();
+        let t = neural.trajectories(200, 22, 5).unwrap();
+        assert_eq!((t.n, t.steps), (200, 22));
+        assert_eq!(t, neural.trajectories(200, 22, 5).unwrap());
     }
 }

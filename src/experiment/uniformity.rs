@@ -82,3 +82,203 @@ pub fn evaluate(
         seconds: start.elapsed().as_secs_f64(),
     })
 }
+
+/// Options of the uniformity experiment (the paper's Figs. 1 and 4).
+#[derive(Debug, Clone)]
+pub struct UniformityOptions {
+    /// The Neural C-Uniform model to evaluate; trained first when `train` is set.
+    pub model: std::path::PathBuf,
+    /// Train a model on the model's system (3 s) before evaluating (written to `out/model.safetensors`).
+    pub train: Option<crate::neural::TrainConfig>,
+    /// System to train on when `train` is set (built-in name or path).
+    pub system: String,
+    /// Evaluation horizon (s); the paper evaluates a 3 s model on 4 s (20 steps, 21 level sets).
+    pub horizon: f64,
+    /// Trajectories per sampler for the trajectory metric.
+    pub n: usize,
+    /// Seed of every sample.
+    pub seed: u64,
+    /// Output folder.
+    pub out: std::path::PathBuf,
+    /// Show progress bars.
+    pub show: bool,
+}
+
+/// Run the uniformity experiment: one-step and trajectory-based uniformity per level for the
+/// neural, flow (plain and balanced) and uniform-action samplers at the evaluation horizon, as
+/// a JSON and markdown table and two bar charts; plus the Fig. 1 comparison (10 000 samples of
+/// MPPI with Sigma 0.05 and 0.1, log-MPPI, Neural C-Uniform and C-Uniform over the reachable
+/// area).
+pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
+    use crate::control::noise::{LogNormalKind, Noise};
+    use crate::flow::{FlowNetwork, FlowOptions, FlowSampler, SpreadMode};
+    use crate::neural::{Model, NeuralSampler};
+    use crate::sampler::{NoiseSampler, UniformSampler};
+
+    let model_path = if let Some(cfg) = &o.train {
+        let sys = crate::config::resolve(&o.system)?;
+        let train_ls = LevelSets::compute(&sys, o.show)?;
+        let (model, _) = crate::neural::train(cfg, &train_ls, o.show)?;
+        let p = o.out.join("model.safetensors");
+        std::fs::create_dir_all(&o.out).map_err(|e| Error::io(&o.out, e))?;
+        model.save(&p)?;
+        p
+    } else {
+        o.model.clone()
+    };
+    let model = Model::load(&model_path)?;
+    let trained_steps = model.meta.trained_steps;
+    let base = model.build_system()?;
+    let steps = crate::config::steps_for(o.horizon, base.dt);
+    if steps == 0 {
+        return Err(Error::Input(format!(
+            "horizon {} s is shorter than a step",
+            o.horizon
+        )));
+    }
+    let sys = base.with_steps(steps);
+    let ls = LevelSets::compute(&sys, o.show)?;
+    let analysis = if sys.analysis_grid == sys.grid {
+        ls.clone()
+    } else {
+        LevelSets::compute_on(&sys, &sys.analysis_grid, o.show)?
+    };
+    let neural = NeuralSampler::for_system(model, &sys)?;
+    let uniform = UniformSampler::new(&sys);
+    let plain = FlowNetwork::build(&ls, &FlowOptions::default(), o.show)?;
+    let balanced = FlowNetwork::build(
+        &ls,
+        &FlowOptions {
+            spread: SpreadMode::Balanced { sweeps: 30 },
+        },
+        o.show,
+    )?;
+    let flow_one_step = |net: &FlowNetwork| {
+        let m: Vec<_> = (0..net.steps()).map(|k| net.next_level_mass(k)).collect();
+        OneStep::from_masses(&ls, &m)
+    };
+    let mut reports = vec![
+        evaluate(
+            &neural,
+            metrics::one_step(&ls, &neural),
+            &ls,
+            &analysis,
+            o.n,
+            o.seed,
+        )?,
+        evaluate(
+            &FlowSampler::new(&plain),
+            flow_one_step(&plain),
+            &ls,
+            &analysis,
+            o.n,
+            o.seed,
+        )?,
+        evaluate(
+            &FlowSampler::new(&balanced),
+            flow_one_step(&balanced),
+            &ls,
+            &analysis,
+            o.n,
+            o.seed,
+        )?,
+        evaluate(
+            &uniform,
+            metrics::one_step(&ls, &uniform),
+            &ls,
+            &analysis,
+            o.n,
+            o.seed,
+        )?,
+    ];
+    reports[2].sampler = "flow-balanced".into();
+
+    let json = serde_json::to_string_pretty(&reports).expect("reports serialise");
+    crate::fileio::write_atomic(&o.out.join("uniformity.json"), json.as_bytes())?;
+    let md = format!(
+        "# Uniformity: model trained on {trained_steps} steps ({:.1} s), evaluated on {steps} steps ({:.1} s), {} trajectories per sampler\n\n{}",
+        trained_steps as f64 * sys.dt,
+        steps as f64 * sys.dt,
+        o.n,
+        crate::report::uniformity_markdown(&reports)
+    );
+    crate::fileio::write_atomic(&o.out.join("uniformity.md"), md.as_bytes())?;
+    let levels = reports[0].levels.clone();
+    for (file, title, label, pick) in [
+        (
+            "uniformity_one_step.png",
+            "One-step uniformity per level",
+            "H(p) / ln |L_t|",
+            0,
+        ),
+        (
+            "uniformity_trajectory.png",
+            "Trajectory-based uniformity per level",
+            "H / ln min(N, n_t)",
+            1,
+        ),
+    ] {
+        let series: Vec<(String, Vec<f64>)> = reports
+            .iter()
+            .map(|r| {
+                let v = if pick == 0 {
+                    &r.one_step
+                } else {
+                    &r.trajectory
+                };
+                (r.sampler.clone(), v.clone())
+            })
+            .collect();
+        crate::plot::bars(&o.out.join(file), title, label, &levels, &series)?;
+    }
+
+    // Fig. 1: 10 000 samples each over the reachable area of the trained horizon.
+    let fig_sys = sys.with_steps(trained_steps.min(steps));
+    let fig_steps = fig_sys.steps;
+    let reachable: Vec<_> = (0..=fig_steps).flat_map(|t| ls.centers(t)).collect();
+    let samplers: Vec<(String, Box<dyn Sampler + '_>)> = vec![
+        (
+            "mppi_sigma0.05".into(),
+            Box::new(NoiseSampler::new(
+                &fig_sys,
+                Noise::gaussian(0.05),
+                "MPPI, Sigma 0.05",
+            )?),
+        ),
+        (
+            "mppi_sigma0.10".into(),
+            Box::new(NoiseSampler::new(
+                &fig_sys,
+                Noise::gaussian(0.10),
+                "MPPI, Sigma 0.1",
+            )?),
+        ),
+        (
+            "log_mppi".into(),
+            Box::new(NoiseSampler::new(
+                &fig_sys,
+                Noise::log_normal(0.1, LogNormalKind::default()),
+                "log-MPPI, Sigma 0.1",
+            )?),
+        ),
+        ("neural_cuniform".into(), Box::new(&neural)),
+        ("cuniform_flow".into(), Box::new(FlowSampler::new(&plain))),
+    ];
+    for (file, s) in &samplers {
+        let t = s.sample(10_000, fig_steps, o.seed)?;
+        let title = format!(
+            "{} ({} samples, {:.1} s)",
+            s.name(),
+            t.n,
+            fig_steps as f64 * sys.dt
+        );
+        crate::plot::samples(
+            &o.out.join(format!("fig1_{file}.png")),
+            &title,
+            &reachable,
+            &t,
+            10_000,
+        )?;
+    }
+    Ok(reports)
+}

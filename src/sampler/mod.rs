@@ -68,6 +68,16 @@ pub trait Sampler: Sync {
     fn sample(&self, n: usize, steps: usize, seed: u64) -> Result<Trajectories>;
 }
 
+impl<S: Sampler + ?Sized> Sampler for &S {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+
+    fn sample(&self, n: usize, steps: usize, seed: u64) -> Result<Trajectories> {
+        (**self).sample(n, steps, seed)
+    }
+}
+
 /// A state-feedback action distribution p(u|x) over a discrete action set.
 pub trait Policy: Sync {
     /// The policy's own action set (internal units), if it differs from the system's (the
