@@ -11,6 +11,8 @@
 
 pub mod cli;
 pub mod config;
+pub mod control;
+pub mod cost;
 pub mod dynamics;
 pub mod error;
 pub mod experiment;
@@ -19,9 +21,13 @@ pub mod flow;
 pub mod grid;
 pub mod levelset;
 pub mod metrics;
+pub mod neural;
 pub mod plot;
 pub mod progress;
 pub mod report;
 pub mod sampler;
+pub mod scenario;
+pub mod sim;
+pub mod world;
 
 pub use error::{Error, Result};

@@ -3,12 +3,18 @@
 //! Every subcommand has `--help`. With `--json` a subcommand prints exactly one JSON object on
 //! stdout. Errors print `error: ...` on stderr and exit with code 2.
 
+pub mod bank;
+pub mod bench;
 mod common;
 pub mod demo;
+pub mod experiment;
 pub mod flow;
 pub mod levelsets;
 pub mod plot;
+pub mod report;
+pub mod run;
 pub mod sample;
+pub mod train;
 pub mod uniformity;
 
 use clap::{Parser, Subcommand};
@@ -39,6 +45,20 @@ pub enum Command {
     /// Figures.
     #[command(subcommand)]
     Plot(plot::PlotCommand),
+    /// Pre-sample the robot-frame trajectory bank CU-MPPI draws from.
+    Bank(bank::BankArgs),
+    /// Train a Neural C-Uniform policy on a system's level sets.
+    Train(train::TrainArgs),
+    /// Time the control step of a controller on a fixed costmap scene.
+    Bench(bench::BenchArgs),
+    /// One closed-loop episode with a picture.
+    Run(run::RunArgs),
+    /// The paper's experiments.
+    #[command(subcommand)]
+    Experiment(experiment::ExperimentCommand),
+    /// Reports over experiment results.
+    #[command(subcommand)]
+    Report(report::ReportCommand),
 }
 
 /// Parse the process arguments, run, and map errors to exit code 2.
@@ -51,6 +71,12 @@ pub fn main() -> ExitCode {
         Command::Sample(a) => sample::run(a),
         Command::Uniformity(a) => uniformity::run(a),
         Command::Plot(p) => plot::run(p),
+        Command::Bank(a) => bank::run(a),
+        Command::Bench(a) => bench::run(a),
+        Command::Train(a) => train::run(a),
+        Command::Run(a) => run::run(a),
+        Command::Experiment(c) => experiment::run(c),
+        Command::Report(c) => report::run(c),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

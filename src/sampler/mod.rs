@@ -4,10 +4,14 @@
 //! distribution p(u|x) that the one-step uniformity metric weights actions by. The uniform-action
 //! baseline lives here; the flow-network sampler is in [`crate::flow`].
 
+mod bank;
 mod io;
+mod perturbed;
 mod uniform;
 
+pub use bank::TrajectoryBank;
 pub use io::{read_trajectories, write_trajectories, TrajectoryFile};
+pub use perturbed::NoiseSampler;
 pub use uniform::UniformSampler;
 
 use crate::dynamics::State;
@@ -64,6 +68,16 @@ pub trait Sampler: Sync {
     fn sample(&self, n: usize, steps: usize, seed: u64) -> Result<Trajectories>;
 }
 
+impl<S: Sampler + ?Sized> Sampler for &S {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+
+    fn sample(&self, n: usize, steps: usize, seed: u64) -> Result<Trajectories> {
+        (**self).sample(n, steps, seed)
+    }
+}
+
 /// A state-feedback action distribution p(u|x) over a discrete action set.
 pub trait Policy: Sync {
     /// The policy's own action set (internal units), if it differs from the system's (the
@@ -75,6 +89,15 @@ pub trait Policy: Sync {
     /// Write p(u_a | state) for every action a into `out` (which sums to one). `level` is the
     /// level set `state` belongs to, for policies that depend on it.
     fn probs(&self, level: usize, state: &State, out: &mut [f64]);
+
+    /// p(u | state) for many states at once, row-major into `out` (`states.len()` rows of A).
+    /// The default calls [`Policy::probs`] per state; network policies batch the inference.
+    fn probs_batch(&self, level: usize, states: &[State], out: &mut [f64]) {
+        let na = out.len() / states.len().max(1);
+        for (s, row) in states.iter().zip(out.chunks_mut(na.max(1))) {
+            self.probs(level, s, row);
+        }
+    }
 }
 
 /// Number of trajectories per seeded block: each block gets its own RNG stream, so results do

@@ -1,0 +1,104 @@
+//! `cuniform run`: one episode with a picture.
+
+use crate::control::{ControllerConfig, ControllerKind};
+use crate::error::{Error, Result};
+use crate::experiment::bank::BankSource;
+use crate::experiment::single;
+use crate::scenario::{self, barn, dynamic, Scenario};
+use clap::Args;
+use std::path::PathBuf;
+
+/// Arguments of `cuniform run`.
+#[derive(Args, Debug)]
+pub struct RunArgs {
+    /// Scenario: `c2c/full_circle|left_turn|u_turn|right_turn`, `barn/N` (0-299) or
+    /// `dynamic/COUNT/LAYOUT/THRESHOLD` (e.g. `dynamic/20/3/1.0`).
+    #[arg(long, default_value = "c2c/full_circle")]
+    pub scenario: String,
+    /// Controller: mppi, log_mppi, svg_mppi, cu_mppi, cu_log_mppi.
+    #[arg(long, default_value = "cu_mppi")]
+    pub controller: String,
+    /// Controller config TOML (overrides --controller); see configs/controllers/.
+    #[arg(long)]
+    pub controller_config: Option<PathBuf>,
+    /// Source of the CU bank.
+    #[arg(long, default_value = "neural")]
+    pub bank: String,
+    /// Output PNG.
+    #[arg(long, default_value = "out/run.png")]
+    pub out: PathBuf,
+    /// Seed.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print the episode as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Parse a scenario name.
+pub fn scenario_by_name(name: &str) -> Result<Scenario> {
+    let bad = || {
+        Error::Input(format!(
+            "unknown scenario `{name}` (c2c/<goal>, barn/<0-299>, dynamic/<count>/<layout>/<threshold>)"
+        ))
+    };
+    let parts: Vec<&str> = name.split('/').collect();
+    match parts.as_slice() {
+        ["c2c", goal] => scenario::C2C_GOALS
+            .iter()
+            .find(|(n, _)| n == goal)
+            .map(|(n, g)| scenario::c2c(n, *g))
+            .ok_or_else(bad),
+        ["barn", n] => {
+            let i: usize = n.parse().map_err(|_| bad())?;
+            let b = barn::Barn::shipped()?;
+            b.worlds.get(i).map(|w| w.scenario()).ok_or_else(bad)
+        }
+        ["dynamic", c, l, t] => {
+            let c: usize = c.parse().map_err(|_| bad())?;
+            let l: usize = l.parse().map_err(|_| bad())?;
+            let t: f64 = t.parse().map_err(|_| bad())?;
+            if c == 0 || !(t.is_finite() && t > 0.0) {
+                return Err(bad());
+            }
+            Ok(dynamic::environment(c, l, t))
+        }
+        _ => Err(bad()),
+    }
+}
+
+/// Parse a controller kind name.
+pub fn kind_by_name(name: &str) -> Result<ControllerKind> {
+    Ok(match name {
+        "mppi" => ControllerKind::Mppi,
+        "log_mppi" => ControllerKind::LogMppi,
+        "svg_mppi" => ControllerKind::SvgMppi,
+        "cu_mppi" => ControllerKind::CuMppi,
+        "cu_log_mppi" => ControllerKind::CuLogMppi,
+        other => {
+            return Err(Error::Input(format!(
+                "unknown controller `{other}` (mppi, log_mppi, svg_mppi, cu_mppi, cu_log_mppi)"
+            )))
+        }
+    })
+}
+
+/// Run `cuniform run`.
+pub fn run(a: &RunArgs) -> Result<()> {
+    let sc = scenario_by_name(&a.scenario)?;
+    let config = match &a.controller_config {
+        Some(p) => ControllerConfig::load(p)?,
+        None => ControllerConfig::new(kind_by_name(&a.controller)?),
+    };
+    let source = BankSource::parse(&a.bank)?;
+    let bank = |steps: usize| source.build(100_000, steps, 2025);
+    let (title, mut ep) = single::run_with_picture(config, &sc, &bank, a.seed, &a.out)?;
+    if a.json {
+        ep.path.clear();
+        super::common::print_json(&ep)
+    } else {
+        println!("{title}");
+        println!("wrote {}", a.out.display());
+        Ok(())
+    }
+}
