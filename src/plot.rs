@@ -204,23 +204,6 @@ pub fn bars(
     })
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn heading_colours_are_distinct() {
-        assert_ne!(heading_colour(0.0), heading_colour(std::f64::consts::PI));
-        assert_eq!(hsl_to_rgb(0.0, 0.0, 1.0), (255, 255, 255));
-    }
-
-    #[test]
-    fn rejects_non_png() {
-        let t = Trajectories::zeros(1, 1);
-        assert!(samples(Path::new("x.jpg"), "t", &[], &t, 1).is_err());
-    }
-}
-
 /// One or more closed-loop paths over a scenario's obstacles, optionally with the last tick's
 /// sampled trajectories (grey) and a goal marker.
 pub fn episodes(
@@ -309,4 +292,21 @@ pub fn episodes(
 /// Pixel radius of a world-frame radius `r` on a chart `span` metres wide and `width` px wide.
 fn chart_radius_px(r: f64, span: f64, width: u32) -> i32 {
     ((r / span) * (width as f64 - 70.0)).round().max(1.0) as i32
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn heading_colours_are_distinct() {
+        assert_ne!(heading_colour(0.0), heading_colour(std::f64::consts::PI));
+        assert_eq!(hsl_to_rgb(0.0, 0.0, 1.0), (255, 255, 255));
+    }
+
+    #[test]
+    fn rejects_non_png() {
+        let t = Trajectories::zeros(1, 1);
+        assert!(samples(Path::new("x.jpg"), "t", &[], &t, 1).is_err());
+    }
 }
