@@ -132,7 +132,7 @@ pub fn run(c: &ExperimentCommand) -> Result<()> {
         Some(names) => Some(
             names
                 .iter()
-                .map(|n| super::run::kind_by_name(n))
+                .map(|n| super::bench::parse_kind(n))
                 .collect::<Result<Vec<_>>>()?,
         ),
         None => None,

@@ -1,6 +1,6 @@
 //! `cuniform run`: one episode with a picture.
 
-use crate::control::{ControllerConfig, ControllerKind};
+use crate::control::ControllerConfig;
 use crate::error::{Error, Result};
 use crate::experiment::bank::BankSource;
 use crate::experiment::single;
@@ -67,28 +67,12 @@ pub fn scenario_by_name(name: &str) -> Result<Scenario> {
     }
 }
 
-/// Parse a controller kind name.
-pub fn kind_by_name(name: &str) -> Result<ControllerKind> {
-    Ok(match name {
-        "mppi" => ControllerKind::Mppi,
-        "log_mppi" => ControllerKind::LogMppi,
-        "svg_mppi" => ControllerKind::SvgMppi,
-        "cu_mppi" => ControllerKind::CuMppi,
-        "cu_log_mppi" => ControllerKind::CuLogMppi,
-        other => {
-            return Err(Error::Input(format!(
-                "unknown controller `{other}` (mppi, log_mppi, svg_mppi, cu_mppi, cu_log_mppi)"
-            )))
-        }
-    })
-}
-
 /// Run `cuniform run`.
 pub fn run(a: &RunArgs) -> Result<()> {
     let sc = scenario_by_name(&a.scenario)?;
     let config = match &a.controller_config {
         Some(p) => ControllerConfig::load(p)?,
-        None => ControllerConfig::new(kind_by_name(&a.controller)?),
+        None => ControllerConfig::new(super::bench::parse_kind(&a.controller)?),
     };
     let source = BankSource::parse(&a.bank)?;
     let bank = |steps: usize| source.build(100_000, steps, 2025);

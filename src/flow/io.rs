@@ -27,13 +27,7 @@ pub fn write_flow(net: &FlowNetwork, path: &Path) -> Result<()> {
             w.u32(sweeps);
         }
     }
-    w.u64(ls.levels.len() as u64);
-    for level in &ls.levels {
-        w.u64(level.len() as u64);
-        for &k in level {
-            w.u64(k);
-        }
-    }
+    crate::levelset::write_levels(&mut w, &ls.levels);
     w.u64(net.transitions.len() as u64);
     let mut buf = Vec::new();
     for tr in &net.transitions {
@@ -97,25 +91,7 @@ pub fn read_flow(path: &Path) -> Result<FlowNetwork> {
         (2, sweeps) => SpreadMode::Balanced { sweeps },
         (m, _) => return Err(r.error(format!("unknown spread mode {m}"))),
     };
-    let nl = r.count(8)?;
-    if nl != system.steps + 1 {
-        return Err(r.error(format!(
-            "{nl} levels stored but the embedded config has {} steps",
-            system.steps
-        )));
-    }
-    let mut levels = Vec::with_capacity(nl);
-    for _ in 0..nl {
-        let m = r.count(8)?;
-        let mut level = Vec::with_capacity(m);
-        for _ in 0..m {
-            level.push(r.u64()?);
-        }
-        if !level.windows(2).all(|w| w[0] < w[1]) {
-            return Err(r.error("level keys are not strictly increasing"));
-        }
-        levels.push(level);
-    }
+    let levels = crate::levelset::read_levels(&mut r, system.steps)?;
     let levelsets = LevelSets { system, levels };
     let nt = r.count(1)?;
     if nt != levelsets.steps() {

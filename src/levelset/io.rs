@@ -7,6 +7,7 @@
 use super::LevelSets;
 use crate::error::Result;
 use crate::fileio::{Reader, Writer};
+use crate::grid::CellKey;
 use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"CUNLSET\0";
@@ -15,25 +16,29 @@ const VERSION: u32 = 1;
 /// Write level sets to `path` (atomically).
 pub fn write_levelsets(ls: &LevelSets, path: &Path) -> Result<()> {
     let mut w = Writer::new(MAGIC, VERSION, &ls.system.config);
-    w.u64(ls.levels.len() as u64);
-    for level in &ls.levels {
+    write_levels(&mut w, &ls.levels);
+    w.finish(path)
+}
+
+/// Append the levels (a u64 level count, then per level a u64 count and its sorted keys); shared
+/// with the flow file, which embeds its level sets.
+pub(crate) fn write_levels(w: &mut Writer, levels: &[Vec<CellKey>]) {
+    w.u64(levels.len() as u64);
+    for level in levels {
         w.u64(level.len() as u64);
         for &k in level {
             w.u64(k);
         }
     }
-    w.finish(path)
 }
 
-/// Read level sets from `path`, validating the header, config, ordering and checksum.
-pub fn read_levelsets(path: &Path) -> Result<LevelSets> {
-    let mut r = Reader::open(path, MAGIC, VERSION, "level-set")?;
-    let system = r.config.build()?;
+/// Read levels written by [`write_levels`], checking there are `steps + 1` of them and that each
+/// is strictly increasing.
+pub(crate) fn read_levels(r: &mut Reader<'_>, steps: usize) -> Result<Vec<Vec<CellKey>>> {
     let n = r.count(8)?;
-    if n != system.steps + 1 {
+    if n != steps + 1 {
         return Err(r.error(format!(
-            "{n} levels stored but the embedded config has {} steps",
-            system.steps
+            "{n} levels stored but the embedded config has {steps} steps"
         )));
     }
     let mut levels = Vec::with_capacity(n);
@@ -48,6 +53,14 @@ pub fn read_levelsets(path: &Path) -> Result<LevelSets> {
         }
         levels.push(level);
     }
+    Ok(levels)
+}
+
+/// Read level sets from `path`, validating the header, config, ordering and checksum.
+pub fn read_levelsets(path: &Path) -> Result<LevelSets> {
+    let mut r = Reader::open(path, MAGIC, VERSION, "level-set")?;
+    let system = r.config.build()?;
+    let levels = read_levels(&mut r, system.steps)?;
     r.done()?;
     Ok(LevelSets { system, levels })
 }

@@ -12,6 +12,7 @@
 
 mod io;
 
+pub(crate) use io::{read_levels, write_levels};
 pub use io::{read_levelsets, write_levelsets};
 
 use crate::config::{LevelSetMode, System};

@@ -104,6 +104,46 @@ pub trait Policy: Sync {
 /// not depend on how rayon splits the work.
 pub const BLOCK: usize = 1024;
 
+/// Roll `n` open-loop trajectories of `steps` steps from the origin through `system`'s
+/// dynamics, drawing each action with `draw(rng)`; blocks of [`BLOCK`] trajectories run in
+/// parallel, each from its own [`block_rng`] stream, so results do not depend on the thread
+/// count. Shared by the uniform-action and noise samplers.
+pub fn open_loop(
+    system: &crate::config::System,
+    n: usize,
+    steps: usize,
+    seed: u64,
+    draw: &(dyn Fn(&mut rand_chacha::ChaCha8Rng) -> f64 + Sync),
+) -> Result<Trajectories> {
+    use crate::dynamics::Dynamics;
+    use rayon::prelude::*;
+    if n == 0 {
+        return Err(crate::error::Error::Input(
+            "cannot sample zero trajectories".into(),
+        ));
+    }
+    let mut out = Trajectories::zeros(n, steps);
+    let w = steps + 1;
+    out.states
+        .par_chunks_mut(BLOCK * w)
+        .zip(out.actions.par_chunks_mut((BLOCK * steps).max(1)))
+        .enumerate()
+        .for_each(|(b, (states, actions))| {
+            let mut rng = block_rng(seed, b);
+            for (i, traj) in states.chunks_mut(w).enumerate() {
+                let mut s: State = [0.0; 3];
+                traj[0] = s;
+                for t in 0..steps {
+                    let u = draw(&mut rng);
+                    s = system.model.step(&s, u, system.dt);
+                    traj[t + 1] = s;
+                    actions[i * steps + t] = u;
+                }
+            }
+        });
+    Ok(out)
+}
+
 /// A ChaCha8 stream for block `block` of a run seeded with `seed`.
 pub fn block_rng(seed: u64, block: usize) -> rand_chacha::ChaCha8Rng {
     use rand::SeedableRng;

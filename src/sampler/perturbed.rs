@@ -2,12 +2,10 @@
 //! per-step steering noise, Gaussian (MPPI) or normal x log-normal (log-MPPI), clamped to the
 //! steering limit and rolled out with the true dynamics.
 
-use super::{block_rng, Sampler, Trajectories, BLOCK};
+use super::{open_loop, Sampler, Trajectories};
 use crate::config::System;
 use crate::control::noise::Noise;
-use crate::dynamics::{Dynamics, State};
 use crate::error::{Error, Result};
-use rayon::prelude::*;
 
 /// Samples `u_t = clamp(0 + noise)` independently at every step.
 #[derive(Debug, Clone)]
@@ -43,31 +41,9 @@ impl Sampler for NoiseSampler {
     }
 
     fn sample(&self, n: usize, steps: usize, seed: u64) -> Result<Trajectories> {
-        if n == 0 {
-            return Err(Error::Input("cannot sample zero trajectories".into()));
-        }
-        let sys = &self.system;
-        let mut out = Trajectories::zeros(n, steps);
-        let w = steps + 1;
-        out.states
-            .par_chunks_mut(BLOCK * w)
-            .zip(out.actions.par_chunks_mut((BLOCK * steps).max(1)))
-            .enumerate()
-            .for_each(|(b, (states, actions))| {
-                let mut rng = block_rng(seed, b);
-                for (i, traj) in states.chunks_mut(w).enumerate() {
-                    let mut s: State = [0.0; 3];
-                    traj[0] = s;
-                    for t in 0..steps {
-                        let u = (self.noise.sample(&mut rng) as f64)
-                            .clamp(-self.max_steer, self.max_steer);
-                        s = sys.model.step(&s, u, sys.dt);
-                        traj[t + 1] = s;
-                        actions[i * steps + t] = u;
-                    }
-                }
-            });
-        Ok(out)
+        open_loop(&self.system, n, steps, seed, &|rng| {
+            (self.noise.sample(rng) as f64).clamp(-self.max_steer, self.max_steer)
+        })
     }
 }
 

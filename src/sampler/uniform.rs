@@ -1,11 +1,10 @@
 //! The uniform-random-action baseline: every action with probability 1/A at every step.
 
-use super::{block_rng, Policy, Sampler, Trajectories, BLOCK};
+use super::{open_loop, Policy, Sampler, Trajectories};
 use crate::config::System;
-use crate::dynamics::{Dynamics, State};
-use crate::error::{Error, Result};
+use crate::dynamics::State;
+use crate::error::Result;
 use rand::Rng;
-use rayon::prelude::*;
 
 /// Rolls the true (continuous) dynamics forward with uniformly random actions.
 #[derive(Debug, Clone)]
@@ -28,31 +27,10 @@ impl Sampler for UniformSampler {
     }
 
     fn sample(&self, n: usize, steps: usize, seed: u64) -> Result<Trajectories> {
-        if n == 0 {
-            return Err(Error::Input("cannot sample zero trajectories".into()));
-        }
-        let sys = &self.system;
-        let na = sys.actions.len();
-        let mut out = Trajectories::zeros(n, steps);
-        let w = steps + 1;
-        out.states
-            .par_chunks_mut(BLOCK * w)
-            .zip(out.actions.par_chunks_mut((BLOCK * steps).max(1)))
-            .enumerate()
-            .for_each(|(b, (states, actions))| {
-                let mut rng = block_rng(seed, b);
-                for (i, traj) in states.chunks_mut(w).enumerate() {
-                    let mut s: State = [0.0; 3];
-                    traj[0] = s;
-                    for t in 0..steps {
-                        let u = sys.actions[rng.random_range(0..na)];
-                        s = sys.model.step(&s, u, sys.dt);
-                        traj[t + 1] = s;
-                        actions[i * steps + t] = u;
-                    }
-                }
-            });
-        Ok(out)
+        let actions = &self.system.actions;
+        open_loop(&self.system, n, steps, seed, &|rng| {
+            actions[rng.random_range(0..actions.len())]
+        })
     }
 }
 
@@ -67,6 +45,7 @@ impl Policy for UniformSampler {
 mod tests {
     use super::*;
     use crate::config::resolve;
+    use crate::dynamics::Dynamics;
 
     #[test]
     fn deterministic_and_consistent() {
