@@ -403,3 +403,42 @@ fn flow_pipeline_beats_uniform_on_the_trajectory_metric() {
     ]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+#[test]
+fn uniformity_experiment_writes_tables_and_figures() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("u");
+    let o = cuniform(&[
+        "experiment",
+        "uniformity",
+        "--n",
+        "2000",
+        "--horizon",
+        "3.2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in [
+        "uniformity.json",
+        "uniformity.md",
+        "uniformity_one_step.png",
+        "uniformity_trajectory.png",
+        "fig1_neural_cuniform.png",
+        "fig1_mppi_sigma0.05.png",
+        "fig1_cuniform_flow.png",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("uniformity.json")).unwrap())
+            .unwrap();
+    let names: Vec<&str> = v
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["sampler"].as_str().unwrap())
+        .collect();
+    assert_eq!(names, ["neural", "flow", "flow-balanced", "uniform"]);
+    assert_eq!(v[0]["one_step"].as_array().unwrap().len(), 16);
+}

@@ -22,6 +22,7 @@ fn opts(out: &std::path::Path) -> SuiteOptions<'static> {
         trials: None,
         kinds: None,
         layouts: None,
+        sigmas: None,
     }
 }
 

@@ -75,6 +75,9 @@ pub struct SuiteArgs {
     /// Sudden-obstacle experiment: layouts per obstacle count (paper: 10).
     #[arg(long)]
     pub layouts: Option<usize>,
+    /// Only these Sigma values (comma-separated), instead of the experiment's.
+    #[arg(long, value_delimiter = ',')]
+    pub sigmas: Option<Vec<f64>>,
     /// Only these controllers (comma-separated: mppi,log_mppi,svg_mppi,cu_mppi,cu_log_mppi).
     #[arg(long, value_delimiter = ',')]
     pub controllers: Option<Vec<String>>,
@@ -146,6 +149,7 @@ pub fn run(c: &ExperimentCommand) -> Result<()> {
         trials: a.trials,
         kinds,
         layouts: a.layouts,
+        sigmas: a.sigmas.clone(),
     };
     let res = match c {
         ExperimentCommand::C2c(_) => suite::c2c(&o)?,

@@ -40,11 +40,17 @@ pub struct SuiteOptions<'a> {
     pub kinds: Option<Vec<ControllerKind>>,
     /// Sudden-obstacle experiment: layouts per obstacle count (`None`: the paper's 10).
     pub layouts: Option<usize>,
+    /// Restrict the Sigma values (`None`: the experiment's).
+    pub sigmas: Option<Vec<f64>>,
 }
 
 impl SuiteOptions<'_> {
     fn kinds<'k>(&'k self, default: &'k [ControllerKind]) -> &'k [ControllerKind] {
         self.kinds.as_deref().unwrap_or(default)
+    }
+
+    fn sigmas<'k>(&'k self, default: &'k [f64]) -> &'k [f64] {
+        self.sigmas.as_deref().unwrap_or(default)
     }
 }
 
@@ -155,7 +161,14 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
     };
     let sigmas: &[f64] = if o.quick { &[0.1] } else { &[0.05, 0.1] };
     let readings: &[bool] = if o.quick { &[false] } else { &[false, true] };
-    let ms = methods(o.kinds(kinds), sigmas, &[2500], readings, steps, o.bank)?;
+    let ms = methods(
+        o.kinds(kinds),
+        o.sigmas(sigmas),
+        &[2500],
+        readings,
+        steps,
+        o.bank,
+    )?;
     let trials = o.trials.unwrap_or(if o.quick { 1 } else { 10 });
     let cost_for = |sc: &Scenario, _: &Method| PathCostParams {
         goal_tolerance: sc.goal_tolerance,
@@ -206,7 +219,14 @@ pub fn dynamic(o: &SuiteOptions<'_>) -> Result<Results> {
     };
     let sigmas: &[f64] = if o.quick { &[0.1] } else { &[0.05, 0.1] };
     let samples: &[usize] = if o.quick { &[1000] } else { &[5000, 2500] };
-    let ms = methods(o.kinds(kinds), sigmas, samples, &[false], 15, o.bank)?;
+    let ms = methods(
+        o.kinds(kinds),
+        o.sigmas(sigmas),
+        samples,
+        &[false],
+        15,
+        o.bank,
+    )?;
     let trials = o.trials.unwrap_or(1);
     let sim = SimParams {
         position_noise: 0.02,
@@ -227,7 +247,8 @@ pub fn dynamic(o: &SuiteOptions<'_>) -> Result<Results> {
     finish(o, "dynamic", rows)
 }
 
-/// The BARN experiment: the 300 worlds, every method with 1500 trajectories, Sigma 0.1.
+/// The BARN experiment: the 300 worlds, every method with 1500 trajectories, Sigma 0.05 and 0.1
+/// (the paper's Table II).
 pub fn barn(o: &SuiteOptions<'_>) -> Result<Results> {
     let data = barn::Barn::shipped()?;
     let worlds: Vec<usize> = if o.quick {
@@ -241,7 +262,15 @@ pub fn barn(o: &SuiteOptions<'_>) -> Result<Results> {
     } else {
         &ALL_KINDS
     };
-    let ms = methods(o.kinds(kinds), &[0.1], &[1500], &[false], 15, o.bank)?;
+    let sigmas: &[f64] = if o.quick { &[0.1] } else { &[0.05, 0.1] };
+    let ms = methods(
+        o.kinds(kinds),
+        o.sigmas(sigmas),
+        &[1500],
+        &[false],
+        15,
+        o.bank,
+    )?;
     let trials = o.trials.unwrap_or(1);
     let cost_for = |sc: &Scenario, _: &Method| position_goal_cost(sc);
     let rows = run_jobs(
@@ -323,9 +352,99 @@ struct Agg {
     ctrl_ms: f64,
 }
 
+/// The paper's layouts: Table I (sudden obstacles: success rate averaged over every environment
+/// and threshold, and at the 0.5 m threshold, per method and K) and Table II (BARN: success
+/// rate and mean path length of successes per difficulty group, and over all worlds).
+pub fn paper_layout(res: &Results) -> Option<String> {
+    let mut by: BTreeMap<String, Vec<&EpisodeRow>> = BTreeMap::new();
+    for r in &res.rows {
+        by.entry(r.method.clone()).or_default().push(r);
+    }
+    let rate = |rows: &[&EpisodeRow]| -> String {
+        if rows.is_empty() {
+            "-".into()
+        } else {
+            format!(
+                "{:.2}",
+                rows.iter().filter(|r| r.success()).count() as f64 / rows.len() as f64
+            )
+        }
+    };
+    let mut s = String::new();
+    match res.experiment.as_str() {
+        "dynamic" => {
+            s.push_str("| method | success (all environments and thresholds) | success at threshold 0.5 m | episodes |\n|---|---|---|---|\n");
+            for (m, rows) in &by {
+                let half: Vec<&EpisodeRow> = rows
+                    .iter()
+                    .copied()
+                    .filter(|r| r.scenario.ends_with("-t0.50"))
+                    .collect();
+                let _ = writeln!(
+                    s,
+                    "| {m} | {} | {} | {} |",
+                    rate(rows),
+                    rate(&half),
+                    rows.len()
+                );
+            }
+        }
+        "barn" => {
+            s.push_str("| method | SR easy | SR medium | SR hard | length easy (m) | length medium (m) | length hard (m) | SR all |\n|---|---|---|---|---|---|---|---|\n");
+            for (m, rows) in &by {
+                let group = |g: &str| -> Vec<&EpisodeRow> {
+                    rows.iter()
+                        .copied()
+                        .filter(|r| {
+                            let idx: usize =
+                                r.scenario.trim_start_matches("barn/").parse().unwrap_or(0);
+                            barn::difficulty(idx) == g
+                        })
+                        .collect()
+                };
+                let length = |rows: &[&EpisodeRow]| -> String {
+                    let ok: Vec<f64> = rows
+                        .iter()
+                        .filter(|r| r.success())
+                        .map(|r| r.path_length)
+                        .collect();
+                    if ok.is_empty() {
+                        "-".into()
+                    } else {
+                        format!("{:.1}", ok.iter().sum::<f64>() / ok.len() as f64)
+                    }
+                };
+                let (e, md, h) = (group("easy"), group("medium"), group("hard"));
+                let _ = writeln!(
+                    s,
+                    "| {m} | {} | {} | {} | {} | {} | {} | {} |",
+                    rate(&e),
+                    rate(&md),
+                    rate(&h),
+                    length(&e),
+                    length(&md),
+                    length(&h),
+                    rate(rows)
+                );
+            }
+        }
+        _ => return None,
+    }
+    Some(s)
+}
+
 /// Markdown tables of an experiment's rows: per (group, method) success counts or rates, mean
-/// time and path length of successes, and (BARN) the mean challenge score.
+/// time and path length of successes, and (BARN) the mean challenge score; then the paper's
+/// layout where there is one.
 pub fn table(res: &Results) -> String {
+    let mut s = detail_table(res);
+    if let Some(p) = paper_layout(res) {
+        let _ = write!(s, "\n## In the paper's layout\n\n{p}");
+    }
+    s
+}
+
+fn detail_table(res: &Results) -> String {
     let barn_data = if res.experiment == "barn" {
         barn::Barn::shipped().ok()
     } else {
