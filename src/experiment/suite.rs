@@ -428,6 +428,45 @@ pub fn paper_layout(res: &Results) -> Option<String> {
                 );
             }
         }
+        "c2c" => {
+            let mut goals: Vec<String> = res
+                .rows
+                .iter()
+                .map(|r| r.scenario.clone())
+                .collect::<std::collections::BTreeSet<_>>()
+                .into_iter()
+                .collect();
+            // The paper's order: full circle first.
+            goals.sort_by_key(|g| (!g.ends_with("full_circle"), g.clone()));
+            let _ = writeln!(
+                s,
+                "Successes out of the trials (mean time to goal of the successes, s).\n\n| method | {} |\n|---|{}",
+                goals.join(" | "),
+                "---|".repeat(goals.len())
+            );
+            for (m, rows) in &by {
+                let cells: Vec<String> = goals
+                    .iter()
+                    .map(|g| {
+                        let rs: Vec<&&EpisodeRow> =
+                            rows.iter().filter(|r| &r.scenario == g).collect();
+                        let ok: Vec<f64> =
+                            rs.iter().filter(|r| r.success()).map(|r| r.time).collect();
+                        if ok.is_empty() {
+                            format!("0/{}", rs.len())
+                        } else {
+                            format!(
+                                "{}/{} ({:.1})",
+                                ok.len(),
+                                rs.len(),
+                                ok.iter().sum::<f64>() / ok.len() as f64
+                            )
+                        }
+                    })
+                    .collect();
+                let _ = writeln!(s, "| {m} | {} |", cells.join(" | "));
+            }
+        }
         _ => return None,
     }
     Some(s)
