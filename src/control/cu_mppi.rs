@@ -4,9 +4,9 @@
 //! The first control of the MPPI solution is applied.
 //!
 //! Bank trajectories are scored on their own states (placed by SE(2), as the released code
-//! does), the previous optimum on a rollout of the controller's model; both skip state 0 by
-//! default so the costs are comparable. A bank shorter than the horizon has its last control
-//! repeated for the nominal.
+//! does) over at most the controller's horizon, the previous optimum on a rollout of the
+//! controller's model; both skip state 0 by default so the costs are comparable. A bank
+//! shorter than the horizon has its last control repeated for the nominal.
 
 use super::mppi::MppiCore;
 use super::noise::{FastRng, Noise};
@@ -126,7 +126,9 @@ impl Controller for CuMppi {
             self.idx.extend(0..n_req.min(self.bank.len()));
         }
         let n = self.idx.len();
-        self.bank.place(&self.idx, state, &mut self.placed)?;
+        let horizon = self.core.steps();
+        self.bank
+            .place_prefix(&self.idx, state, horizon, &mut self.placed)?;
         let steps = self.placed.steps();
         let stride = TrajBuffer::stride(steps);
         self.evals.resize(n + 1, Eval::default());
@@ -188,13 +190,15 @@ impl Controller for CuMppi {
         } else {
             self.ties[0]
         };
-        let selected_cost = cands[pick].cost as f64;
+        // No candidate at all (no bank draws, no previous optimum yet): keep the current
+        // nominal (zeros after a reset).
+        let selected_cost = cands.get(pick).map_or(f64::INFINITY, |e| e.cost as f64);
         if pick < n {
             self.set_nominal_from_bank(self.idx[pick]);
-        } else {
+        } else if n_cand > n {
             self.core.u.copy_from_slice(&self.prev);
         }
-        self.diag.selected = Some(pick);
+        self.diag.selected = (pick < n_cand).then_some(pick);
         self.diag.selected_cost = selected_cost;
         self.diag.nominal.clear();
         self.diag.nominal.extend_from_slice(&self.core.u);

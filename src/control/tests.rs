@@ -305,3 +305,25 @@ fn svg_variances_stay_in_range() {
             .all(|&v| (cfg.svg.min_cov..=cfg.svg.max_cov).contains(&v)));
     }
 }
+
+#[test]
+fn tiny_configurations_work() {
+    let cm = scene();
+    let cost = PathCost::new(&cm, &[4.0, 1.0, 0.0], &PathCostParams::default()).unwrap();
+    for kind in KINDS {
+        for (steps, samples, cu) in [(1, 1, 1), (2, 3, 0), (15, 1, 5000)] {
+            let mut cfg = small(kind, 1);
+            cfg.model.steps = steps;
+            cfg.mppi.samples = samples;
+            cfg.svg.samples = samples;
+            cfg.svg.grad_samples = samples;
+            cfg.cu.samples = cu;
+            let mut c = build(&cfg);
+            for _ in 0..3 {
+                let cmd = c.step(&[0.0, 0.0, 0.0], &Problem::new(&cost)).unwrap();
+                assert!(cmd.steering.is_finite(), "{kind:?} {steps} {samples} {cu}");
+                assert_eq!(c.diagnostics().optimal.len(), steps);
+            }
+        }
+    }
+}

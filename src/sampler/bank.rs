@@ -109,6 +109,19 @@ impl TrajectoryBank {
     /// Place trajectories `idx` at `pose` by the SE(2) transform (rotate, add heading without
     /// wrapping, translate) into `out` (resized to `idx.len()` trajectories).
     pub fn place(&self, idx: &[usize], pose: &State, out: &mut TrajBuffer) -> Result<()> {
+        self.place_prefix(idx, pose, self.steps, out)
+    }
+
+    /// [`TrajectoryBank::place`] of only the first `steps` steps (at most the bank's), so bank
+    /// candidates can be scored over a controller's shorter horizon.
+    pub fn place_prefix(
+        &self,
+        idx: &[usize],
+        pose: &State,
+        steps: usize,
+        out: &mut TrajBuffer,
+    ) -> Result<()> {
+        let steps = steps.min(self.steps);
         if pose.iter().any(|v| !v.is_finite()) {
             return Err(Error::Input(format!("pose {pose:?} is not finite")));
         }
@@ -118,9 +131,11 @@ impl TrajectoryBank {
                 self.n
             )));
         }
-        out.resize(idx.len(), self.steps);
-        let w = self.steps + 1;
-        let stride = TrajBuffer::stride(self.steps);
+        out.resize(idx.len(), steps);
+        let w = steps + 1;
+        let sw = self.steps + 1;
+        let src_stride = TrajBuffer::stride(self.steps);
+        let stride = TrajBuffer::stride(steps);
         let (ps, pc) = pose[2].sin_cos();
         let (px, py, pth, ps, pc) = (
             pose[0] as f32,
@@ -131,13 +146,13 @@ impl TrajectoryBank {
         );
         let data = out.data_mut();
         for (j, &i) in idx.iter().enumerate() {
-            let src = &self.local[i * stride..(i + 1) * stride];
+            let src = &self.local[i * src_stride..(i + 1) * src_stride];
             let dst = &mut data[j * stride..(j + 1) * stride];
-            let (lx, r) = src.split_at(w);
-            let (ly, r) = r.split_at(w);
-            let (lth, r) = r.split_at(w);
-            let (lc, ls) = r.split_at(w);
-            let ls = &ls[..w];
+            let lx = &src[..w];
+            let ly = &src[sw..sw + w];
+            let lth = &src[2 * sw..2 * sw + w];
+            let lc = &src[3 * sw..3 * sw + w];
+            let ls = &src[4 * sw..4 * sw + w];
             let (dx, r) = dst.split_at_mut(w);
             let (dy, r) = r.split_at_mut(w);
             let (dth, r) = r.split_at_mut(w);
@@ -199,6 +214,15 @@ mod tests {
         }
         assert!(bank.place(&[50], &pose, &mut out).is_err());
         assert!(bank.place(&[0], &[f64::NAN, 0.0, 0.0], &mut out).is_err());
+        // A prefix matches the full placement.
+        let mut pre = TrajBuffer::default();
+        bank.place_prefix(&idx, &pose, 4, &mut pre).unwrap();
+        assert_eq!(pre.steps(), 4);
+        for j in [0, 7] {
+            for t in 0..=4 {
+                assert_eq!(pre.state(j, t), out.state(j, t));
+            }
+        }
         // Drawing more than the bank holds returns every trajectory once.
         assert_eq!(bank.draw(500, &mut rng, &mut scratch).len(), 50);
     }
