@@ -117,8 +117,13 @@ pub struct MppiParams {
     pub zero_noise_sample: bool,
     /// Update with the clipped or the raw perturbation.
     pub update: UpdateRule,
-    /// Warm start: shift the solution by one step for the next tick (plain MPPI / log-MPPI).
+    /// Warm start: shift the solution by `model.control_period / model.dt` steps for the next
+    /// tick (plain MPPI / log-MPPI).
     pub warm_start: bool,
+    /// gamma of the information-theoretic control cost `gamma lambda sum_t U_t eps_t / var`
+    /// added to each sample's cost (Williams et al.; `var` is the effective noise variance).
+    /// 0 = off, as in the released CU-MPPI code; 1 = the full importance-sampling term.
+    pub control_cost: f64,
 }
 
 impl Default for MppiParams {
@@ -133,6 +138,7 @@ impl Default for MppiParams {
             zero_noise_sample: true,
             update: UpdateRule::Clipped,
             warm_start: true,
+            control_cost: 0.0,
         }
     }
 }
@@ -160,6 +166,12 @@ impl MppiParams {
         }
         if self.iterations == 0 {
             return Err(Error::config("mppi.iterations", "must be >= 1"));
+        }
+        if !(self.control_cost.is_finite() && self.control_cost >= 0.0) {
+            return Err(Error::config(
+                "mppi.control_cost",
+                "must be finite and >= 0",
+            ));
         }
         Ok(())
     }

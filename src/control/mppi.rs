@@ -45,6 +45,8 @@ pub struct MppiCore {
     pub zero_noise_sample: bool,
     /// Update rule.
     pub update: UpdateRule,
+    /// gamma of the control cost (0 = off).
+    pub control_cost: f64,
     /// The control sequence (nominal before, solution after a solve), rad.
     pub u: Vec<f64>,
     /// The sample workspace.
@@ -69,6 +71,7 @@ impl MppiCore {
             iterations: cfg.mppi.iterations,
             zero_noise_sample: cfg.mppi.zero_noise_sample,
             update: cfg.mppi.update,
+            control_cost: cfg.mppi.control_cost,
             u: vec![0.0; t],
             rollouts: Rollouts::new(k, t),
             weights: Vec::with_capacity(k),
@@ -116,6 +119,16 @@ impl MppiCore {
                     }
                 });
             let t1 = Instant::now();
+            if self.control_cost > 0.0 {
+                let var = self.noise.effective_std().powi(2).max(1e-12);
+                let coef = self.control_cost * self.lambda / var;
+                let k = self.samples;
+                let eps = &self.rollouts.noise[..k * t_n];
+                for (e, row) in self.rollouts.evals[..k].iter_mut().zip(eps.chunks(t_n)) {
+                    let dot: f64 = row.iter().zip(uf).map(|(&n, &u)| n as f64 * u as f64).sum();
+                    e.cost += (coef * dot) as f32;
+                }
+            }
             let evals = self.rollouts.evals();
             let (min, ess) = softmax_weights(evals, self.lambda, &mut self.weights);
             let collided = evals.iter().filter(|e| e.collided).count();

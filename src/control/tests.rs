@@ -222,6 +222,7 @@ proptest! {
         cfg.cu.samples = 64;
         cfg.svg.samples = 64;
         cfg.mppi.sigma = sigma;
+        cfg.mppi.control_cost = (seed % 2) as f64;
         let mut c = build(&cfg);
         let max = cfg.model.max_steer_deg.to_radians() + 1e-9;
         for _ in 0..2 {
