@@ -10,6 +10,30 @@
 //!
 //! Hyperparameters live in [`ControllerConfig`] (TOML, see `configs/controllers/*.toml`);
 //! [`ControllerConfig::build`] makes the controller it names.
+//!
+//! ```
+//! use cuniform::config::resolve;
+//! use cuniform::control::{ControllerConfig, ControllerKind, Problem};
+//! use cuniform::cost::PathCost;
+//! use cuniform::sampler::{Sampler, TrajectoryBank, UniformSampler};
+//! use cuniform::world::{Circle, Costmap, InflationParams};
+//! use std::sync::Arc;
+//!
+//! // A uniform-action bank stands in for Neural C-Uniform trajectories.
+//! let sys = resolve("ks-coarse")?;
+//! let bank = TrajectoryBank::new(&UniformSampler::new(&sys).sample(500, 15, 1)?)?;
+//! let mut cfg = ControllerConfig::new(ControllerKind::CuMppi);
+//! cfg.mppi.samples = 200;
+//! let mut ctl = cfg.build(Some(Arc::new(bank)))?;
+//!
+//! let obstacles = [Circle { x: 2.0, y: 0.0, r: 0.5 }];
+//! let map = Costmap::from_circles(&obstacles, -2.0, -4.0, 0.05, 160, 160, &InflationParams::default())?;
+//! let cost = PathCost::new(&map, &[4.0, 0.0, 0.0], &cfg.cost)?;
+//! let cmd = ctl.step(&[0.0, 0.0, 0.0], &Problem::new(&cost))?;
+//! assert!(cmd.steering.abs() <= 30f64.to_radians());
+//! println!("{:?}", ctl.diagnostics().timing);
+//! # Ok::<(), cuniform::Error>(())
+//! ```
 
 pub mod bench;
 mod config;
