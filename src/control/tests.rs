@@ -222,6 +222,7 @@ proptest! {
         cfg.cu.samples = 64;
         cfg.svg.samples = 64;
         cfg.mppi.sigma = sigma;
+        cfg.mppi.control_cost = (seed % 2) as f64;
         let mut c = build(&cfg);
         let max = cfg.model.max_steer_deg.to_radians() + 1e-9;
         for _ in 0..2 {
@@ -303,5 +304,27 @@ fn svg_variances_stay_in_range() {
             .variances()
             .iter()
             .all(|&v| (cfg.svg.min_cov..=cfg.svg.max_cov).contains(&v)));
+    }
+}
+
+#[test]
+fn tiny_configurations_work() {
+    let cm = scene();
+    let cost = PathCost::new(&cm, &[4.0, 1.0, 0.0], &PathCostParams::default()).unwrap();
+    for kind in KINDS {
+        for (steps, samples, cu) in [(1, 1, 1), (2, 3, 0), (15, 1, 5000)] {
+            let mut cfg = small(kind, 1);
+            cfg.model.steps = steps;
+            cfg.mppi.samples = samples;
+            cfg.svg.samples = samples;
+            cfg.svg.grad_samples = samples;
+            cfg.cu.samples = cu;
+            let mut c = build(&cfg);
+            for _ in 0..3 {
+                let cmd = c.step(&[0.0, 0.0, 0.0], &Problem::new(&cost)).unwrap();
+                assert!(cmd.steering.is_finite(), "{kind:?} {steps} {samples} {cu}");
+                assert_eq!(c.diagnostics().optimal.len(), steps);
+            }
+        }
     }
 }
