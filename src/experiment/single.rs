@@ -12,24 +12,30 @@ use crate::world::Costmap;
 use std::path::Path;
 use std::sync::Arc;
 
+/// The cost for `scenario` built on `base`: the scenario's goal tolerances, and a position-only
+/// goal (no heading weight) when the scenario does not judge the heading.
+pub fn scenario_cost(scenario: &Scenario, base: PathCostParams) -> PathCostParams {
+    let mut cost = PathCostParams {
+        goal_tolerance: scenario.goal_tolerance,
+        heading_tolerance_deg: scenario.heading_tolerance_deg.unwrap_or(-1.0),
+        ..base
+    };
+    if scenario.heading_tolerance_deg.is_none() {
+        cost.goal_weights.heading = 0.0;
+    }
+    cost
+}
+
 /// The controller config and cost the experiments use for `scenario`: C2C tasks get 4.5 s
-/// horizons and the scenario's pose tolerances; other tasks have position-only goals.
+/// horizons; the cost is [`scenario_cost`].
 pub fn configure(
     mut config: ControllerConfig,
     scenario: &Scenario,
 ) -> (ControllerConfig, PathCostParams) {
-    let is_c2c = scenario.name.starts_with("c2c/");
-    if is_c2c {
+    if scenario.name.starts_with("c2c/") {
         config.model.steps = crate::config::steps_for(4.5, config.model.dt);
     }
-    let mut cost = PathCostParams {
-        goal_tolerance: scenario.goal_tolerance,
-        heading_tolerance_deg: scenario.heading_tolerance_deg.unwrap_or(-1.0),
-        ..config.cost
-    };
-    if !is_c2c {
-        cost.goal_weights.heading = 0.0;
-    }
+    let cost = scenario_cost(scenario, config.cost);
     config.cost = cost;
     (config, cost)
 }

@@ -5,6 +5,7 @@
 use super::episodes::{
     kind_name, needs_bank, run_jobs, run_recorded, EpisodeRow, Job, Method, Shard,
 };
+use super::single::scenario_cost;
 use crate::control::{ControllerConfig, ControllerKind};
 use crate::cost::PathCostParams;
 use crate::error::{Error, Result};
@@ -170,11 +171,7 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
         o.bank,
     )?;
     let trials = o.trials.unwrap_or(if o.quick { 1 } else { 10 });
-    let cost_for = |sc: &Scenario, _: &Method| PathCostParams {
-        goal_tolerance: sc.goal_tolerance,
-        heading_tolerance_deg: sc.heading_tolerance_deg.unwrap_or(-1.0),
-        ..PathCostParams::default()
-    };
+    let cost_for = |sc: &Scenario, _: &Method| scenario_cost(sc, PathCostParams::default());
     let sim = SimParams::default();
     let rows = run_jobs(
         "c2c",
@@ -233,7 +230,7 @@ pub fn dynamic(o: &SuiteOptions<'_>) -> Result<Results> {
         heading_noise: 0.01,
         ..SimParams::default()
     };
-    let cost_for = |sc: &Scenario, _: &Method| position_goal_cost(sc);
+    let cost_for = |sc: &Scenario, _: &Method| scenario_cost(sc, PathCostParams::default());
     let rows = run_jobs(
         "dynamic",
         &scenarios,
@@ -272,7 +269,7 @@ pub fn barn(o: &SuiteOptions<'_>) -> Result<Results> {
         o.bank,
     )?;
     let trials = o.trials.unwrap_or(1);
-    let cost_for = |sc: &Scenario, _: &Method| position_goal_cost(sc);
+    let cost_for = |sc: &Scenario, _: &Method| scenario_cost(sc, PathCostParams::default());
     let rows = run_jobs(
         "barn",
         &scenarios,
@@ -284,16 +281,6 @@ pub fn barn(o: &SuiteOptions<'_>) -> Result<Results> {
         o.show,
     )?;
     finish(o, "barn", rows)
-}
-
-fn position_goal_cost(sc: &Scenario) -> PathCostParams {
-    let mut c = PathCostParams {
-        goal_tolerance: sc.goal_tolerance,
-        heading_tolerance_deg: -1.0,
-        ..PathCostParams::default()
-    };
-    c.goal_weights.heading = 0.0;
-    c
 }
 
 fn finish(o: &SuiteOptions<'_>, experiment: &str, rows: Vec<EpisodeRow>) -> Result<Results> {
