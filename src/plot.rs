@@ -168,17 +168,10 @@ pub fn bars(
             })
             .draw()
             .map_err(|e| draw_err(path, e))?;
-        let palette = [
-            RGBColor(31, 119, 180),
-            RGBColor(255, 127, 14),
-            RGBColor(44, 160, 44),
-            RGBColor(214, 39, 40),
-            RGBColor(148, 103, 189),
-        ];
         let ns = series.len().max(1) as f64;
         let width = 0.8 / ns;
         for (si, (name, values)) in series.iter().enumerate() {
-            let colour = palette[si % palette.len()];
+            let colour = PALETTE[si % PALETTE.len()];
             chart
                 .draw_series(values.iter().enumerate().map(|(g, &v)| {
                     let x0 = g as f64 - 0.4 + si as f64 * width;
@@ -204,6 +197,121 @@ pub fn bars(
     })
 }
 
+/// Twenty distinguishable line colours (matplotlib's tab20 order: ten hues, then their light
+/// variants), so figures with many methods do not repeat a colour.
+const PALETTE: [RGBColor; 20] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+    RGBColor(174, 199, 232),
+    RGBColor(255, 152, 150),
+    RGBColor(152, 223, 138),
+    RGBColor(255, 187, 120),
+    RGBColor(197, 176, 213),
+    RGBColor(196, 156, 148),
+    RGBColor(247, 182, 210),
+    RGBColor(199, 199, 199),
+    RGBColor(219, 219, 141),
+    RGBColor(158, 218, 229),
+];
+
+/// Pixel size of an episode figure for `scenario` at `width` px.
+fn episode_size(scenario: &crate::scenario::Scenario, width: u32) -> (u32, u32) {
+    let [x0, y0, x1, y1] = scenario.extent;
+    let aspect = ((y1 - y0) / (x1 - x0)).clamp(0.25, 4.0);
+    let h = ((width as f64 * aspect) as u32 + 80).clamp(300, 1400);
+    (width, h)
+}
+
+/// Draw one episode view (obstacles, grey samples, coloured paths, goal) on any backend: the
+/// PNG of [`episodes`] and every frame of [`episode_gif`].
+fn draw_episode<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    path: &Path,
+    title: &str,
+    scenario: &crate::scenario::Scenario,
+    paths: &[(String, &[State])],
+    samples: &[Vec<(f64, f64)>],
+) -> Result<()> {
+    let [x0, y0, x1, y1] = scenario.extent;
+    let (w, _) = root.dim_in_pixel();
+    root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", if w >= 800 { 22 } else { 16 }))
+        .margin(12)
+        .x_label_area_size(35)
+        .y_label_area_size(45)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(|e| draw_err(path, e))?;
+    chart
+        .configure_mesh()
+        .x_desc("x [m]")
+        .y_desc("y [m]")
+        .light_line_style(WHITE)
+        .draw()
+        .map_err(|e| draw_err(path, e))?;
+    let grey = RGBColor(190, 190, 190);
+    for s in samples {
+        chart
+            .draw_series(LineSeries::new(s.iter().copied(), grey.mix(0.3)))
+            .map_err(|e| draw_err(path, e))?;
+    }
+    let obstacle = RGBColor(60, 60, 60);
+    chart
+        .draw_series(scenario.circles.iter().map(|c| {
+            let px = chart_radius_px(c.r, x1 - x0, w);
+            Circle::new((c.x, c.y), px, obstacle.filled())
+        }))
+        .map_err(|e| draw_err(path, e))?;
+    for (i, (name, p)) in paths.iter().enumerate() {
+        let colour = PALETTE[i % PALETTE.len()];
+        chart
+            .draw_series(LineSeries::new(
+                p.iter().map(|s| (s[0], s[1])),
+                colour.stroke_width(2),
+            ))
+            .map_err(|e| draw_err(path, e))?
+            .label(name.clone())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
+            });
+        if let Some(last) = p.last() {
+            chart
+                .draw_series(std::iter::once(Circle::new(
+                    (last[0], last[1]),
+                    3,
+                    colour.filled(),
+                )))
+                .map_err(|e| draw_err(path, e))?;
+        }
+    }
+    let g = scenario.goal;
+    chart
+        .draw_series(std::iter::once(Cross::new(
+            (g[0], g[1]),
+            8,
+            BLACK.stroke_width(2),
+        )))
+        .map_err(|e| draw_err(path, e))?;
+    if !paths.is_empty() {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
+            .map_err(|e| draw_err(path, e))?;
+    }
+    root.present().map_err(|e| draw_err(path, e))
+}
+
 /// One or more closed-loop paths over a scenario's obstacles, optionally with the last tick's
 /// sampled trajectories (grey) and a goal marker.
 pub fn episodes(
@@ -214,79 +322,75 @@ pub fn episodes(
     samples: &[Vec<(f64, f64)>],
 ) -> Result<()> {
     render(path, |tmp| {
-        let [x0, y0, x1, y1] = scenario.extent;
-        let aspect = ((y1 - y0) / (x1 - x0)).clamp(0.25, 4.0);
-        let w = 1000u32;
-        let h = ((w as f64 * aspect) as u32 + 80).clamp(300, 1400);
-        let root = BitMapBackend::new(tmp, (w, h)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
-        let mut chart = ChartBuilder::on(&root)
-            .caption(title, ("sans-serif", 22))
-            .margin(12)
-            .x_label_area_size(35)
-            .y_label_area_size(45)
-            .build_cartesian_2d(x0..x1, y0..y1)
-            .map_err(|e| draw_err(path, e))?;
-        chart
-            .configure_mesh()
-            .x_desc("x [m]")
-            .y_desc("y [m]")
-            .light_line_style(WHITE)
-            .draw()
-            .map_err(|e| draw_err(path, e))?;
-        let grey = RGBColor(190, 190, 190);
-        for s in samples {
-            chart
-                .draw_series(LineSeries::new(s.iter().copied(), grey.mix(0.3)))
-                .map_err(|e| draw_err(path, e))?;
-        }
-        let obstacle = RGBColor(60, 60, 60);
-        chart
-            .draw_series(scenario.circles.iter().map(|c| {
-                let px = chart_radius_px(c.r, x1 - x0, w);
-                Circle::new((c.x, c.y), px, obstacle.filled())
-            }))
-            .map_err(|e| draw_err(path, e))?;
-        let palette = [
-            RGBColor(31, 119, 180),
-            RGBColor(214, 39, 40),
-            RGBColor(44, 160, 44),
-            RGBColor(255, 127, 14),
-            RGBColor(148, 103, 189),
-            RGBColor(140, 86, 75),
-        ];
-        for (i, (name, p)) in paths.iter().enumerate() {
-            let colour = palette[i % palette.len()];
-            chart
-                .draw_series(LineSeries::new(
-                    p.iter().map(|s| (s[0], s[1])),
-                    colour.stroke_width(2),
-                ))
-                .map_err(|e| draw_err(path, e))?
-                .label(name.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 16, y)], colour.stroke_width(2))
-                });
-        }
-        let g = scenario.goal;
-        chart
-            .draw_series(std::iter::once(Cross::new(
-                (g[0], g[1]),
-                8,
-                BLACK.stroke_width(2),
-            )))
-            .map_err(|e| draw_err(path, e))?;
-        if !paths.is_empty() {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .position(SeriesLabelPosition::UpperRight)
-                .draw()
-                .map_err(|e| draw_err(path, e))?;
-        }
-        root.present().map_err(|e| draw_err(path, e))
+        let root = BitMapBackend::new(tmp, episode_size(scenario, 1000)).into_drawing_area();
+        let views: Vec<(String, &[State])> = paths
+            .iter()
+            .map(|(n, p)| (n.clone(), p.as_slice()))
+            .collect();
+        draw_episode(&root, path, title, scenario, &views, samples)
     })
+}
+
+/// One frame of an episode animation: the tick, how much of the path has been driven, and the
+/// controller's sampled trajectories at that tick.
+#[derive(Debug, Clone, Default)]
+pub struct Frame {
+    /// Simulated time of the frame (s).
+    pub time: f64,
+    /// Number of recorded path states driven by then.
+    pub path_len: usize,
+    /// Sampled trajectories (x, y) at that tick.
+    pub samples: Vec<Vec<(f64, f64)>>,
+}
+
+/// An animated GIF of one episode: the path growing frame by frame with that tick's samples,
+/// `delay_ms` between frames. Written to a temporary sibling and renamed, like the PNGs.
+pub fn episode_gif(
+    path: &Path,
+    title: &str,
+    scenario: &crate::scenario::Scenario,
+    name: &str,
+    driven: &[State],
+    frames: &[Frame],
+    delay_ms: u32,
+) -> Result<()> {
+    if path.extension().and_then(|e| e.to_str()) != Some("gif") {
+        return Err(Error::Input(format!(
+            "animation output {} must end in .gif",
+            path.display()
+        )));
+    }
+    if frames.is_empty() {
+        return Err(Error::Input("an animation needs at least one frame".into()));
+    }
+    register_font();
+    if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
+    }
+    let tmp = path.with_extension(format!("{}.tmp.gif", std::process::id()));
+    let r = (|| {
+        let root = BitMapBackend::gif(&tmp, episode_size(scenario, 560), delay_ms)
+            .map_err(|e| draw_err(path, e))?
+            .into_drawing_area();
+        for f in frames {
+            let driven = &driven[..f.path_len.min(driven.len())];
+            let caption = format!("{title}  t = {:.1} s", f.time);
+            draw_episode(
+                &root,
+                path,
+                &caption,
+                scenario,
+                &[(name.to_string(), driven)],
+                &f.samples,
+            )?;
+        }
+        drop(root);
+        std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
+    })();
+    if r.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    r
 }
 
 /// Pixel radius of a world-frame radius `r` on a chart `span` metres wide and `width` px wide.

@@ -107,7 +107,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
                 kind_name(kind)
             ));
             let (_, ep) =
-                single::run_with_picture(ControllerConfig::new(kind), &sc, &bank, a.seed, &png)?;
+                single::run_with_picture(ControllerConfig::new(kind), &sc, &bank, a.seed, &png, None)?;
             table.push_str(&format!(
                 "| {name} | {} | {:?} | {:.1} | {:.1} | {:.2} |\n",
                 kind_name(kind),

@@ -30,6 +30,12 @@ pub struct RunArgs {
     /// Seed.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Also write an animated GIF of the run (path growing, samples per frame).
+    #[arg(long)]
+    pub gif: Option<PathBuf>,
+    /// Control ticks per GIF frame (10 Hz control: 5 = one frame per 0.5 s).
+    #[arg(long, default_value_t = 5)]
+    pub gif_every: usize,
     /// Print the episode as one JSON object.
     #[arg(long)]
     pub json: bool,
@@ -76,13 +82,22 @@ pub fn run(a: &RunArgs) -> Result<()> {
     };
     let source = BankSource::parse(&a.bank)?;
     let bank = |steps: usize| source.build(100_000, steps, 2025);
-    let (title, mut ep) = single::run_with_picture(config, &sc, &bank, a.seed, &a.out)?;
+    let anim = a.gif.as_ref().map(|p| single::Animation {
+        path: p.clone(),
+        every: a.gif_every,
+        delay_ms: 100,
+    });
+    let (title, mut ep) =
+        single::run_with_picture(config, &sc, &bank, a.seed, &a.out, anim.as_ref())?;
     if a.json {
         ep.path.clear();
         super::common::print_json(&ep)
     } else {
         println!("{title}");
         println!("wrote {}", a.out.display());
+        if let Some(g) = &a.gif {
+            println!("wrote {}", g.display());
+        }
         Ok(())
     }
 }

@@ -11,7 +11,8 @@ use crate::fileio::fnv1a;
 use crate::progress;
 use crate::sampler::TrajectoryBank;
 use crate::scenario::Scenario;
-use crate::sim::{run_episode, Outcome, SimParams};
+use super::single::scenario_sim;
+use crate::sim::{run_episode, Outcome};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::sync::Arc;
@@ -108,14 +109,14 @@ pub fn episode_seed(experiment: &str, scenario: &str, trial: usize, method: &str
     fnv1a(format!("{experiment}|{scenario}|{trial}|{method}").as_bytes())
 }
 
-/// Run this shard's jobs in parallel and return their rows in job order.
+/// Run this shard's jobs in parallel and return their rows in job order. Each episode runs
+/// with its scenario's simulator settings ([`scenario_sim`]).
 #[allow(clippy::too_many_arguments)]
 pub fn run_jobs(
     experiment: &str,
     scenarios: &[Scenario],
     methods: &[Method],
     jobs: &[Job],
-    sim: &SimParams,
     cost_for: &(dyn Fn(&Scenario, &Method) -> PathCostParams + Sync),
     shard: Shard,
     show: bool,
@@ -138,7 +139,7 @@ pub fn run_jobs(
             let cost = cost_for(sc, m);
             config.cost = cost;
             let mut ctrl = config.build(m.bank.clone())?;
-            let ep = run_episode(ctrl.as_mut(), sc, sim, &cost, seed, false, None)?;
+            let ep = run_episode(ctrl.as_mut(), sc, &scenario_sim(sc), &cost, seed, false, None)?;
             bar.inc(1);
             Ok(EpisodeRow {
                 experiment: experiment.to_string(),
@@ -165,7 +166,6 @@ pub fn run_recorded(
     scenario: &Scenario,
     method: &Method,
     trial: usize,
-    sim: &SimParams,
     cost: &PathCostParams,
 ) -> Result<crate::sim::Episode> {
     let seed = episode_seed(experiment, &scenario.name, trial, &method.name);
@@ -173,7 +173,7 @@ pub fn run_recorded(
     config.seed = seed;
     config.cost = *cost;
     let mut ctrl = config.build(method.bank.clone())?;
-    run_episode(ctrl.as_mut(), scenario, sim, cost, seed, true, None)
+    run_episode(ctrl.as_mut(), scenario, &scenario_sim(scenario), cost, seed, true, None)
 }
 
 /// Whether a controller kind needs a C-Uniform bank.

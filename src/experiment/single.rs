@@ -26,6 +26,18 @@ pub fn scenario_cost(scenario: &Scenario, base: PathCostParams) -> PathCostParam
     cost
 }
 
+/// The simulator settings the experiments use for `scenario`: [`SimParams::barn`] for BARN
+/// worlds, [`SimParams::dynamic`] for the sudden-obstacle corridors, the defaults otherwise.
+pub fn scenario_sim(scenario: &Scenario) -> SimParams {
+    if scenario.name.starts_with("barn/") {
+        SimParams::barn()
+    } else if scenario.name.starts_with("dynamic/") {
+        SimParams::dynamic()
+    } else {
+        SimParams::default()
+    }
+}
+
 /// The controller config and cost the experiments use for `scenario`: C2C tasks get 4.5 s
 /// horizons; the cost is [`scenario_cost`].
 pub fn configure(
@@ -40,15 +52,57 @@ pub fn configure(
     (config, cost)
 }
 
+/// Optional animation of a single run: every `every`-th control tick becomes a GIF frame.
+#[derive(Debug, Clone)]
+pub struct Animation {
+    /// Output `.gif`.
+    pub path: std::path::PathBuf,
+    /// Control ticks per frame (>= 1; 5 = one frame per 0.5 s at 10 Hz).
+    pub every: usize,
+    /// Delay between frames (ms).
+    pub delay_ms: u32,
+}
+
+/// Keep at most this many sampled trajectories per drawn tick (a picture, not a dataset).
+const DRAWN_SAMPLES: usize = 200;
+
+/// The (x, y) polylines of the first [`DRAWN_SAMPLES`] sampled trajectories of `c`.
+fn sample_lines(c: &dyn Controller, keep: usize) -> Vec<Vec<(f64, f64)>> {
+    let buf = c.samples();
+    (0..buf.len().min(keep))
+        .map(|i| {
+            (0..=buf.steps())
+                .map(|t| {
+                    let s = buf.state(i, t);
+                    (s[0], s[1])
+                })
+                .collect()
+        })
+        .collect()
+}
+
 /// Run `config` on `scenario` with path recording and draw the path, the last tick's sampled
-/// trajectories and the obstacles into `png`. `bank` builds the C-Uniform bank for CU variants.
+/// trajectories and the obstacles into `png` (and, with `gif`, an animation of the run).
+/// `bank` builds the C-Uniform bank for CU variants.
 pub fn run_with_picture(
     config: ControllerConfig,
     scenario: &Scenario,
     bank: &dyn Fn(usize) -> Result<Arc<TrajectoryBank>>,
     seed: u64,
     png: &Path,
+    gif: Option<&Animation>,
 ) -> Result<(String, Episode)> {
+    if let Some(a) = gif {
+        if a.every == 0 {
+            return Err(crate::error::Error::config("gif-every", "must be at least 1"));
+        }
+        if a.path.extension().and_then(|e| e.to_str()) != Some("gif") {
+            return Err(crate::error::Error::Input(format!(
+                "animation output {} must end in .gif",
+                a.path.display()
+            )));
+        }
+    }
     let (mut config, cost) = configure(config, scenario);
     config.seed = seed;
     let bank = if needs_bank(config.kind) {
@@ -58,24 +112,27 @@ pub fn run_with_picture(
     };
     let mut ctrl = config.build(bank)?;
     let mut samples: Vec<Vec<(f64, f64)>> = Vec::new();
-    let mut observe = |_tick: usize, _s: &State, c: &dyn Controller, _m: &Costmap| {
-        let buf = c.samples();
-        samples.clear();
-        for i in 0..buf.len().min(200) {
-            samples.push(
-                (0..=buf.steps())
-                    .map(|t| {
-                        let s = buf.state(i, t);
-                        (s[0], s[1])
-                    })
-                    .collect(),
-            );
+    let mut driven: Vec<State> = Vec::new();
+    let mut frames: Vec<crate::plot::Frame> = Vec::new();
+    let sim = scenario_sim(scenario);
+    let period = sim.control_period;
+    let mut observe = |tick: usize, s: &State, c: &dyn Controller, _m: &Costmap| {
+        samples = sample_lines(c, DRAWN_SAMPLES);
+        driven.push(*s);
+        if let Some(a) = gif {
+            if tick % a.every == 0 {
+                frames.push(crate::plot::Frame {
+                    time: tick as f64 * period,
+                    path_len: driven.len(),
+                    samples: sample_lines(c, DRAWN_SAMPLES / 2),
+                });
+            }
         }
     };
     let ep = run_episode(
         ctrl.as_mut(),
         scenario,
-        &SimParams::default(),
+        &sim,
         &cost,
         seed,
         true,
@@ -96,5 +153,23 @@ pub fn run_with_picture(
         &[(ctrl.name().to_string(), ep.path.clone())],
         &samples,
     )?;
+    if let Some(a) = gif {
+        // The final frame shows the whole driven path.
+        frames.push(crate::plot::Frame {
+            time: ep.time,
+            path_len: driven.len(),
+            samples: Vec::new(),
+        });
+        let heading = format!("{} on {}", ctrl.name(), scenario.name);
+        crate::plot::episode_gif(
+            &a.path,
+            &heading,
+            scenario,
+            ctrl.name(),
+            &driven,
+            &frames,
+            a.delay_ms,
+        )?;
+    }
     Ok((title, ep))
 }

@@ -12,7 +12,6 @@ use crate::error::{Error, Result};
 use crate::fileio::write_atomic;
 use crate::sampler::TrajectoryBank;
 use crate::scenario::{self, barn, dynamic, Scenario};
-use crate::sim::SimParams;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -172,13 +171,11 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
     )?;
     let trials = o.trials.unwrap_or(if o.quick { 1 } else { 10 });
     let cost_for = |sc: &Scenario, _: &Method| scenario_cost(sc, PathCostParams::default());
-    let sim = SimParams::default();
     let rows = run_jobs(
         "c2c",
         &scenarios,
         &ms,
         &jobs(scenarios.len(), ms.len(), trials),
-        &sim,
         &cost_for,
         o.shard,
         o.show,
@@ -190,7 +187,7 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
                 .iter()
                 .filter(|m| !m.name.ends_with("/var"))
                 .map(|m| {
-                    let ep = run_recorded("c2c", sc, m, 0, &sim, &cost_for(sc, m))?;
+                    let ep = run_recorded("c2c", sc, m, 0, &cost_for(sc, m))?;
                     Ok((format!("{} ({:?})", m.name, ep.outcome), ep.path))
                 })
                 .collect::<Result<Vec<_>>>()?;
@@ -225,18 +222,12 @@ pub fn dynamic(o: &SuiteOptions<'_>) -> Result<Results> {
         o.bank,
     )?;
     let trials = o.trials.unwrap_or(1);
-    let sim = SimParams {
-        position_noise: 0.02,
-        heading_noise: 0.01,
-        ..SimParams::default()
-    };
     let cost_for = |sc: &Scenario, _: &Method| scenario_cost(sc, PathCostParams::default());
     let rows = run_jobs(
         "dynamic",
         &scenarios,
         &ms,
         &jobs(scenarios.len(), ms.len(), trials),
-        &sim,
         &cost_for,
         o.shard,
         o.show,
@@ -275,7 +266,6 @@ pub fn barn(o: &SuiteOptions<'_>) -> Result<Results> {
         &scenarios,
         &ms,
         &jobs(scenarios.len(), ms.len(), trials),
-        &SimParams::default(),
         &cost_for,
         o.shard,
         o.show,

@@ -119,6 +119,27 @@ impl Default for SimParams {
 }
 
 impl SimParams {
+    /// BARN (paper Sec. VI-E): the released Nav2 costmap's inflation, 0.3 m from obstacle
+    /// centres' edges. The default 0.6 m inflates nearly every passage of a BARN world (its
+    /// cylinders stand 0.15-1 m apart), so an optimiser that can see alternatives (the CU
+    /// variants) prefers circling in the open start area to any way through: 53 of 300 worlds
+    /// timed out that way (see the README's BARN section).
+    pub fn barn() -> Self {
+        let mut p = Self::default();
+        p.inflation.inflation_radius = 0.3;
+        p
+    }
+
+    /// Sudden obstacles (paper Sec. VI-D): the defaults plus the "small state noise"
+    /// (0.02 m on x and y, 0.01 rad on the heading).
+    pub fn dynamic() -> Self {
+        Self {
+            position_noise: 0.02,
+            heading_noise: 0.01,
+            ..Self::default()
+        }
+    }
+
     /// Check every field.
     pub fn validate(&self) -> Result<()> {
         let pos = [
