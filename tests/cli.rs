@@ -194,6 +194,62 @@ fn sample_and_plot_write_files() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"));
+
+    // The neural sampler (shipped model) extrapolates past its 3 s training horizon...
+    let o = cuniform(&[
+        "sample",
+        "--sampler",
+        "neural",
+        "--horizon",
+        "4",
+        "--n",
+        "20",
+        "--out",
+        csv.to_str().unwrap(),
+        "--json",
+    ]);
+    assert_eq!(json(&o)["n"], 20);
+    let text = std::fs::read_to_string(&csv).unwrap();
+    assert_eq!(text.lines().count(), 1 + 20 * 21);
+    // ...and refuses a system it was not trained for, keeping the earlier output.
+    let o = cuniform(&[
+        "sample",
+        "--sampler",
+        "neural",
+        "--config",
+        "dubins",
+        "--out",
+        csv.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("model trained for dynamics"));
+    assert_eq!(std::fs::read_to_string(&csv).unwrap(), text);
+}
+
+#[test]
+fn run_writes_an_animated_gif() {
+    let dir = tempfile::tempdir().unwrap();
+    let png = dir.path().join("run.png");
+    let gif = dir.path().join("run.gif");
+    let o = cuniform(&[
+        "run",
+        "--scenario",
+        "c2c/left_turn",
+        "--controller",
+        "mppi",
+        "--out",
+        png.to_str().unwrap(),
+        "--gif",
+        gif.to_str().unwrap(),
+        "--gif-every",
+        "10",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bytes = std::fs::read(&gif).unwrap();
+    assert!(bytes.starts_with(b"GIF89a"));
+    // One graphic-control extension per frame: several frames, not a still.
+    let frames = bytes.windows(2).filter(|w| w == b"\x21\xf9").count();
+    assert!(frames >= 3, "{frames} frames");
 }
 
 #[test]
@@ -215,6 +271,9 @@ fn demo_writes_report_and_figures() {
     }
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(md.contains("| 10 |"));
+    // The shipped model is for the bicycle: on Dubins the demo says it skips it.
+    assert!(stderr(&o).contains("skipping the neural sampler"));
+    assert!(!out.join("samples_neural.png").exists());
 }
 
 #[test]
@@ -292,6 +351,8 @@ fn closed_loop_bad_inputs() {
         vec!["run", "--scenario", "barn/999", "--out", p],
         vec!["run", "--scenario", "moon/1", "--out", p],
         vec!["run", "--controller", "pid", "--out", p],
+        vec!["run", "--gif", "x.png", "--out", p],
+        vec!["run", "--gif", "x.gif", "--gif-every", "0", "--out", p],
         vec![
             "experiment",
             "barn",

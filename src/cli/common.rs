@@ -2,10 +2,12 @@
 
 use crate::config::{self, System};
 use crate::error::{Error, Result};
+use crate::experiment::bank::shipped_model;
 use crate::experiment::uniformity::{self, UniformityReport};
 use crate::flow::{read_flow, FlowNetwork, FlowOptions, FlowSampler, SpreadMode};
 use crate::levelset::{read_levelsets, LevelSets};
 use crate::metrics::{self, OneStep};
+use crate::neural::{Model, NeuralSampler};
 use crate::sampler::{Sampler, UniformSampler};
 use clap::{Args, ValueEnum};
 use std::io::IsTerminal;
@@ -18,6 +20,8 @@ pub enum SamplerKind {
     Uniform,
     /// Flow-network C-Uniform (the original method).
     Flow,
+    /// Neural C-Uniform: a trained policy (`--model`, default the shipped one).
+    Neural,
 }
 
 /// Where the system and level sets come from, and which sampler draws.
@@ -36,6 +40,11 @@ pub struct SamplerArgs {
     /// Flow network written by `cuniform flow` (flow sampler; built on the fly if absent).
     #[arg(long)]
     pub flow: Option<PathBuf>,
+    /// Neural C-Uniform model (neural sampler); default: the shipped
+    /// `models/neural-ks-coarse.safetensors`. It must match the system's dynamics and dt; its
+    /// horizon may be exceeded (the policy extrapolates).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
     /// Flow spreading when the network is built on the fly: none, proportional or balanced.
     #[arg(long, default_value = "none")]
     pub spread: String,
@@ -51,6 +60,7 @@ pub struct SamplerArgs {
 enum Source {
     Uniform(Box<UniformSampler>),
     Flow(Box<FlowNetwork>),
+    Neural(Box<NeuralSampler>),
 }
 
 /// A sampler together with the level sets it is judged on.
@@ -88,6 +98,9 @@ impl SamplerArgs {
     /// Build the level sets and the sampler.
     pub fn prepare(&self) -> Result<Prepared> {
         let show = show_progress();
+        if self.model.is_some() && self.sampler != SamplerKind::Neural {
+            return Err(Error::Input("--model needs --sampler neural".into()));
+        }
         if let Some(path) = &self.flow {
             if self.sampler != SamplerKind::Flow {
                 return Err(Error::Input("--flow needs --sampler flow".into()));
@@ -128,6 +141,11 @@ impl SamplerArgs {
                 };
                 Source::Flow(Box::new(FlowNetwork::build(&levelsets, &options, show)?))
             }
+            SamplerKind::Neural => {
+                let path = self.model.clone().unwrap_or_else(shipped_model);
+                let model = Model::load_for(&path, &system)?;
+                Source::Neural(Box::new(NeuralSampler::for_system(model, &system)?))
+            }
         };
         Ok(Prepared { levelsets, source })
     }
@@ -144,6 +162,7 @@ impl Prepared {
         match &self.source {
             Source::Uniform(u) => Box::new(u.as_ref().clone()),
             Source::Flow(net) => Box::new(FlowSampler::new(net)),
+            Source::Neural(n) => Box::new(n.as_ref()),
         }
     }
 
@@ -159,6 +178,7 @@ impl Prepared {
                 let masses: Vec<_> = (0..net.steps()).map(|k| net.next_level_mass(k)).collect();
                 OneStep::from_masses(ls, &masses)
             }
+            Source::Neural(n) => metrics::one_step(ls, n.as_ref()),
         };
         let analysis = if ls.system.analysis_grid == ls.system.grid {
             ls.clone()

@@ -1,6 +1,7 @@
 //! `cuniform demo`: the README's main job on built-in defaults.
 //!
-//! Computes the level sets of the default system, evaluates every sampler's uniformity, prints a
+//! Computes the level sets of the default system, evaluates every sampler's uniformity (uniform
+//! actions, flow C-Uniform plain and balanced, and the shipped Neural C-Uniform model), prints a
 //! summary table and writes `report.json`, `report.md`, `uniformity.png` and one Fig. 1 view per
 //! sampler into the output folder; then runs CU-MPPI and MPPI on the full-circle C2C task and
 //! on one BARN world, prints their outcomes and writes `closed_loop.md` and one picture each.
@@ -46,6 +47,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         (SamplerKind::Uniform, "none", "uniform"),
         (SamplerKind::Flow, "none", "flow"),
         (SamplerKind::Flow, "balanced", "flow-balanced"),
+        (SamplerKind::Neural, "none", "neural"),
     ];
     for (kind, spread, label) in variants {
         let args = SamplerArgs {
@@ -56,8 +58,17 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             spread: spread.into(),
             horizon: None,
             seed: a.seed,
+            model: None,
         };
-        let p = args.prepare()?;
+        // The shipped model fits the default system only; another --config skips it.
+        let p = match args.prepare() {
+            Ok(p) => p,
+            Err(e) if kind == SamplerKind::Neural => {
+                eprintln!("demo: skipping the neural sampler: {e}");
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
         let mut r = p.evaluate(a.n, a.seed)?;
         r.sampler = label.to_string();
         let ls = &p.levelsets;
@@ -106,8 +117,14 @@ pub fn run(a: &DemoArgs) -> Result<()> {
                 name.replace('/', "_"),
                 kind_name(kind)
             ));
-            let (_, ep) =
-                single::run_with_picture(ControllerConfig::new(kind), &sc, &bank, a.seed, &png, None)?;
+            let (_, ep) = single::run_with_picture(
+                ControllerConfig::new(kind),
+                &sc,
+                &bank,
+                a.seed,
+                &png,
+                None,
+            )?;
             table.push_str(&format!(
                 "| {name} | {} | {:?} | {:.1} | {:.1} | {:.2} |\n",
                 kind_name(kind),

@@ -4,6 +4,7 @@
 //! jobs (a shard `i/n`) reproduces exactly the rows the full run would produce, and shards can
 //! run on different machines and be merged afterwards (`cuniform report merge`).
 
+use super::single::scenario_sim;
 use crate::control::{ControllerConfig, ControllerKind};
 use crate::cost::PathCostParams;
 use crate::error::{Error, Result};
@@ -11,7 +12,6 @@ use crate::fileio::fnv1a;
 use crate::progress;
 use crate::sampler::TrajectoryBank;
 use crate::scenario::Scenario;
-use super::single::scenario_sim;
 use crate::sim::{run_episode, Outcome};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -139,7 +139,15 @@ pub fn run_jobs(
             let cost = cost_for(sc, m);
             config.cost = cost;
             let mut ctrl = config.build(m.bank.clone())?;
-            let ep = run_episode(ctrl.as_mut(), sc, &scenario_sim(sc), &cost, seed, false, None)?;
+            let ep = run_episode(
+                ctrl.as_mut(),
+                sc,
+                &scenario_sim(sc),
+                &cost,
+                seed,
+                false,
+                None,
+            )?;
             bar.inc(1);
             Ok(EpisodeRow {
                 experiment: experiment.to_string(),
@@ -173,7 +181,15 @@ pub fn run_recorded(
     config.seed = seed;
     config.cost = *cost;
     let mut ctrl = config.build(method.bank.clone())?;
-    run_episode(ctrl.as_mut(), scenario, &scenario_sim(scenario), cost, seed, true, None)
+    run_episode(
+        ctrl.as_mut(),
+        scenario,
+        &scenario_sim(scenario),
+        cost,
+        seed,
+        true,
+        None,
+    )
 }
 
 /// Whether a controller kind needs a C-Uniform bank.

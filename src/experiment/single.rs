@@ -94,7 +94,10 @@ pub fn run_with_picture(
 ) -> Result<(String, Episode)> {
     if let Some(a) = gif {
         if a.every == 0 {
-            return Err(crate::error::Error::config("gif-every", "must be at least 1"));
+            return Err(crate::error::Error::config(
+                "gif-every",
+                "must be at least 1",
+            ));
         }
         if a.path.extension().and_then(|e| e.to_str()) != Some("gif") {
             return Err(crate::error::Error::Input(format!(
