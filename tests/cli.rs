@@ -500,6 +500,15 @@ fn uniformity_experiment_writes_tables_and_figures() {
         .iter()
         .map(|r| r["sampler"].as_str().unwrap())
         .collect();
-    assert_eq!(names, ["neural", "flow", "flow-balanced", "uniform"]);
+    assert_eq!(
+        names,
+        [
+            "neural",
+            "flow",
+            "flow-balanced",
+            "flow-balanced-continuous",
+            "uniform"
+        ]
+    );
     assert_eq!(v[0]["one_step"].as_array().unwrap().len(), 16);
 }

@@ -102,6 +102,31 @@ impl BankSource {
     }
 }
 
+/// A sampler whose action sequences are re-executed on the true (continuous) dynamics from
+/// the origin: what a CU bank built from a flow sampler holds. The flow sampler itself moves
+/// cell to cell on the level-set graph, so its trajectories never leave the level sets; the
+/// re-rolled ones show how uniform its actions keep real trajectories.
+pub struct Rerolled<'a, S: Sampler> {
+    /// The sampler whose actions are replayed.
+    pub inner: S,
+    /// The system whose dynamics replay them.
+    pub system: &'a System,
+    /// Report name.
+    pub name: String,
+}
+
+impl<S: Sampler> Sampler for Rerolled<'_, S> {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn sample(&self, n: usize, steps: usize, seed: u64) -> Result<Trajectories> {
+        let mut t = self.inner.sample(n, steps, seed)?;
+        reroll(self.system, &mut t);
+        Ok(t)
+    }
+}
+
 /// Replace the states of `t` by the true rollout of its actions from the origin.
 pub fn reroll(system: &System, t: &mut Trajectories) {
     let w = t.steps + 1;

@@ -105,7 +105,8 @@ pub struct UniformityOptions {
 }
 
 /// Run the uniformity experiment: one-step and trajectory-based uniformity per level for the
-/// neural, flow (plain and balanced) and uniform-action samplers at the evaluation horizon, as
+/// neural, flow (plain and balanced; the balanced one also with its actions re-executed on the
+/// continuous dynamics) and uniform-action samplers at the evaluation horizon, as
 /// a JSON and markdown table and two bar charts; plus the Fig. 1 comparison (10 000 samples of
 /// MPPI with Sigma 0.05 and 0.1, log-MPPI, Neural C-Uniform and C-Uniform over the reachable
 /// area).
@@ -176,6 +177,18 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
         )?,
         evaluate(
             &FlowSampler::new(&balanced),
+            flow_one_step(&balanced),
+            &ls,
+            &analysis,
+            o.n,
+            o.seed,
+        )?,
+        evaluate(
+            &super::bank::Rerolled {
+                inner: FlowSampler::new(&balanced),
+                system: &sys,
+                name: "flow-balanced-continuous".into(),
+            },
             flow_one_step(&balanced),
             &ls,
             &analysis,
