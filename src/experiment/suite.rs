@@ -154,11 +154,7 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
     };
     let scenarios: Vec<Scenario> = goals.iter().map(|(n, g)| scenario::c2c(n, *g)).collect();
     let steps = crate::config::steps_for(4.5, 0.2);
-    let kinds: &[ControllerKind] = if o.quick {
-        &[ControllerKind::Mppi, ControllerKind::CuMppi]
-    } else {
-        &ALL_KINDS
-    };
+    let kinds = default_kinds(o);
     let sigmas: &[f64] = if o.quick { &[0.1] } else { &[0.05, 0.1] };
     let readings: &[bool] = if o.quick { &[false] } else { &[false, true] };
     let ms = methods(
@@ -170,16 +166,7 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
         o.bank,
     )?;
     let trials = o.trials.unwrap_or(if o.quick { 1 } else { 10 });
-    let cost_for = |sc: &Scenario, _: &Method| scenario_cost(sc, PathCostParams::default());
-    let rows = run_jobs(
-        "c2c",
-        &scenarios,
-        &ms,
-        &jobs(scenarios.len(), ms.len(), trials),
-        &cost_for,
-        o.shard,
-        o.show,
-    )?;
+    let rows = run_all(o, "c2c", &scenarios, &ms, trials)?;
     if o.shard.index == 1 {
         // Figures: trial 0 of every Sigma-as-std method, one picture per goal.
         for sc in &scenarios {
@@ -187,7 +174,13 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
                 .iter()
                 .filter(|m| !m.name.ends_with("/var"))
                 .map(|m| {
-                    let ep = run_recorded("c2c", sc, m, 0, &cost_for(sc, m))?;
+                    let ep = run_recorded(
+                        "c2c",
+                        sc,
+                        m,
+                        0,
+                        &scenario_cost(sc, PathCostParams::default()),
+                    )?;
                     Ok((format!("{} ({:?})", m.name, ep.outcome), ep.path))
                 })
                 .collect::<Result<Vec<_>>>()?;
@@ -206,11 +199,7 @@ pub fn dynamic(o: &SuiteOptions<'_>) -> Result<Results> {
     } else {
         dynamic::with_layouts(o.layouts.unwrap_or(dynamic::LAYOUTS))
     };
-    let kinds: &[ControllerKind] = if o.quick {
-        &[ControllerKind::Mppi, ControllerKind::CuMppi]
-    } else {
-        &ALL_KINDS
-    };
+    let kinds = default_kinds(o);
     let sigmas: &[f64] = if o.quick { &[0.1] } else { &[0.05, 0.1] };
     let samples: &[usize] = if o.quick { &[1000] } else { &[5000, 2500] };
     let ms = methods(
@@ -222,16 +211,7 @@ pub fn dynamic(o: &SuiteOptions<'_>) -> Result<Results> {
         o.bank,
     )?;
     let trials = o.trials.unwrap_or(1);
-    let cost_for = |sc: &Scenario, _: &Method| scenario_cost(sc, PathCostParams::default());
-    let rows = run_jobs(
-        "dynamic",
-        &scenarios,
-        &ms,
-        &jobs(scenarios.len(), ms.len(), trials),
-        &cost_for,
-        o.shard,
-        o.show,
-    )?;
+    let rows = run_all(o, "dynamic", &scenarios, &ms, trials)?;
     finish(o, "dynamic", rows)
 }
 
@@ -245,11 +225,7 @@ pub fn barn(o: &SuiteOptions<'_>) -> Result<Results> {
         (0..data.worlds.len()).collect()
     };
     let scenarios: Vec<Scenario> = worlds.iter().map(|&w| data.worlds[w].scenario()).collect();
-    let kinds: &[ControllerKind] = if o.quick {
-        &[ControllerKind::Mppi, ControllerKind::CuMppi]
-    } else {
-        &ALL_KINDS
-    };
+    let kinds = default_kinds(o);
     let sigmas: &[f64] = if o.quick { &[0.1] } else { &[0.05, 0.1] };
     let ms = methods(
         o.kinds(kinds),
@@ -260,17 +236,38 @@ pub fn barn(o: &SuiteOptions<'_>) -> Result<Results> {
         o.bank,
     )?;
     let trials = o.trials.unwrap_or(1);
+    let rows = run_all(o, "barn", &scenarios, &ms, trials)?;
+    finish(o, "barn", rows)
+}
+
+/// The controllers an experiment runs unless `--controllers` says otherwise: all five, or
+/// MPPI and CU-MPPI in a `--quick` run.
+fn default_kinds(o: &SuiteOptions<'_>) -> &'static [ControllerKind] {
+    if o.quick {
+        &[ControllerKind::Mppi, ControllerKind::CuMppi]
+    } else {
+        &ALL_KINDS
+    }
+}
+
+/// Run this shard's (scenario, method, trial) jobs, each with its scenario's cost.
+fn run_all(
+    o: &SuiteOptions<'_>,
+    experiment: &str,
+    scenarios: &[Scenario],
+    ms: &[Method],
+    trials: usize,
+) -> Result<Vec<EpisodeRow>> {
     let cost_for = |sc: &Scenario, _: &Method| scenario_cost(sc, PathCostParams::default());
-    let rows = run_jobs(
-        "barn",
-        &scenarios,
-        &ms,
+    run_jobs(
+        experiment,
+        scenarios,
+        ms,
         &jobs(scenarios.len(), ms.len(), trials),
         &cost_for,
         o.shard,
         o.show,
-    )?;
-    finish(o, "barn", rows)
+    )
 }
 
 fn finish(o: &SuiteOptions<'_>, experiment: &str, rows: Vec<EpisodeRow>) -> Result<Results> {

@@ -158,53 +158,34 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
         let m: Vec<_> = (0..net.steps()).map(|k| net.next_level_mass(k)).collect();
         OneStep::from_masses(&ls, &m)
     };
-    let mut reports = vec![
-        evaluate(
-            &neural,
-            metrics::one_step(&ls, &neural),
-            &ls,
-            &analysis,
-            o.n,
-            o.seed,
-        )?,
-        evaluate(
-            &FlowSampler::new(&plain),
-            flow_one_step(&plain),
-            &ls,
-            &analysis,
-            o.n,
-            o.seed,
-        )?,
-        evaluate(
-            &FlowSampler::new(&balanced),
+    let continuous = super::bank::Rerolled {
+        inner: FlowSampler::new(&balanced),
+        system: &sys,
+        name: "flow-balanced-continuous".into(),
+    };
+    let plain_sampler = FlowSampler::new(&plain);
+    let balanced_sampler = FlowSampler::new(&balanced);
+    let runs: Vec<(&dyn Sampler, OneStep, Option<&str>)> = vec![
+        (&neural, metrics::one_step(&ls, &neural), None),
+        (&plain_sampler, flow_one_step(&plain), None),
+        (
+            &balanced_sampler,
             flow_one_step(&balanced),
-            &ls,
-            &analysis,
-            o.n,
-            o.seed,
-        )?,
-        evaluate(
-            &super::bank::Rerolled {
-                inner: FlowSampler::new(&balanced),
-                system: &sys,
-                name: "flow-balanced-continuous".into(),
-            },
-            flow_one_step(&balanced),
-            &ls,
-            &analysis,
-            o.n,
-            o.seed,
-        )?,
-        evaluate(
-            &uniform,
-            metrics::one_step(&ls, &uniform),
-            &ls,
-            &analysis,
-            o.n,
-            o.seed,
-        )?,
+            Some("flow-balanced"),
+        ),
+        (&continuous, flow_one_step(&balanced), None),
+        (&uniform, metrics::one_step(&ls, &uniform), None),
     ];
-    reports[2].sampler = "flow-balanced".into();
+    let reports = runs
+        .into_iter()
+        .map(|(sampler, one_step, label)| {
+            let mut r = evaluate(sampler, one_step, &ls, &analysis, o.n, o.seed)?;
+            if let Some(l) = label {
+                r.sampler = l.into();
+            }
+            Ok(r)
+        })
+        .collect::<Result<Vec<_>>>()?;
 
     let json = serde_json::to_string_pretty(&reports).expect("reports serialise");
     crate::fileio::write_atomic(&o.out.join("uniformity.json"), json.as_bytes())?;
