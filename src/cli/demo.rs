@@ -35,8 +35,9 @@ pub struct DemoArgs {
     /// Source of CU-MPPI's trajectory bank.
     #[arg(long, default_value = "neural")]
     pub bank: String,
-    /// BARN world of the closed-loop part.
-    #[arg(long, default_value_t = 150)]
+    /// BARN world of the closed-loop part (152, medium difficulty: one where MPPI collides
+    /// and the CU variants get through in the full BARN run, as in about 17 % of the worlds).
+    #[arg(long, default_value_t = 152)]
     pub barn_world: usize,
 }
 
