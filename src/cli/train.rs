@@ -41,9 +41,29 @@ pub struct TrainArgs {
     /// Adam learning rate (default 1e-4).
     #[arg(long)]
     pub lr: Option<f64>,
-    /// Dense soft assignment (slow; for checking).
+    /// Dense soft assignment (slow; for checking); same as `--assignment dense`.
     #[arg(long)]
     pub dense: bool,
+    /// Soft assignment: `sparse` (k-d tree radius search, default), `dense` (checking) or
+    /// `grid` (lattice deposit and FFT convolution; fast on fine grids).
+    #[arg(long, value_parser = parse_assignment)]
+    pub assignment: Option<Assignment>,
+    /// Grid assignment: lattice nodes per level-set cell and dimension (default 1).
+    #[arg(long)]
+    pub refine: Option<usize>,
+    /// Grid assignment: lattice nodes per heading bin (default: same as `--refine`).
+    #[arg(long)]
+    pub refine_heading: Option<usize>,
+    /// Grid assignment: refresh when the mass deposited since the last refresh exceeds this
+    /// fraction of the level's total (default 0.25; 0: every batch).
+    #[arg(long)]
+    pub refresh_fraction: Option<f64>,
+    /// Grid assignment: also refresh every this many batches (default 0: off).
+    #[arg(long)]
+    pub refresh_every: Option<usize>,
+    /// Stop each level after this many batches (timing estimates on big grids).
+    #[arg(long)]
+    pub max_batches: Option<usize>,
     /// The reference's behaviour: BatchNorm and an untrained (uniform) first step.
     #[arg(long)]
     pub faithful: bool,
@@ -94,8 +114,32 @@ impl TrainArgs {
         if let Some(v) = self.lr {
             cfg.lr = v;
         }
+        if let Some(a) = self.assignment {
+            if self.dense && a != Assignment::Dense {
+                return Err(Error::config(
+                    "assignment",
+                    "--dense contradicts --assignment",
+                ));
+            }
+            cfg.assignment = a;
+        }
         if self.dense {
             cfg.assignment = Assignment::Dense;
+        }
+        if let Some(v) = self.refine {
+            cfg.refine = v;
+        }
+        if let Some(v) = self.refine_heading {
+            cfg.refine_heading = v;
+        }
+        if let Some(v) = self.refresh_fraction {
+            cfg.refresh_fraction = v;
+        }
+        if let Some(v) = self.refresh_every {
+            cfg.refresh_every = v;
+        }
+        if self.max_batches.is_some() {
+            cfg.max_batches = self.max_batches;
         }
         if self.levels.is_some() {
             cfg.levels = self.levels.clone();
@@ -108,6 +152,18 @@ impl TrainArgs {
         }
         cfg.validate()?;
         Ok(cfg)
+    }
+}
+
+/// Parse an `--assignment` value.
+fn parse_assignment(s: &str) -> std::result::Result<Assignment, String> {
+    match s {
+        "sparse" => Ok(Assignment::Sparse),
+        "dense" => Ok(Assignment::Dense),
+        "grid" => Ok(Assignment::Grid),
+        other => Err(format!(
+            "unknown assignment `{other}` (expected sparse, dense or grid)"
+        )),
     }
 }
 

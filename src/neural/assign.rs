@@ -4,7 +4,8 @@
 //! The kernel is `K(y, r) = exp(-beta * ||psi(y) - psi(r)||_2)` with `psi = [x, y, sin, cos]`
 //! (`[x, y, 0, 0]` for planar systems), the Laplacian kernel of the reference. The sparse index
 //! keeps only representatives with `||psi(y) - psi(r)|| < cutoff` (a kiddo k-d tree radius query);
-//! the dense index keeps all of them and exists to check the sparse one.
+//! the dense index keeps all of them and exists to check the sparse one. The lattice mode,
+//! [`Assignment::Grid`], lives in `super::lattice`.
 
 use crate::dynamics::State;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
@@ -22,6 +23,10 @@ pub enum Assignment {
     Sparse,
     /// Every representative (O(B * A * |L_{k+1}|) per batch; for checking only).
     Dense,
+    /// Particle-mesh approximation on the level-set lattice: trilinear deposit, FFT kernel
+    /// convolution at scheduled refreshes (see [`super::TrainConfig::refine`] and the
+    /// `refresh_*` fields); per batch only a deposit and an interpolation.
+    Grid,
 }
 
 /// The quantity whose entropy is maximised.
@@ -88,7 +93,7 @@ impl RepIndex {
             Assignment::Sparse => {
                 Some(ImmutableKdTree::new_from_slice(&reps).expect("finite representatives"))
             }
-            Assignment::Dense => None,
+            Assignment::Dense | Assignment::Grid => None,
         };
         Self {
             reps,
@@ -96,11 +101,6 @@ impl RepIndex {
             beta: beta as f32,
             cutoff: cutoff as f32,
         }
-    }
-
-    /// Number of representatives.
-    pub fn len(&self) -> usize {
-        self.reps.len()
     }
 
     /// Append `(r, K(y, r))` for the representatives assigned to `y`.
@@ -376,7 +376,7 @@ mod tests {
         let mut normalised = Pairs::build(&index, &ys, 1);
         normalised.normalise(&[true, true, false, true, true, true]);
         for (objective, pairs) in [(Objective::Paper, &pairs), (Objective::Mass, &normalised)] {
-            let mut base = Counts::new(index.len(), 1.7, objective);
+            let mut base = Counts::new(7, 1.7, objective);
             base.c[3] = 0.4; // earlier (detached) batches
             base.states = 2.0;
             let (_, g) = base.clone().accumulate(&pi, pairs, 2);
@@ -397,7 +397,7 @@ mod tests {
             }
         }
         // Escaped rows carry no mass and no gradient.
-        let (_, g) = Counts::new(index.len(), 1.0, Objective::Mass).accumulate(&pi, &normalised, 2);
+        let (_, g) = Counts::new(7, 1.0, Objective::Mass).accumulate(&pi, &normalised, 2);
         assert_eq!(g[2], 0.0);
     }
 

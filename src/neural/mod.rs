@@ -4,7 +4,10 @@
 //!
 //! - [`train`] implements Algorithm 1 with a **sparse** soft assignment (k-d tree radius search)
 //!   and an analytic gradient, fed to the network through a surrogate loss `sum(pi * G)`;
-//!   [`Assignment::Dense`] keeps the reference's dense assignment for checking.
+//!   [`Assignment::Dense`] keeps the reference's dense assignment for checking, and
+//!   [`Assignment::Grid`] approximates the assignment on a lattice (trilinear deposit, FFT kernel
+//!   convolution at scheduled refreshes), which is what makes the paper grid affordable: see
+//!   the `lattice` module for the approximation and its error.
 //! - [`Model`] is the trained network plus its metadata, stored as safetensors.
 //! - [`NeuralSampler`] implements [`crate::sampler::Sampler`] and [`crate::sampler::Policy`].
 //!
@@ -19,6 +22,7 @@
 //! - everything is seeded (initial weights, padding jitter, batch order).
 
 mod assign;
+mod lattice;
 mod model;
 mod net;
 mod sampler;
@@ -106,8 +110,23 @@ pub struct TrainConfig {
     pub beta: f64,
     /// Sparse-assignment radius in psi space (`exp(-20 * 0.5) = 4.5e-5`).
     pub cutoff: f64,
-    /// Sparse (default) or dense soft assignment.
+    /// Sparse (default), dense or lattice ([`Assignment::Grid`]) soft assignment.
     pub assignment: Assignment,
+    /// [`Assignment::Grid`]: lattice nodes per level-set cell and dimension (1 = the level-set
+    /// lattice itself; finer lattices cut the interpolation error, at `refine^3` memory and FFT
+    /// cost).
+    pub refine: usize,
+    /// [`Assignment::Grid`]: lattice nodes per heading bin (0: same as `refine`). Heading is the
+    /// coarsest axis relative to the kernel (`beta * 6 deg = 2.1` vs `beta * 0.03 m = 0.6` at the
+    /// paper grid), so refining it alone buys most of the accuracy.
+    pub refine_heading: usize,
+    /// [`Assignment::Grid`]: refresh the counts and gradient field when the mass deposited since
+    /// the last refresh exceeds this fraction (in `[0, 1]`) of the level's total so far
+    /// (0: every batch).
+    pub refresh_fraction: f64,
+    /// [`Assignment::Grid`]: also refresh every this many batches (0: only by
+    /// `refresh_fraction`).
+    pub refresh_every: usize,
     /// The paper's kernel-count entropy, or the mass-conserving variant that penalises escape.
     pub objective: Objective,
     /// The policy's action set.
@@ -142,6 +161,10 @@ impl Default for TrainConfig {
             beta: 20.0,
             cutoff: 0.5,
             assignment: Assignment::Sparse,
+            refine: 1,
+            refine_heading: 0,
+            refresh_fraction: 0.25,
+            refresh_every: 0,
             objective: Objective::Paper,
             actions: PolicyActions::default(),
             hidden: 256,
@@ -167,6 +190,16 @@ impl TrainConfig {
         }
     }
 
+    /// Lattice nodes per heading bin of [`Assignment::Grid`] (`refine_heading`, or `refine`
+    /// when 0).
+    pub fn heading_refine(&self) -> usize {
+        if self.refine_heading == 0 {
+            self.refine
+        } else {
+            self.refine_heading
+        }
+    }
+
     /// Check every value; errors name the field.
     pub fn validate(&self) -> Result<()> {
         let pos = |f: &str, v: f64| {
@@ -183,6 +216,18 @@ impl TrainConfig {
         pos("adam_epsilon", self.adam_epsilon)?;
         pos("beta", self.beta)?;
         pos("cutoff", self.cutoff)?;
+        if self.refine == 0 {
+            return Err(Error::config("refine", "must be at least 1"));
+        }
+        if !(self.refresh_fraction.is_finite() && (0.0..=1.0).contains(&self.refresh_fraction)) {
+            return Err(Error::config(
+                "refresh_fraction",
+                format!(
+                    "must be finite and within [0, 1], got {}",
+                    self.refresh_fraction
+                ),
+            ));
+        }
         if self.batch < 2 {
             return Err(Error::config("batch", "must be at least 2"));
         }
@@ -230,6 +275,9 @@ mod tests {
         assert_eq!(bad(|c| c.cutoff = f64::NAN), "cutoff");
         assert_eq!(bad(|c| c.batch = 1), "batch");
         assert_eq!(bad(|c| c.actions.count = 0), "actions.count");
+        assert_eq!(bad(|c| c.refine = 0), "refine");
+        assert_eq!(bad(|c| c.refresh_fraction = f64::NAN), "refresh_fraction");
+        assert_eq!(bad(|c| c.refresh_fraction = 1.5), "refresh_fraction");
     }
 
     #[test]

@@ -1,6 +1,9 @@
 //! Algorithm 1: level-by-level entropy maximisation with accumulated, detached soft counts.
 
-use super::assign::{feature_count, psi, push_features, Counts, Objective, Pairs, RepIndex};
+use super::assign::{
+    feature_count, psi, push_features, Assignment, Counts, Objective, Pairs, RepIndex,
+};
+use super::lattice::{GridCounts, Lattice, Refresh, Stencil};
 use super::model::{Model, ModelMeta};
 use super::net::{Infer, NetSpec, Trainer, Weights};
 use super::TrainConfig;
@@ -36,6 +39,13 @@ pub struct LevelRecord {
     pub pairs_seconds: f64,
     /// Seconds spent in the network (forward, loss, backward, Adam).
     pub step_seconds: f64,
+    /// [`super::Assignment::Grid`]: lattice refreshes (FFT convolutions) of the level.
+    #[serde(default)]
+    pub refreshes: usize,
+    /// [`super::Assignment::Grid`]: seconds spent in refreshes (part of `step_seconds`) and in
+    /// building the lattice (part of `pairs_seconds`).
+    #[serde(default)]
+    pub refresh_seconds: f64,
 }
 
 /// One epoch.
@@ -138,7 +148,10 @@ fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
 struct Transition {
     k: usize,
     sources: Vec<State>,
-    index: RepIndex,
+    /// Sparse or dense index; `None` for [`Assignment::Grid`] (the lattice is built per level
+    /// and epoch, to hold one lattice at a time).
+    index: Option<RepIndex>,
+    reps: usize,
     weight: f64,
     log_size: f64,
 }
@@ -187,12 +200,17 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
         .iter()
         .map(|&k| {
             let mut rng = rng_for(cfg.seed, 1 + k as u64);
-            let reps: Vec<[f32; 4]> = ls.centers(k + 1).iter().map(|c| psi(c, dims)).collect();
-            let log_size = (reps.len() as f64).ln();
+            let n = ls.levels[k + 1].len();
+            let log_size = (n as f64).ln();
+            let index = (cfg.assignment != Assignment::Grid).then(|| {
+                let reps: Vec<[f32; 4]> = ls.centers(k + 1).iter().map(|c| psi(c, dims)).collect();
+                RepIndex::new(reps, cfg.assignment, cfg.beta, cfg.cutoff)
+            });
             Transition {
                 k,
                 sources: sources(ls, k, target, cfg.pad, &mut rng),
-                index: RepIndex::new(reps, cfg.assignment, cfg.beta, cfg.cutoff),
+                index,
+                reps: n,
                 weight: log_last.max(log_size) / log_size,
                 log_size,
             }
@@ -271,21 +289,51 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
             if let Some(m) = cfg.max_batches {
                 bounds.truncate(m.max(1));
             }
-            let mut counts = Counts::new(tr.index.len(), tr.weight, cfg.objective);
+            let mut counts = Counts::new(tr.reps, tr.weight, cfg.objective);
             let (mut loss, mut pairs_s, mut step_s, mut npairs) = (0.0, 0.0, 0.0, 0usize);
+            let mut refresh_s = 0.0;
+            let tl = Instant::now();
+            let mut grid = match &tr.index {
+                Some(_) => None,
+                None => Some(GridCounts::new(
+                    Lattice::new(
+                        &sys.grid,
+                        &ls.levels[tr.k + 1],
+                        cfg.refine,
+                        cfg.heading_refine(),
+                        cfg.beta,
+                        cfg.cutoff,
+                    )?,
+                    tr.weight,
+                    cfg.objective,
+                    Refresh {
+                        fraction: cfg.refresh_fraction,
+                        every: cfg.refresh_every,
+                    },
+                )),
+            };
+            refresh_s += tl.elapsed().as_secs_f64();
+            pairs_s += refresh_s;
             let mut x = Vec::new();
             let mut psis = Vec::new();
             let mut inside = Vec::new();
+            let mut stencils: Vec<Stencil> = Vec::new();
             for &(a, b) in &bounds {
                 let tp = Instant::now();
                 x.clear();
                 psis.clear();
                 inside.clear();
+                stencils.clear();
                 for &i in &order[a..b] {
                     let s = &tr.sources[i];
                     push_features(s, dims, &mut x);
                     sys.model.step_all(s, &actions, sys.dt, &mut next_states);
-                    psis.extend(next_states.iter().map(|y| psi(y, dims)));
+                    match &grid {
+                        Some(g) => {
+                            stencils.extend(next_states.iter().map(|y| g.lattice().stencil(y)))
+                        }
+                        None => psis.extend(next_states.iter().map(|y| psi(y, dims))),
+                    }
                     if cfg.objective == Objective::Mass {
                         inside.extend(next_states.iter().map(|y| {
                             sys.grid
@@ -294,21 +342,46 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
                         }));
                     }
                 }
-                let mut pairs = Pairs::build(&tr.index, &psis, na);
-                if cfg.objective == Objective::Mass {
-                    pairs.normalise(&inside);
+                match (&tr.index, &mut grid) {
+                    (Some(index), _) => {
+                        let mut pairs = Pairs::build(index, &psis, na);
+                        if cfg.objective == Objective::Mass {
+                            pairs.normalise(&inside);
+                        }
+                        npairs += pairs.entries.len();
+                        let ts = Instant::now();
+                        pairs_s += (ts - tp).as_secs_f64();
+                        trainer.step(&x, b - a, |pi| {
+                            let (l, g) = counts.accumulate(pi, &pairs, b - a);
+                            loss = l;
+                            g
+                        });
+                        step_s += ts.elapsed().as_secs_f64();
+                    }
+                    (None, Some(g)) => {
+                        let scales = g.row_scales(&stencils, &inside);
+                        let nodes = if dims == 3 { 8 } else { 4 };
+                        npairs += nodes * stencils.iter().filter(|s| s.is_some()).count();
+                        let ts = Instant::now();
+                        pairs_s += (ts - tp).as_secs_f64();
+                        trainer.step(&x, b - a, |pi| {
+                            let (l, grad) = g.accumulate(pi, &stencils, &scales, b - a);
+                            loss = l;
+                            grad
+                        });
+                        step_s += ts.elapsed().as_secs_f64();
+                    }
+                    (None, None) => unreachable!("an index or a lattice"),
                 }
-                npairs += pairs.entries.len();
-                let ts = Instant::now();
-                pairs_s += (ts - tp).as_secs_f64();
-                trainer.step(&x, b - a, |pi| {
-                    let (l, g) = counts.accumulate(pi, &pairs, b - a);
-                    loss = l;
-                    g
-                });
-                step_s += ts.elapsed().as_secs_f64();
                 bar.inc(1);
             }
+            let mut refreshes = 0;
+            if let Some(g) = &mut grid {
+                loss = g.finish();
+                refreshes = g.refreshes;
+                refresh_s += g.refresh_seconds;
+            }
+            drop(grid);
             total += loss;
             let one_step = cfg.evaluate.then(|| eval(&trainer.weights(), tr.k));
             let rec = LevelRecord {
@@ -321,6 +394,8 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
                 mean_neighbours: npairs as f64 / ((bounds.last().map_or(0, |b| b.1)) * na) as f64,
                 pairs_seconds: pairs_s,
                 step_seconds: step_s,
+                refreshes,
+                refresh_seconds: refresh_s,
             };
             let mut v = serde_json::to_value(&rec).expect("serialises");
             v["kind"] = "level".into();
@@ -410,7 +485,7 @@ mod tests {
         let run = |mode, cutoff| {
             let index = RepIndex::new(reps.clone(), mode, 20.0, cutoff);
             let pairs = Pairs::build(&index, &psis, na);
-            let mut c = Counts::new(index.len(), 1.3, Objective::Paper);
+            let mut c = Counts::new(reps.len(), 1.3, Objective::Paper);
             let (loss, g) = c.accumulate(&pi, &pairs, src.len());
             (c.c, loss, g, pairs.entries.len())
         };
@@ -448,6 +523,98 @@ mod tests {
             eprintln!("cutoff {cutoff}: gradient relative L2 error {grel:.2e}");
             assert!(grel <= 1e-2, "gradient error {grel}");
         }
+    }
+
+    /// Errors of the lattice assignment against the dense one on one whole level of `system`
+    /// (4 steps, transition `k`) under a fixed non-uniform policy, for each `(refine,
+    /// refine_heading)`: (loss rel, max count rel, mean count rel, max p rel, gradient L2 rel).
+    fn grid_vs_dense(system: &str, k: usize, refines: &[(usize, usize)]) -> Vec<[f64; 5]> {
+        let sys = resolve(system).unwrap().with_steps(4);
+        let ls = LevelSets::compute(&sys, false).unwrap();
+        let actions = super::super::PolicyActions::default().values(&sys).unwrap();
+        let na = actions.len();
+        let reps: Vec<[f32; 4]> = ls.centers(k + 1).iter().map(|c| psi(c, 3)).collect();
+        let mut rng = rng_for(0, 1);
+        let src = sources(&ls, k, 2 * ls.levels[k].len(), true, &mut rng);
+        let mut psis = Vec::new();
+        let mut next = Vec::new();
+        let mut ys = vec![[0.0; 3]; na];
+        for s in &src {
+            sys.model.step_all(s, &actions, sys.dt, &mut ys);
+            psis.extend(ys.iter().map(|y| psi(y, 3)));
+            next.extend_from_slice(&ys);
+        }
+        // A non-uniform policy, so that the comparison is not helped by symmetry.
+        let pi: Vec<f32> = (0..psis.len())
+            .map(|j| (1.0 + 0.5 * ((j % na) as f32 * 0.3).sin()) / na as f32)
+            .collect();
+        let index = RepIndex::new(reps.clone(), Assignment::Dense, 20.0, 0.0);
+        let pairs = Pairs::build(&index, &psis, na);
+        let mut dense = Counts::new(reps.len(), 1.3, Objective::Paper);
+        let (ld, gd) = dense.accumulate(&pi, &pairs, src.len());
+        let cd = dense.c;
+        let sd: f64 = cd.iter().sum();
+        let norm = |v: &[f32]| v.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
+        let mut out = Vec::new();
+        for &(refine, rh) in refines {
+            let lat = Lattice::new(&sys.grid, &ls.levels[k + 1], refine, rh, 20.0, 0.5).unwrap();
+            let mut g = GridCounts::new(
+                lat,
+                1.3,
+                Objective::Paper,
+                Refresh {
+                    fraction: 0.0,
+                    every: 0,
+                },
+            );
+            let st: Vec<Stencil> = next.iter().map(|y| g.lattice().stencil(y)).collect();
+            let sc = g.row_scales(&st, &[]);
+            let (lg, gg) = g.accumulate(&pi, &st, &sc, src.len());
+            let cg = &g.counts.c;
+            let sg: f64 = cg.iter().sum();
+            let rel: Vec<f64> = cg.iter().zip(&cd).map(|(a, b)| (a - b).abs() / b).collect();
+            let worst = rel.iter().cloned().fold(0.0, f64::max);
+            let mean = rel.iter().sum::<f64>() / rel.len() as f64;
+            // The loss only sees p = c / sum c.
+            let worst_p = cg
+                .iter()
+                .zip(&cd)
+                .map(|(a, b)| (a / sg - b / sd).abs() / (b / sd))
+                .fold(0.0, f64::max);
+            let lrel = (lg - ld).abs() / ld.abs();
+            let diff: Vec<f32> = gg.iter().zip(&gd).map(|(a, b)| a - b).collect();
+            let grel = norm(&diff) / norm(&gd);
+            eprintln!(
+                "{system} |L_{}| = {}: refine {refine}/{rh}: loss rel {lrel:.2e}, count rel max \
+                 {worst:.2e} mean {mean:.2e}, p rel max {worst_p:.2e}, gradient L2 rel \
+                 {grel:.2e}",
+                k + 1,
+                reps.len()
+            );
+            out.push([lrel, worst, mean, worst_p, grel]);
+        }
+        out
+    }
+
+    /// Measured (loss rel, max count rel, mean count rel, max p rel, gradient rel):
+    /// ks-coarse |L_3| = 434 (cells 0.1 m / 9 deg, `beta h` = 2 / 3.1): refine 1/1: 1.5e-3,
+    /// 0.56, 0.32, 0.18, 0.096; refine 2/6: 5.8e-4, 0.040, 0.010, 0.042, 0.019.
+    /// ks (paper grid, 0.03 m / 6 deg) |L_3| = 1488: refine 1/1: 2.7e-5, 0.24, 0.037, 0.20,
+    /// 0.035; 1/3: 2.5e-4, 0.020, 6.9e-3, 0.021, 0.013; 3/6: 2.5e-5, 5.2e-3, 1.0e-3, 6.2e-3,
+    /// 3.4e-3. The loss is within 1e-3 everywhere; single counts reach 1e-3 only on average
+    /// and only at refine 3/6 (the interpolated kernel's error is second order in `beta h`).
+    #[test]
+    fn grid_matches_dense_on_a_small_level() {
+        let e = grid_vs_dense("ks-coarse", 2, &[(1, 1), (2, 6)]);
+        assert!(e[0][0] < 3e-3 && e[0][2] < 0.4 && e[0][4] < 0.15, "{e:?}");
+        assert!(e[1][0] < 1e-3 && e[1][2] < 0.02 && e[1][4] < 0.03, "{e:?}");
+        let e = grid_vs_dense("ks", 2, &[(1, 1), (1, 3), (3, 6)]);
+        for v in &e {
+            assert!(v[0] < 1e-3, "loss {e:?}");
+        }
+        assert!(e[0][2] < 0.05 && e[0][4] < 0.05, "{e:?}");
+        assert!(e[1][1] < 0.03 && e[1][2] < 0.01 && e[1][4] < 0.02, "{e:?}");
+        assert!(e[2][1] < 0.01 && e[2][2] < 2e-3 && e[2][4] < 5e-3, "{e:?}");
     }
 
     #[test]
