@@ -54,6 +54,10 @@ pub struct TrainArgs {
     /// Grid assignment: lattice nodes per heading bin (default: same as `--refine`).
     #[arg(long)]
     pub refine_heading: Option<usize>,
+    /// Grid assignment: refine each level further while its lattice holds at most this many
+    /// values (default 2000000; 0: off).
+    #[arg(long)]
+    pub lattice_budget: Option<usize>,
     /// Grid assignment: refresh when the mass deposited since the last refresh exceeds this
     /// fraction of the level's total (default 0.25; 0: every batch).
     #[arg(long)]
@@ -131,6 +135,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.refine_heading {
             cfg.refine_heading = v;
+        }
+        if let Some(v) = self.lattice_budget {
+            cfg.lattice_budget = v;
         }
         if let Some(v) = self.refresh_fraction {
             cfg.refresh_fraction = v;

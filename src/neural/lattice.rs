@@ -97,6 +97,96 @@ fn lines(fft: &Arc<dyn Fft<f64>>, data: &mut [Complex<f64>]) {
     });
 }
 
+/// Node spacing, origin, nodes in use and FFT extent of a lattice (see [`Lattice::new`]).
+struct Shape {
+    h: [f64; 3],
+    lo: [i64; 2],
+    n: [usize; 3],
+    size: [usize; 3],
+    reach: [i64; 2],
+}
+
+impl Shape {
+    fn new(
+        grid: &Grid,
+        idx: &[[i64; 3]],
+        refine: usize,
+        refine_heading: usize,
+        cutoff: f64,
+    ) -> Self {
+        let r = refine as i64;
+        let h = [
+            grid.cell_x / refine as f64,
+            grid.cell_y / refine as f64,
+            grid.cell_heading()
+                .map_or(0.0, |c| c / refine_heading as f64),
+        ];
+        let nh = grid.heading_bins.map_or(1, |b| b as usize * refine_heading);
+        let min = |d: usize| idx.iter().map(|i| i[d]).min().unwrap_or(0) * r;
+        let max = |d: usize| idx.iter().map(|i| i[d]).max().unwrap_or(0) * r;
+        // Kernel reach in nodes per axis; states farther than the cutoff from every
+        // representative in x or y have no counted pair, so a margin of reach + 1 nodes holds
+        // every stencil that matters.
+        let reach = [
+            (cutoff / h[0]).floor() as i64,
+            (cutoff / h[1]).floor() as i64,
+        ];
+        let lo = [min(0) - reach[0] - 1, min(1) - reach[1] - 1];
+        let n = [
+            (max(0) + reach[0] + 2 - lo[0]) as usize,
+            (max(1) + reach[1] + 2 - lo[1]) as usize,
+            nh,
+        ];
+        // Linear (not circular) convolution over the nodes in use.
+        let size = [
+            smooth_len(n[0] + reach[0] as usize + 1),
+            smooth_len(n[1] + reach[1] as usize + 1),
+            nh,
+        ];
+        Self {
+            h,
+            lo,
+            n,
+            size,
+            reach,
+        }
+    }
+}
+
+/// The `(refine, refine_heading)` for the lattice of `keys`: starting from the given values,
+/// refine (by one more node per cell) whichever axis has the coarser node spacing in kernel
+/// units (x/y in metres, heading as the chord `~ angle`), as long as the lattice still holds at
+/// most `budget` values (0: no refinement).
+pub(crate) fn adaptive_refine(
+    grid: &Grid,
+    keys: &[CellKey],
+    refine: usize,
+    refine_heading: usize,
+    cutoff: f64,
+    budget: usize,
+) -> (usize, usize) {
+    let idx: Vec<[i64; 3]> = keys.iter().map(|&k| unpack(k)).collect();
+    let total = |r: (usize, usize)| {
+        let s = Shape::new(grid, &idx, r.0, r.1, cutoff);
+        s.size.iter().product::<usize>()
+    };
+    let mut cur = (refine, refine_heading);
+    while budget > 0 && cur.0 < 64 && cur.1 < 64 {
+        let hx = grid.cell_x.max(grid.cell_y) / cur.0 as f64;
+        let hh = grid.cell_heading().map_or(0.0, |c| c / cur.1 as f64);
+        let next = if hh > hx {
+            (cur.0, cur.1 + 1)
+        } else {
+            (cur.0 + 1, cur.1)
+        };
+        if total(next) > budget {
+            break;
+        }
+        cur = next;
+    }
+    cur
+}
+
 /// The lattice of one level set, its kernel spectrum and FFT plans.
 pub(crate) struct Lattice {
     /// 2 (planar) or 3.
@@ -140,35 +230,15 @@ impl Lattice {
         }
         let dims = grid.dims();
         let r = refine as i64;
-        let h = [
-            grid.cell_x / refine as f64,
-            grid.cell_y / refine as f64,
-            grid.cell_heading()
-                .map_or(0.0, |c| c / refine_heading as f64),
-        ];
-        let nh = grid.heading_bins.map_or(1, |b| b as usize * refine_heading);
         let idx: Vec<[i64; 3]> = keys.iter().map(|&k| unpack(k)).collect();
-        let min = |d: usize| idx.iter().map(|i| i[d]).min().unwrap_or(0) * r;
-        let max = |d: usize| idx.iter().map(|i| i[d]).max().unwrap_or(0) * r;
-        // Kernel reach in nodes per axis; states farther than the cutoff from every
-        // representative in x or y have no counted pair, so a margin of reach + 1 nodes holds
-        // every stencil that matters.
-        let reach = [
-            (cutoff / h[0]).floor() as i64,
-            (cutoff / h[1]).floor() as i64,
-        ];
-        let lo = [min(0) - reach[0] - 1, min(1) - reach[1] - 1];
-        let n = [
-            (max(0) + reach[0] + 2 - lo[0]) as usize,
-            (max(1) + reach[1] + 2 - lo[1]) as usize,
-            nh,
-        ];
-        // Linear (not circular) convolution over the nodes in use.
-        let size = [
-            smooth_len(n[0] + reach[0] as usize + 1),
-            smooth_len(n[1] + reach[1] as usize + 1),
-            nh,
-        ];
+        let Shape {
+            h,
+            lo,
+            n,
+            size,
+            reach,
+        } = Shape::new(grid, &idx, refine, refine_heading, cutoff);
+        let nh = n[2];
         let total = size[0] * size[1] * size[2];
         if total >= u32::MAX as usize / 2 {
             return Err(Error::config(
@@ -559,6 +629,25 @@ mod tests {
                 gc.counts.c[i]
             );
         }
+    }
+
+    #[test]
+    fn adaptive_refine_fills_the_budget() {
+        let grid = Grid::new(0.1, 0.1, Some(40)).unwrap();
+        let keys = vec![pack([0, 0, 0]), pack([3, 2, 1])];
+        let nodes = |r: (usize, usize)| {
+            Lattice::new(&grid, &keys, r.0, r.1, 20.0, 0.5)
+                .unwrap()
+                .total()
+        };
+        assert_eq!(adaptive_refine(&grid, &keys, 1, 2, 0.5, 0), (1, 2));
+        let one = nodes((1, 2));
+        assert_eq!(adaptive_refine(&grid, &keys, 1, 2, 0.5, one), (1, 2));
+        // Heading (0.157 rad bins) is refined before x/y (0.1 m cells).
+        let r = adaptive_refine(&grid, &keys, 1, 1, 0.5, 200_000);
+        assert!(r.1 >= 2 && r.1 >= r.0, "{r:?}");
+        assert!(nodes(r) <= 200_000);
+        assert!(nodes((r.0 + 1, r.1)) > 200_000 || nodes((r.0, r.1 + 1)) > 200_000);
     }
 
     #[test]

@@ -120,6 +120,11 @@ pub struct TrainConfig {
     /// coarsest axis relative to the kernel (`beta * 6 deg = 2.1` vs `beta * 0.03 m = 0.6` at the
     /// paper grid), so refining it alone buys most of the accuracy.
     pub refine_heading: usize,
+    /// [`Assignment::Grid`]: refine small levels further: starting from `refine` /
+    /// `refine_heading`, each level refines its coarser axis (in kernel units) one node per cell
+    /// at a time while its lattice holds at most this many values (0: no refinement). Early
+    /// levels are small, so they get fine lattices (and accurate counts) for little cost.
+    pub lattice_budget: usize,
     /// [`Assignment::Grid`]: refresh the counts and gradient field when the mass deposited since
     /// the last refresh exceeds this fraction (in `[0, 1]`) of the level's total so far
     /// (0: every batch).
@@ -163,6 +168,7 @@ impl Default for TrainConfig {
             assignment: Assignment::Sparse,
             refine: 1,
             refine_heading: 0,
+            lattice_budget: 2_000_000,
             refresh_fraction: 0.25,
             refresh_every: 0,
             objective: Objective::Paper,

@@ -3,7 +3,7 @@
 use super::assign::{
     feature_count, psi, push_features, Assignment, Counts, Objective, Pairs, RepIndex,
 };
-use super::lattice::{GridCounts, Lattice, Refresh, Stencil};
+use super::lattice::{adaptive_refine, GridCounts, Lattice, Refresh, Stencil};
 use super::model::{Model, ModelMeta};
 use super::net::{Infer, NetSpec, Trainer, Weights};
 use super::TrainConfig;
@@ -46,6 +46,12 @@ pub struct LevelRecord {
     /// building the lattice (part of `pairs_seconds`).
     #[serde(default)]
     pub refresh_seconds: f64,
+    /// [`super::Assignment::Grid`]: lattice values (FFT extent) of the level.
+    #[serde(default)]
+    pub lattice_nodes: usize,
+    /// [`super::Assignment::Grid`]: the level's lattice refinement (x/y, heading).
+    #[serde(default)]
+    pub lattice_refine: (usize, usize),
 }
 
 /// One epoch.
@@ -293,24 +299,29 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
             let (mut loss, mut pairs_s, mut step_s, mut npairs) = (0.0, 0.0, 0.0, 0usize);
             let mut refresh_s = 0.0;
             let tl = Instant::now();
+            let mut refine = (0, 0);
             let mut grid = match &tr.index {
                 Some(_) => None,
-                None => Some(GridCounts::new(
-                    Lattice::new(
+                None => {
+                    let keys = &ls.levels[tr.k + 1];
+                    refine = adaptive_refine(
                         &sys.grid,
-                        &ls.levels[tr.k + 1],
+                        keys,
                         cfg.refine,
                         cfg.heading_refine(),
-                        cfg.beta,
                         cfg.cutoff,
-                    )?,
-                    tr.weight,
-                    cfg.objective,
-                    Refresh {
-                        fraction: cfg.refresh_fraction,
-                        every: cfg.refresh_every,
-                    },
-                )),
+                        cfg.lattice_budget,
+                    );
+                    Some(GridCounts::new(
+                        Lattice::new(&sys.grid, keys, refine.0, refine.1, cfg.beta, cfg.cutoff)?,
+                        tr.weight,
+                        cfg.objective,
+                        Refresh {
+                            fraction: cfg.refresh_fraction,
+                            every: cfg.refresh_every,
+                        },
+                    ))
+                }
             };
             refresh_s += tl.elapsed().as_secs_f64();
             pairs_s += refresh_s;
@@ -375,8 +386,9 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
                 }
                 bar.inc(1);
             }
-            let mut refreshes = 0;
+            let (mut refreshes, mut lattice_nodes) = (0, 0);
             if let Some(g) = &mut grid {
+                lattice_nodes = g.lattice().total();
                 loss = g.finish();
                 refreshes = g.refreshes;
                 refresh_s += g.refresh_seconds;
@@ -396,6 +408,8 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
                 step_seconds: step_s,
                 refreshes,
                 refresh_seconds: refresh_s,
+                lattice_nodes,
+                lattice_refine: refine,
             };
             let mut v = serde_json::to_value(&rec).expect("serialises");
             v["kind"] = "level".into();
