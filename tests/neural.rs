@@ -268,3 +268,101 @@ fn cli_trains_and_writes_model_and_log() {
         .filter(|l| l["kind"] == "level")
         .all(|l| l["one_step"].as_f64().is_some() && l["loss"].as_f64().is_some()));
 }
+
+#[test]
+fn grid_assignment_trains_the_car_and_the_planar_walk() {
+    use cuniform::neural::{Assignment, Objective};
+    let sys = resolve("ks-coarse").unwrap().with_steps(4);
+    let ls = LevelSets::compute(&sys, false).unwrap();
+    let cfg = TrainConfig {
+        assignment: Assignment::Grid,
+        lattice_budget: 100_000,
+        actions: PolicyActions {
+            count: 13,
+            min: None,
+            max: None,
+        },
+        ..quick(4)
+    };
+    let (_, report) = neural::train(&cfg, &ls, false).unwrap();
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (m, b) = (
+        mean(&report.final_one_step),
+        mean(&report.baseline_one_step),
+    );
+    eprintln!("grid: model {m} vs uniform {b}");
+    assert!(m > b, "mean one-step uniformity: model {m} vs uniform {b}");
+    for r in &report.levels {
+        assert!(r.refreshes >= 2 && r.lattice_nodes > 0, "{r:?}");
+        assert!(r.loss.is_finite() && r.loss < 0.0);
+    }
+    // The mass-conserving objective runs on the lattice too.
+    let mass = TrainConfig {
+        objective: Objective::Mass,
+        ..cfg.clone()
+    };
+    let (_, report) = neural::train(&mass, &ls, false).unwrap();
+    assert!(report.levels.iter().all(|r| r.loss.is_finite()));
+    // Planar system: a 2-D lattice.
+    let (_, ls) = random_walk();
+    let walk = TrainConfig {
+        assignment: Assignment::Grid,
+        beta: 100.0,
+        cutoff: 0.12,
+        actions: PolicyActions {
+            count: 21,
+            min: None,
+            max: None,
+        },
+        ..quick(3)
+    };
+    let (_, report) = neural::train(&walk, &ls, false).unwrap();
+    assert!(report
+        .levels
+        .iter()
+        .all(|r| r.loss.is_finite() && r.loss < 0.0));
+}
+
+#[test]
+fn cli_grid_options_are_checked() {
+    use clap::Parser;
+    use cuniform::neural::Assignment;
+    #[derive(Parser)]
+    struct W {
+        #[command(flatten)]
+        a: cuniform::cli::train::TrainArgs,
+    }
+    let parse = |extra: &[&str]| {
+        let mut v = vec!["x", "--out", "m.safetensors"];
+        v.extend_from_slice(extra);
+        W::try_parse_from(v).map(|w| w.a.train_config())
+    };
+    let cfg = parse(&[
+        "--assignment",
+        "grid",
+        "--refine",
+        "2",
+        "--refresh-fraction",
+        "0.1",
+    ])
+    .unwrap()
+    .unwrap();
+    assert_eq!(cfg.assignment, Assignment::Grid);
+    assert_eq!((cfg.refine, cfg.refresh_fraction), (2, 0.1));
+    assert_eq!(
+        parse(&["--dense"]).unwrap().unwrap().assignment,
+        Assignment::Dense
+    );
+    assert!(parse(&["--assignment", "bogus"]).is_err());
+    for bad in [
+        &["--refine", "0"][..],
+        &["--refresh-fraction", "NaN"],
+        &["--refresh-fraction", "2"],
+        &["--dense", "--assignment", "grid"],
+    ] {
+        match parse(bad).unwrap() {
+            Err(Error::Config { .. }) => {}
+            other => panic!("{bad:?}: {other:?}"),
+        }
+    }
+}

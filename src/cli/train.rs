@@ -55,7 +55,7 @@ pub struct TrainArgs {
     #[arg(long)]
     pub refine_heading: Option<usize>,
     /// Grid assignment: refine each level further while its lattice holds at most this many
-    /// values (default 2000000; 0: off).
+    /// values (default 500000; 0: off).
     #[arg(long)]
     pub lattice_budget: Option<usize>,
     /// Grid assignment: refresh when the mass deposited since the last refresh exceeds this

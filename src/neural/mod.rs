@@ -168,7 +168,7 @@ impl Default for TrainConfig {
             assignment: Assignment::Sparse,
             refine: 1,
             refine_heading: 0,
-            lattice_budget: 2_000_000,
+            lattice_budget: 500_000,
             refresh_fraction: 0.25,
             refresh_every: 0,
             objective: Objective::Paper,
