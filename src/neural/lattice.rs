@@ -26,6 +26,13 @@
 //! For [`Objective::Mass`] every next state's kernel row is normalised by
 //! `S(y) = sum_r K(y, r)`, itself interpolated from the field `K * sum_r delta_r` (computed once
 //! per level); next states outside L_{k+1} deposit nothing.
+//!
+//! Measured error against the dense assignment (one whole level, see the tests in `train`):
+//! at the paper grid (L_3) refine 1/1 gives the loss within 2.7e-5 relative, the counts within
+//! 3.7 % on average (24 % at the worst, low-count edge cells) and the gradient within 3.5 % (L2);
+//! refine 3/6 gives 0.10 % / 0.52 % / 0.34 %. Speed at the paper grid: about 3 ms per batch
+//! (deposit, interpolation, network step) plus 26 refreshes per level of up to 0.6 s (3.1 M
+//! lattice values at L_15), against 66-135 ms per batch for the sparse k-d tree assignment.
 
 use super::assign::{Counts, Objective};
 use crate::dynamics::State;
