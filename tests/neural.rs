@@ -366,3 +366,31 @@ fn cli_grid_options_are_checked() {
         }
     }
 }
+
+#[test]
+fn shipped_models_load_for_both_bicycle_grids_and_sample() {
+    for (file, system) in [
+        ("models/neural-ks-coarse.safetensors", "ks-coarse"),
+        ("models/neural-ks.safetensors", "ks"),
+    ] {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
+        let sys = resolve(system).unwrap();
+        let model = Model::load_for(&path, &sys).unwrap();
+        assert_eq!(model.meta.trained_steps, 15, "{file}");
+        assert_eq!(model.meta.actions.len(), 45, "{file}");
+        // The policy extrapolates to 4 s; every probability row is a distribution.
+        let sampler = NeuralSampler::for_system(model, &sys.with_steps(20)).unwrap();
+        let t = sampler.sample(8, 20, 3).unwrap();
+        assert_eq!((t.n, t.steps), (8, 20));
+        assert!(t.states.iter().flatten().all(|v| v.is_finite()));
+        let probs = sampler.probs_batch(&[[0.0; 3], [1.0, 0.5, 0.3]]);
+        for row in probs.chunks(45) {
+            assert!((row.iter().sum::<f32>() - 1.0).abs() < 1e-4, "{file}");
+        }
+    }
+    // The paper-grid model was trained with the grid assignment; its metadata says so.
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("models/neural-ks.safetensors");
+    let m = Model::load(&path).unwrap();
+    assert_eq!(m.meta.train.assignment, neural::Assignment::Grid);
+}
