@@ -394,3 +394,32 @@ fn shipped_models_load_for_both_bicycle_grids_and_sample() {
     let m = Model::load(&path).unwrap();
     assert_eq!(m.meta.train.assignment, neural::Assignment::Grid);
 }
+
+#[test]
+fn batch_local_counts_train_the_first_level_and_are_recorded() {
+    // ks-coarse cut to 3 steps, two epochs: L_0 -> L_1 on per-batch counts (its source level is
+    // one cell) uses the exact sparse assignment even in a grid run, and trains.
+    let sys = resolve("ks-coarse").unwrap().with_steps(3);
+    let ls = LevelSets::compute(&sys, false).unwrap();
+    let cfg = TrainConfig {
+        batch_counts_below: 1,
+        assignment: neural::Assignment::Grid,
+        max_batches: Some(40),
+        ..quick(2)
+    };
+    let (model, report) = neural::train(&cfg, &ls, false).unwrap();
+    assert_eq!(model.meta.train.batch_counts_below, 1);
+    let first = report.levels.iter().find(|l| l.level == 0).unwrap();
+    // The per-batch level ran on the sparse index (no lattice), the later ones on lattices.
+    assert_eq!(first.lattice_nodes, 0);
+    assert!(report
+        .levels
+        .iter()
+        .any(|l| l.level > 0 && l.lattice_nodes > 0));
+    let (m, b) = (report.final_one_step[0], report.baseline_one_step[0]);
+    eprintln!("L0->L1: model {m} vs uniform {b}");
+    assert!(
+        m.is_finite() && m > 0.8 * b,
+        "L0->L1: model {m} vs uniform {b}"
+    );
+}

@@ -65,6 +65,10 @@ pub struct TrainArgs {
     /// Grid assignment: also refresh every this many batches (default 0: off).
     #[arg(long)]
     pub refresh_every: Option<usize>,
+    /// Levels whose source level has at most this many cells count only the current batch
+    /// (default 0: accumulate over the level everywhere, as Algorithm 1 does).
+    #[arg(long)]
+    pub batch_counts_below: Option<usize>,
     /// Stop each level after this many batches (timing estimates on big grids).
     #[arg(long)]
     pub max_batches: Option<usize>,
@@ -144,6 +148,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.refresh_every {
             cfg.refresh_every = v;
+        }
+        if let Some(v) = self.batch_counts_below {
+            cfg.batch_counts_below = v;
         }
         if self.max_batches.is_some() {
             cfg.max_batches = self.max_batches;

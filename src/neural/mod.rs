@@ -132,6 +132,14 @@ pub struct TrainConfig {
     /// [`Assignment::Grid`]: also refresh every this many batches (0: only by
     /// `refresh_fraction`).
     pub refresh_every: usize,
+    /// Levels L_k -> L_{k+1} whose source level has at most this many cells count only the
+    /// current batch instead of accumulating over the level (0 = never; Algorithm 1
+    /// accumulates everywhere). With few source cells every batch holds the same (jittered)
+    /// states, and accumulated counts make the last batches fill whatever the earlier ones
+    /// left empty, so the first step's policy swings from epoch to epoch. These levels use the
+    /// exact sparse assignment. A missing field in a model file reads as 0.
+    #[serde(default)]
+    pub batch_counts_below: usize,
     /// The paper's kernel-count entropy, or the mass-conserving variant that penalises escape.
     pub objective: Objective,
     /// The policy's action set.
@@ -171,6 +179,7 @@ impl Default for TrainConfig {
             lattice_budget: 500_000,
             refresh_fraction: 0.25,
             refresh_every: 0,
+            batch_counts_below: 0,
             objective: Objective::Paper,
             actions: PolicyActions::default(),
             hidden: 256,

@@ -157,6 +157,8 @@ struct Transition {
     /// Sparse or dense index; `None` for [`Assignment::Grid`] (the lattice is built per level
     /// and epoch, to hold one lattice at a time).
     index: Option<RepIndex>,
+    /// Counts of the current batch only ([`TrainConfig::batch_counts_below`]).
+    local: bool,
     reps: usize,
     weight: f64,
     log_size: f64,
@@ -208,14 +210,22 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
             let mut rng = rng_for(cfg.seed, 1 + k as u64);
             let n = ls.levels[k + 1].len();
             let log_size = (n as f64).ln();
-            let index = (cfg.assignment != Assignment::Grid).then(|| {
+            // Levels trained on per-batch counts use the exact sparse assignment (a lattice
+            // would need an FFT refresh after every batch).
+            let local = ls.levels[k].len() <= cfg.batch_counts_below;
+            let mode = match cfg.assignment {
+                Assignment::Grid if local => Assignment::Sparse,
+                m => m,
+            };
+            let index = (mode != Assignment::Grid).then(|| {
                 let reps: Vec<[f32; 4]> = ls.centers(k + 1).iter().map(|c| psi(c, dims)).collect();
-                RepIndex::new(reps, cfg.assignment, cfg.beta, cfg.cutoff)
+                RepIndex::new(reps, mode, cfg.beta, cfg.cutoff)
             });
             Transition {
                 k,
                 sources: sources(ls, k, target, cfg.pad, &mut rng),
                 index,
+                local,
                 reps: n,
                 weight: log_last.max(log_size) / log_size,
                 log_size,
@@ -362,6 +372,9 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
                         npairs += pairs.entries.len();
                         let ts = Instant::now();
                         pairs_s += (ts - tp).as_secs_f64();
+                        if tr.local {
+                            counts = Counts::new(tr.reps, tr.weight, cfg.objective);
+                        }
                         trainer.step(&x, b - a, |pi| {
                             let (l, g) = counts.accumulate(pi, &pairs, b - a);
                             loss = l;
