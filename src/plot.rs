@@ -26,20 +26,37 @@ fn draw_err(path: &Path, e: impl std::fmt::Display) -> Error {
     Error::Input(format!("cannot draw {}: {e}", path.display()))
 }
 
-/// Render to a temporary sibling, then rename, so a failed plot leaves no partial PNG.
-fn render(path: &Path, f: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
-    if path.extension().and_then(|e| e.to_str()) != Some("png") {
+/// Error unless `path` ends in `.ext`; `what` names the output in the message.
+fn check_extension(path: &Path, ext: &str, what: &str) -> Result<()> {
+    if path.extension().and_then(|e| e.to_str()) != Some(ext) {
         return Err(Error::Input(format!(
-            "plot output {} must end in .png",
+            "{what} {} must end in .{ext}",
             path.display()
         )));
     }
+    Ok(())
+}
+
+/// Render a PNG to a temporary sibling, then rename, so a failed plot leaves no partial file.
+fn render(path: &Path, f: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    render_as(path, "png", "plot output", f)
+}
+
+/// [`render`] for any file type the bitmap backend writes (chosen by `ext`, which the
+/// temporary name keeps).
+fn render_as(
+    path: &Path,
+    ext: &str,
+    what: &str,
+    f: impl FnOnce(&Path) -> Result<()>,
+) -> Result<()> {
+    check_extension(path, ext, what)?;
     register_font();
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty());
     if let Some(d) = dir {
         std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
     }
-    let tmp = path.with_extension(format!("{}.tmp.png", std::process::id()));
+    let tmp = path.with_extension(format!("{}.tmp.{ext}", std::process::id()));
     let r = f(&tmp).and_then(|_| std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e)));
     if r.is_err() {
         let _ = std::fs::remove_file(&tmp);
@@ -343,6 +360,12 @@ pub struct Frame {
     pub samples: Vec<Vec<(f64, f64)>>,
 }
 
+/// Error unless `path` names a `.gif` file (checked before an episode runs, so a bad name
+/// costs nothing).
+pub fn check_gif_path(path: &Path) -> Result<()> {
+    check_extension(path, "gif", "animation output")
+}
+
 /// An animated GIF of one episode: the path growing frame by frame with that tick's samples,
 /// `delay_ms` between frames. Written to a temporary sibling and renamed, like the PNGs.
 pub fn episode_gif(
@@ -354,22 +377,11 @@ pub fn episode_gif(
     frames: &[Frame],
     delay_ms: u32,
 ) -> Result<()> {
-    if path.extension().and_then(|e| e.to_str()) != Some("gif") {
-        return Err(Error::Input(format!(
-            "animation output {} must end in .gif",
-            path.display()
-        )));
-    }
     if frames.is_empty() {
         return Err(Error::Input("an animation needs at least one frame".into()));
     }
-    register_font();
-    if let Some(d) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::create_dir_all(d).map_err(|e| Error::io(d, e))?;
-    }
-    let tmp = path.with_extension(format!("{}.tmp.gif", std::process::id()));
-    let r = (|| {
-        let root = BitMapBackend::gif(&tmp, episode_size(scenario, 560), delay_ms)
+    render_as(path, "gif", "animation output", |tmp| {
+        let root = BitMapBackend::gif(tmp, episode_size(scenario, 560), delay_ms)
             .map_err(|e| draw_err(path, e))?
             .into_drawing_area();
         for f in frames {
@@ -384,13 +396,8 @@ pub fn episode_gif(
                 &f.samples,
             )?;
         }
-        drop(root);
-        std::fs::rename(&tmp, path).map_err(|e| Error::io(path, e))
-    })();
-    if r.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    r
+        Ok(())
+    })
 }
 
 /// Pixel radius of a world-frame radius `r` on a chart `span` metres wide and `width` px wide.

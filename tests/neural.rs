@@ -17,6 +17,21 @@ fn quick(epochs: usize) -> TrainConfig {
     }
 }
 
+/// [`quick`] for the random walk: its cells are 0.02 apart, so a sharper kernel than the car's,
+/// a matching cutoff, and 21 actions.
+fn walk_config(epochs: usize) -> TrainConfig {
+    TrainConfig {
+        beta: 100.0,
+        cutoff: 0.12,
+        actions: PolicyActions {
+            count: 21,
+            min: None,
+            max: None,
+        },
+        ..quick(epochs)
+    }
+}
+
 fn random_walk() -> (System, LevelSets) {
     let sys = resolve("random-walk").unwrap().with_steps(3);
     let ls = LevelSets::compute(&sys, false).unwrap();
@@ -26,17 +41,7 @@ fn random_walk() -> (System, LevelSets) {
 #[test]
 fn random_walk_training_raises_entropy_and_beats_uniform_actions() {
     let (_, ls) = random_walk();
-    let cfg = TrainConfig {
-        // The walk's cells are 0.02 apart: a sharper kernel than the car's, and a matching cutoff.
-        beta: 100.0,
-        cutoff: 0.12,
-        actions: PolicyActions {
-            count: 21,
-            min: None,
-            max: None,
-        },
-        ..quick(6)
-    };
+    let cfg = walk_config(6);
     let (_, report) = neural::train(&cfg, &ls, false).unwrap();
     eprintln!("{report:#?}");
     let first = report.epochs.first().unwrap().total_loss;
@@ -307,14 +312,7 @@ fn grid_assignment_trains_the_car_and_the_planar_walk() {
     let (_, ls) = random_walk();
     let walk = TrainConfig {
         assignment: Assignment::Grid,
-        beta: 100.0,
-        cutoff: 0.12,
-        actions: PolicyActions {
-            count: 21,
-            min: None,
-            max: None,
-        },
-        ..quick(3)
+        ..walk_config(3)
     };
     let (_, report) = neural::train(&walk, &ls, false).unwrap();
     assert!(report

@@ -4,7 +4,7 @@
 //! jobs (a shard `i/n`) reproduces exactly the rows the full run would produce, and shards can
 //! run on different machines and be merged afterwards (`cuniform report merge`).
 
-use super::single::scenario_sim;
+use super::single::{scenario_cost, scenario_sim};
 use crate::control::{ControllerConfig, ControllerKind};
 use crate::cost::PathCostParams;
 use crate::error::{Error, Result};
@@ -110,14 +110,12 @@ pub fn episode_seed(experiment: &str, scenario: &str, trial: usize, method: &str
 }
 
 /// Run this shard's jobs in parallel and return their rows in job order. Each episode runs
-/// with its scenario's simulator settings ([`scenario_sim`]).
-#[allow(clippy::too_many_arguments)]
+/// with its scenario's cost ([`scenario_cost`]) and simulator settings ([`scenario_sim`]).
 pub fn run_jobs(
     experiment: &str,
     scenarios: &[Scenario],
     methods: &[Method],
     jobs: &[Job],
-    cost_for: &(dyn Fn(&Scenario, &Method) -> PathCostParams + Sync),
     shard: Shard,
     show: bool,
 ) -> Result<Vec<EpisodeRow>> {
@@ -133,21 +131,7 @@ pub fn run_jobs(
         .map(|job| {
             let sc = &scenarios[job.scenario];
             let m = &methods[job.method];
-            let seed = episode_seed(experiment, &sc.name, job.trial, &m.name);
-            let mut config = m.config.clone();
-            config.seed = seed;
-            let cost = cost_for(sc, m);
-            config.cost = cost;
-            let mut ctrl = config.build(m.bank.clone())?;
-            let ep = run_episode(
-                ctrl.as_mut(),
-                sc,
-                &scenario_sim(sc),
-                &cost,
-                seed,
-                false,
-                None,
-            )?;
+            let (seed, ep) = run_one(experiment, sc, m, job.trial, false)?;
             bar.inc(1);
             Ok(EpisodeRow {
                 experiment: experiment.to_string(),
@@ -174,22 +158,35 @@ pub fn run_recorded(
     scenario: &Scenario,
     method: &Method,
     trial: usize,
-    cost: &PathCostParams,
 ) -> Result<crate::sim::Episode> {
+    run_one(experiment, scenario, method, trial, true).map(|(_, ep)| ep)
+}
+
+/// One episode of `method` on `scenario`, seeded by its identity: the seed and the episode.
+fn run_one(
+    experiment: &str,
+    scenario: &Scenario,
+    method: &Method,
+    trial: usize,
+    record_path: bool,
+) -> Result<(u64, crate::sim::Episode)> {
     let seed = episode_seed(experiment, &scenario.name, trial, &method.name);
+    let cost = scenario_cost(scenario, PathCostParams::default());
     let mut config = method.config.clone();
     config.seed = seed;
-    config.cost = *cost;
+    config.cost = cost;
     let mut ctrl = config.build(method.bank.clone())?;
-    run_episode(
+    let sim = scenario_sim(scenario);
+    let ep = run_episode(
         ctrl.as_mut(),
         scenario,
-        &scenario_sim(scenario),
-        cost,
+        &sim,
+        &cost,
         seed,
-        true,
+        record_path,
         None,
-    )
+    )?;
+    Ok((seed, ep))
 }
 
 /// Whether a controller kind needs a C-Uniform bank.

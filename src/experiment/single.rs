@@ -67,9 +67,9 @@ pub struct Animation {
 const DRAWN_SAMPLES: usize = 200;
 
 /// The (x, y) polylines of the first [`DRAWN_SAMPLES`] sampled trajectories of `c`.
-fn sample_lines(c: &dyn Controller, keep: usize) -> Vec<Vec<(f64, f64)>> {
+fn sample_lines(c: &dyn Controller) -> Vec<Vec<(f64, f64)>> {
     let buf = c.samples();
-    (0..buf.len().min(keep))
+    (0..buf.len().min(DRAWN_SAMPLES))
         .map(|i| {
             (0..=buf.steps())
                 .map(|t| {
@@ -99,12 +99,7 @@ pub fn run_with_picture(
                 "must be at least 1",
             ));
         }
-        if a.path.extension().and_then(|e| e.to_str()) != Some("gif") {
-            return Err(crate::error::Error::Input(format!(
-                "animation output {} must end in .gif",
-                a.path.display()
-            )));
-        }
+        crate::plot::check_gif_path(&a.path)?;
     }
     let (mut config, cost) = configure(config, scenario);
     config.seed = seed;
@@ -120,14 +115,14 @@ pub fn run_with_picture(
     let sim = scenario_sim(scenario);
     let period = sim.control_period;
     let mut observe = |tick: usize, s: &State, c: &dyn Controller, _m: &Costmap| {
-        samples = sample_lines(c, DRAWN_SAMPLES);
+        samples = sample_lines(c);
         driven.push(*s);
         if let Some(a) = gif {
             if tick % a.every == 0 {
                 frames.push(crate::plot::Frame {
                     time: tick as f64 * period,
                     path_len: driven.len(),
-                    samples: sample_lines(c, DRAWN_SAMPLES / 2),
+                    samples: samples[..samples.len().min(DRAWN_SAMPLES / 2)].to_vec(),
                 });
             }
         }

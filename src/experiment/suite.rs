@@ -5,9 +5,7 @@
 use super::episodes::{
     kind_name, needs_bank, run_jobs, run_recorded, EpisodeRow, Job, Method, Shard,
 };
-use super::single::scenario_cost;
 use crate::control::{ControllerConfig, ControllerKind};
-use crate::cost::PathCostParams;
 use crate::error::{Error, Result};
 use crate::fileio::write_atomic;
 use crate::sampler::TrajectoryBank;
@@ -174,13 +172,7 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
                 .iter()
                 .filter(|m| !m.name.ends_with("/var"))
                 .map(|m| {
-                    let ep = run_recorded(
-                        "c2c",
-                        sc,
-                        m,
-                        0,
-                        &scenario_cost(sc, PathCostParams::default()),
-                    )?;
+                    let ep = run_recorded("c2c", sc, m, 0)?;
                     Ok((format!("{} ({:?})", m.name, ep.outcome), ep.path))
                 })
                 .collect::<Result<Vec<_>>>()?;
@@ -250,7 +242,7 @@ fn default_kinds(o: &SuiteOptions<'_>) -> &'static [ControllerKind] {
     }
 }
 
-/// Run this shard's (scenario, method, trial) jobs, each with its scenario's cost.
+/// Run this shard's (scenario, method, trial) jobs.
 fn run_all(
     o: &SuiteOptions<'_>,
     experiment: &str,
@@ -258,16 +250,8 @@ fn run_all(
     ms: &[Method],
     trials: usize,
 ) -> Result<Vec<EpisodeRow>> {
-    let cost_for = |sc: &Scenario, _: &Method| scenario_cost(sc, PathCostParams::default());
-    run_jobs(
-        experiment,
-        scenarios,
-        ms,
-        &jobs(scenarios.len(), ms.len(), trials),
-        &cost_for,
-        o.shard,
-        o.show,
-    )
+    let jobs = jobs(scenarios.len(), ms.len(), trials);
+    run_jobs(experiment, scenarios, ms, &jobs, o.shard, o.show)
 }
 
 fn finish(o: &SuiteOptions<'_>, experiment: &str, rows: Vec<EpisodeRow>) -> Result<Results> {
