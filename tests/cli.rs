@@ -504,6 +504,7 @@ fn uniformity_experiment_writes_tables_and_figures() {
         names,
         [
             "neural",
+            "neural-graph",
             "flow",
             "flow-balanced",
             "flow-balanced-continuous",
@@ -511,4 +512,10 @@ fn uniformity_experiment_writes_tables_and_figures() {
         ]
     );
     assert_eq!(v[0]["one_step"].as_array().unwrap().len(), 16);
+    // The graph variant walks from cell to cell, so on the level-set grid it never leaves them.
+    if v[1]["sizes"] == v[1]["analysis_sizes"] {
+        for x in v[1]["in_set"].as_array().unwrap() {
+            assert_eq!(x.as_f64().unwrap(), 1.0);
+        }
+    }
 }

@@ -352,11 +352,16 @@ fn cli_grid_options_are_checked() {
         Assignment::Dense
     );
     assert!(parse(&["--assignment", "bogus"]).is_err());
+    assert_eq!(
+        parse(&["--pad-to", "500"]).unwrap().unwrap().pad_to,
+        Some(500)
+    );
     for bad in [
         &["--refine", "0"][..],
         &["--refresh-fraction", "NaN"],
         &["--refresh-fraction", "2"],
         &["--dense", "--assignment", "grid"],
+        &["--pad-to", "0"],
     ] {
         match parse(bad).unwrap() {
             Err(Error::Config { .. }) => {}
@@ -420,4 +425,56 @@ fn batch_local_counts_train_the_first_level_and_are_recorded() {
         m.is_finite() && m > 0.8 * b,
         "L0->L1: model {m} vs uniform {b}"
     );
+}
+
+#[test]
+fn padding_target_sets_the_samples_per_level() {
+    // ks-coarse cut to 6 steps: |L_k| = 1, then tens to thousands. The release pads every
+    // source level to the largest one; `pad_to` pads to a fixed target and leaves bigger levels
+    // whole.
+    let sys = resolve("ks-coarse").unwrap().with_steps(6);
+    let ls = LevelSets::compute(&sys, false).unwrap();
+    let batches = |pad_to: Option<usize>| {
+        let cfg = TrainConfig {
+            pad_to,
+            evaluate: false,
+            ..quick(1)
+        };
+        let (model, report) = neural::train(&cfg, &ls, false).unwrap();
+        assert_eq!(model.meta.train.pad_to, pad_to);
+        report
+            .levels
+            .iter()
+            .map(|l| (l.level, l.batches))
+            .collect::<Vec<_>>()
+    };
+    let largest = (0..6).map(|k| ls.levels[k].len()).max().unwrap();
+    let target = largest / 4;
+    assert!(target > 2 * 64, "{target}");
+    let full = batches(None);
+    let small = batches(Some(target));
+    for (&(k, b_full), &(_, b_small)) in full.iter().zip(&small) {
+        let n = ls.levels[k].len();
+        // Padded levels hold |L_k| (1 + round((P - |L_k|) / |L_k|)) states, within |L_k| / 2
+        // of P; bigger ones hold themselves.
+        let expect = |p: usize| {
+            if p > n {
+                n * (1 + ((p - n) as f64 / n as f64).round_ties_even() as usize)
+            } else {
+                n
+            }
+        };
+        let want_full = expect(largest).div_ceil(64);
+        assert!(
+            b_full.abs_diff(want_full) <= 1,
+            "L_{k}: {b_full} vs {want_full}"
+        );
+        let want = expect(target).div_ceil(64);
+        assert!(
+            b_small.abs_diff(want) <= 1,
+            "L_{k}: {b_small} batches vs {want}"
+        );
+    }
+    let total = |v: &[(usize, usize)]| v.iter().map(|x| x.1).sum::<usize>();
+    assert!(total(&small) * 2 < total(&full));
 }

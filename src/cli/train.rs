@@ -69,6 +69,10 @@ pub struct TrainArgs {
     /// (default 0: accumulate over the level everywhere, as Algorithm 1 does).
     #[arg(long)]
     pub batch_counts_below: Option<usize>,
+    /// Pad each source level with jittered copies to about this many states (default: the
+    /// largest source level, as the release does).
+    #[arg(long)]
+    pub pad_to: Option<usize>,
     /// Stop each level after this many batches (timing estimates on big grids).
     #[arg(long)]
     pub max_batches: Option<usize>,
@@ -151,6 +155,9 @@ impl TrainArgs {
         }
         if let Some(v) = self.batch_counts_below {
             cfg.batch_counts_below = v;
+        }
+        if self.pad_to.is_some() {
+            cfg.pad_to = self.pad_to;
         }
         if self.max_batches.is_some() {
             cfg.max_batches = self.max_batches;

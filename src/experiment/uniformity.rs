@@ -105,8 +105,10 @@ pub struct UniformityOptions {
 }
 
 /// Run the uniformity experiment: one-step and trajectory-based uniformity per level for the
-/// neural, flow (plain and balanced; the balanced one also with its actions re-executed on the
-/// continuous dynamics) and uniform-action samplers at the evaluation horizon, as
+/// neural sampler (continuous rollouts, and its graph variant: cell-to-cell walks with the
+/// network's probabilities, [`crate::flow::FlowNetwork::from_policy`]), flow (plain and
+/// balanced; the balanced one also with its actions re-executed on the continuous dynamics)
+/// and uniform-action samplers at the evaluation horizon, as
 /// a JSON and markdown table and two bar charts; plus the Fig. 1 comparison (10 000 samples of
 /// MPPI with Sigma 0.05 and 0.1, log-MPPI, Neural C-Uniform and C-Uniform over the reachable
 /// area).
@@ -145,6 +147,7 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
         LevelSets::compute_on(&sys, &sys.analysis_grid, o.show)?
     };
     let neural = NeuralSampler::for_system(model, &sys)?;
+    let graph = FlowNetwork::from_policy(&ls, &neural, o.show)?;
     let uniform = UniformSampler::new(&sys);
     let plain = FlowNetwork::build(&ls, &FlowOptions::default(), o.show)?;
     let balanced = FlowNetwork::build(
@@ -163,10 +166,12 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
         system: &sys,
         name: "flow-balanced-continuous".into(),
     };
+    let graph_sampler = FlowSampler::new(&graph);
     let plain_sampler = FlowSampler::new(&plain);
     let balanced_sampler = FlowSampler::new(&balanced);
     let runs: Vec<(&dyn Sampler, OneStep, Option<&str>)> = vec![
         (&neural, metrics::one_step(&ls, &neural), None),
+        (&graph_sampler, flow_one_step(&graph), Some("neural-graph")),
         (&plain_sampler, flow_one_step(&plain), None),
         (
             &balanced_sampler,

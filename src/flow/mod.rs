@@ -72,6 +72,7 @@ use crate::error::{Error, Result};
 use crate::grid::CellKey;
 use crate::levelset::LevelSets;
 use crate::progress;
+use crate::sampler::Policy;
 use rayon::prelude::*;
 use rustc_hash::FxHashMap;
 
@@ -281,7 +282,7 @@ impl FlowNetwork {
         let bar = progress::bar(steps as u64, "flow graph", show);
         let mut transitions = Vec::with_capacity(steps);
         for t in 0..steps {
-            transitions.push(build_arcs(ls, t)?);
+            transitions.push(build_arcs(ls, t, None)?);
             bar.inc(1);
         }
         bar.finish_and_clear();
@@ -310,6 +311,40 @@ impl FlowNetwork {
             spread: options.spread,
         };
         Ok((net, times))
+    }
+
+    /// The level-set graph weighted by a state-feedback policy instead of a maximum flow: the
+    /// "graph variant" of Neural C-Uniform in the reference code. Every sub-cell sample of a
+    /// cell u of L_t is stepped under each of the policy's actions; the weight of arc (u, v) is
+    /// the summed probability `p(a | s)` of the pairs that land in v, and pairs leaving L_{t+1}
+    /// are dropped (so [`FlowSampler`] renormalises over the arcs that stay in the level
+    /// sets). Dead ends are pruned as for the flow. The network's actions become the
+    /// sampler's; `spread` is recorded as [`SpreadMode::None`].
+    pub fn from_policy(ls: &LevelSets, policy: &dyn Policy, show: bool) -> Result<Self> {
+        let steps = ls.steps();
+        let mut ls = ls.clone();
+        if let Some(a) = policy.actions() {
+            if a.len() > u16::MAX as usize {
+                return Err(Error::Input("more than 65535 actions".into()));
+            }
+            ls.system.actions = a.to_vec();
+        }
+        let bar = progress::bar(steps as u64, "policy graph", show);
+        let mut transitions = Vec::with_capacity(steps);
+        for t in 0..steps {
+            transitions.push(build_arcs(&ls, t, Some(policy))?);
+            bar.inc(1);
+        }
+        bar.finish_and_clear();
+        prune(&mut transitions, &ls.sizes());
+        for tr in &mut transitions {
+            tr.value = tr.flow.iter().sum();
+        }
+        Ok(Self {
+            levelsets: ls,
+            transitions,
+            spread: SpreadMode::None,
+        })
     }
 
     /// Number of steps T.
@@ -415,10 +450,13 @@ impl FlowNetwork {
     }
 }
 
-/// Arcs of transition t (flows zero).
-fn build_arcs(ls: &LevelSets, t: usize) -> Result<Transition> {
+/// Arcs of transition t: flows zero, or with `policy` the summed probability
+/// `sum p(a | s)` of the (sub-cell sample s, action a) pairs that land on the arc (the actions
+/// are then the policy's own, see [`FlowNetwork::from_policy`]).
+fn build_arcs(ls: &LevelSets, t: usize, policy: Option<&dyn Policy>) -> Result<Transition> {
     let sys = &ls.system;
-    let na = sys.actions.len();
+    let actions: &[f64] = policy.and_then(|p| p.actions()).unwrap_or(&sys.actions);
+    let na = actions.len();
     let from = &ls.levels[t];
     let to = &ls.levels[t + 1];
     // Hash lookup of L_{t+1} positions: one probe instead of a cache-missing binary search
@@ -429,36 +467,58 @@ fn build_arcs(ls: &LevelSets, t: usize) -> Result<Transition> {
     struct Chunk {
         degree: Vec<u32>,
         targets: Vec<u32>,
+        weights: Vec<f64>,
         entries: Vec<u32>,
         ids: Vec<u16>,
         counts: Vec<u16>,
     }
-    let chunks: Vec<Chunk> = from
-        .par_chunks(512)
-        .map(|cells| {
+    let samples = ls.samples_of(from[0]).len();
+    // With a policy, its probabilities are computed per block of cells before the parallel
+    // part: network policies serialise inference behind a lock, which a rayon worker must
+    // not take (work stealing could re-enter it on the same thread).
+    let block = if policy.is_some() {
+        8192
+    } else {
+        from.len().max(1)
+    };
+    let mut chunks: Vec<Chunk> = Vec::new();
+    for cells_block in from.chunks(block) {
+        let mut probs = Vec::new();
+        if let Some(p) = policy {
+            let states: Vec<State> = cells_block.iter().flat_map(|&k| ls.samples_of(k)).collect();
+            debug_assert_eq!(states.len(), cells_block.len() * samples);
+            probs = vec![0.0; states.len() * na];
+            p.probs_batch(t, &states, &mut probs);
+        }
+        let probs = &probs;
+        chunks.par_extend(cells_block.par_chunks(512).enumerate().map(|(ci, cells)| {
             let mut c = Chunk {
                 degree: Vec::with_capacity(cells.len()),
                 targets: Vec::new(),
+                weights: Vec::new(),
                 entries: Vec::new(),
                 ids: Vec::new(),
                 counts: Vec::new(),
             };
             let mut next = vec![[0.0; 3]; na];
-            let samples = ls.samples_of(from[0]).len();
             let mut counter = Counter::new(samples * na, na);
+            let mut row = ci * 512 * samples;
             for &cell in cells {
                 counter.clear();
                 for s in ls.samples_of(cell) {
-                    sys.model.step_all(&s, &sys.actions, sys.dt, &mut next);
+                    sys.model.step_all(&s, actions, sys.dt, &mut next);
                     for (a, y) in next.iter().enumerate() {
-                        counter.add(sys.grid.key(y), a);
+                        let w = probs.get(row * na + a).copied().unwrap_or(0.0);
+                        counter.add(sys.grid.key(y), a, w);
                     }
+                    row += 1;
                 }
                 let mut deg = 0u32;
-                for (key, counts) in counter.sorted() {
+                for (key, counts, w) in counter.sorted() {
                     if let Some(&v) = index.get(&key) {
                         deg += 1;
                         c.targets.push(v);
+                        c.weights.push(w);
                         let mut n = 0u32;
                         for (a, &k) in counts.iter().enumerate() {
                             if k > 0 {
@@ -473,8 +533,8 @@ fn build_arcs(ls: &LevelSets, t: usize) -> Result<Transition> {
                 c.degree.push(deg);
             }
             c
-        })
-        .collect();
+        }));
+    }
 
     let arcs: usize = chunks.iter().map(|c| c.targets.len()).sum();
     let entries: usize = chunks.iter().map(|c| c.ids.len()).sum();
@@ -486,7 +546,7 @@ fn build_arcs(ls: &LevelSets, t: usize) -> Result<Transition> {
     let mut tr = Transition {
         offsets: Vec::with_capacity(from.len() + 1),
         targets: Vec::with_capacity(arcs),
-        flow: Vec::new(),
+        flow: Vec::with_capacity(arcs),
         action_offsets: Vec::with_capacity(arcs + 1),
         action_ids: Vec::with_capacity(entries),
         action_counts: Vec::with_capacity(entries),
@@ -505,10 +565,13 @@ fn build_arcs(ls: &LevelSets, t: usize) -> Result<Transition> {
             tr.action_offsets.push(aoff);
         }
         tr.targets.extend_from_slice(&c.targets);
+        tr.flow.extend_from_slice(&c.weights);
         tr.action_ids.extend_from_slice(&c.ids);
         tr.action_counts.extend_from_slice(&c.counts);
     }
-    tr.flow = vec![0.0; arcs];
+    if policy.is_none() {
+        tr.flow.iter_mut().for_each(|f| *f = 0.0);
+    }
     tr.refresh(to.len());
     Ok(tr)
 }
@@ -522,6 +585,8 @@ struct Counter {
     used: Vec<usize>,
     keys: Vec<CellKey>,
     counts: Vec<u16>,
+    /// Summed pair weight per distinct cell.
+    weights: Vec<f64>,
     order: Vec<u32>,
 }
 
@@ -538,6 +603,7 @@ impl Counter {
             used: Vec::with_capacity(pairs),
             keys: Vec::with_capacity(pairs),
             counts: Vec::with_capacity(pairs * na),
+            weights: Vec::with_capacity(pairs),
             order: Vec::with_capacity(pairs),
         }
     }
@@ -549,10 +615,12 @@ impl Counter {
         self.used.clear();
         self.keys.clear();
         self.counts.clear();
+        self.weights.clear();
     }
 
+    /// Count one (key, action) pair of weight `w`.
     #[inline]
-    fn add(&mut self, key: CellKey, action: usize) {
+    fn add(&mut self, key: CellKey, action: usize, w: f64) {
         let mut i = (key.wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 40) as usize & self.mask;
         loop {
             let s = self.slots[i];
@@ -563,26 +631,28 @@ impl Counter {
                 self.keys.push(key);
                 self.counts.resize(self.counts.len() + self.na, 0);
                 self.counts[idx * self.na + action] += 1;
+                self.weights.push(w);
                 return;
             }
             if self.keys[s as usize] == key {
                 self.counts[s as usize * self.na + action] += 1;
+                self.weights[s as usize] += w;
                 return;
             }
             i = (i + 1) & self.mask;
         }
     }
 
-    /// The distinct cells in key order, each with its per-action counts.
-    fn sorted(&mut self) -> impl Iterator<Item = (CellKey, &[u16])> + '_ {
+    /// The distinct cells in key order, each with its per-action counts and summed weight.
+    fn sorted(&mut self) -> impl Iterator<Item = (CellKey, &[u16], f64)> + '_ {
         self.order.clear();
         self.order.extend(0..self.keys.len() as u32);
         let keys = &self.keys;
         self.order.sort_unstable_by_key(|&i| keys[i as usize]);
-        let (na, keys, counts) = (self.na, &self.keys, &self.counts);
+        let (na, keys, counts, weights) = (self.na, &self.keys, &self.counts, &self.weights);
         self.order.iter().map(move |&i| {
             let i = i as usize;
-            (keys[i], &counts[i * na..(i + 1) * na])
+            (keys[i], &counts[i * na..(i + 1) * na], weights[i])
         })
     }
 }
@@ -859,5 +929,63 @@ mod tests {
         assert_eq!(trs[1].offsets, vec![0, 1, 1]);
         solve(&mut trs[0]);
         assert_eq!(trs[0].flow_ratio(), 1.0);
+    }
+
+    /// A state-feedback policy on its own action set: fixed probabilities skewed to the left.
+    struct Skewed(Vec<f64>);
+    impl Policy for Skewed {
+        fn actions(&self) -> Option<&[f64]> {
+            Some(&self.0)
+        }
+        fn probs(&self, _level: usize, _state: &State, out: &mut [f64]) {
+            let n = out.len();
+            let total = (n * (n + 1) / 2) as f64;
+            for (i, o) in out.iter_mut().enumerate() {
+                *o = (n - i) as f64 / total;
+            }
+        }
+    }
+
+    #[test]
+    fn policy_graph_weights_arcs_by_the_policy_and_stays_in_the_level_sets() {
+        let sys = resolve("ks-coarse").unwrap().with_steps(4);
+        let ls = LevelSets::compute(&sys, false).unwrap();
+        let actions: Vec<f64> = (0..7).map(|i| (i as f64 - 3.0) * 0.15).collect();
+        let policy = Skewed(actions.clone());
+        let mut p = vec![0.0; 7];
+        policy.probs(0, &[0.0; 3], &mut p);
+        let net = FlowNetwork::from_policy(&ls, &policy, false).unwrap();
+        assert_eq!(net.steps(), 4);
+        assert_eq!(net.levelsets.system.actions, actions);
+        for tr in &net.transitions {
+            for e in 0..tr.arcs() {
+                // Every (sample, action) pair of the arc carries p(a).
+                let want: f64 = tr
+                    .actions_of(e)
+                    .map(|i| p[tr.action_ids[i] as usize] * tr.action_counts[i] as f64)
+                    .sum();
+                assert!(
+                    (tr.flow[e] - want).abs() < 1e-12,
+                    "{} vs {want}",
+                    tr.flow[e]
+                );
+            }
+        }
+        let a = FlowSampler::new(&net).sample(500, 4, 3).unwrap();
+        assert_eq!(a, FlowSampler::new(&net).sample(500, 4, 3).unwrap());
+        for i in 0..a.n {
+            for t in 0..=4 {
+                assert!(
+                    net.locate(t, &a.state(i, t)).is_some(),
+                    "trajectory {i} left L_{t}"
+                );
+            }
+            for t in 0..4 {
+                assert!(actions.contains(&a.actions_of(i)[t]));
+            }
+        }
+        // The skew shows: left turns (low indices) dominate the first step.
+        let left = (0..a.n).filter(|&i| a.actions_of(i)[0] < 0.0).count();
+        assert!(left > a.n / 2, "{left} of {}", a.n);
     }
 }

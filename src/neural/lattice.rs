@@ -39,9 +39,16 @@ use crate::dynamics::State;
 use crate::error::{Error, Result};
 use crate::grid::{unpack, wrap_index, CellKey, Grid};
 use rayon::prelude::*;
+use realfft::{ComplexToReal, RealFftPlanner, RealToComplex};
 use rustfft::num_complex::Complex;
 use rustfft::{Fft, FftPlanner};
 use std::sync::Arc;
+
+/// Precision of the FFTs. Single precision halves the memory traffic and doubles the SIMD
+/// width of the transforms (the refreshes take about half the time of f64); the deposit and
+/// the counts stay f64, and the convolution's relative error (about 1e-6 of the largest value)
+/// is far below the trilinear interpolation's.
+type F = f32;
 
 /// Nodes of one next state's stencil: flat lattice indices and trilinear weights (unused
 /// entries have weight 0). `None` for states off the lattice (farther than the cutoff from
@@ -77,12 +84,12 @@ fn smooth_len(n: usize) -> usize {
 
 /// Forward and inverse plans of one axis.
 struct AxisFft {
-    fwd: Arc<dyn Fft<f64>>,
-    inv: Arc<dyn Fft<f64>>,
+    fwd: Arc<dyn Fft<F>>,
+    inv: Arc<dyn Fft<F>>,
 }
 
 impl AxisFft {
-    fn new(planner: &mut FftPlanner<f64>, n: usize) -> Self {
+    fn new(planner: &mut FftPlanner<F>, n: usize) -> Self {
         Self {
             fwd: planner.plan_fft_forward(n),
             inv: planner.plan_fft_inverse(n),
@@ -90,8 +97,80 @@ impl AxisFft {
     }
 }
 
+/// Real-input plans of the heading axis (the innermost): a real line of `n` values has
+/// `n / 2 + 1` independent coefficients, so the two outer axes transform half the data.
+struct RealAxis {
+    fwd: Arc<dyn RealToComplex<F>>,
+    inv: Arc<dyn ComplexToReal<F>>,
+}
+
+impl RealAxis {
+    fn new(n: usize) -> Self {
+        let mut planner = RealFftPlanner::<F>::new();
+        Self {
+            fwd: planner.plan_fft_forward(n),
+            inv: planner.plan_fft_inverse(n),
+        }
+    }
+
+    /// Coefficients per line.
+    fn half(&self) -> usize {
+        self.fwd.len() / 2 + 1
+    }
+
+    /// Real lines of `real` (each `n` long) to their half spectra in `out`, in parallel.
+    fn forward(&self, real: &mut [F], out: &mut [Complex<F>]) {
+        let (n, c) = (self.fwd.len(), self.half());
+        if n == 1 {
+            out.par_iter_mut()
+                .zip(real.par_iter())
+                .for_each(|(o, &r)| *o = Complex::new(r, 0.0));
+            return;
+        }
+        let lines = (65_536 / n).max(1);
+        real.par_chunks_mut(lines * n)
+            .zip(out.par_chunks_mut(lines * c))
+            .for_each(|(r, o)| {
+                let mut scratch = self.fwd.make_scratch_vec();
+                for (r, o) in r.chunks_exact_mut(n).zip(o.chunks_exact_mut(c)) {
+                    self.fwd
+                        .process_with_scratch(r, o, &mut scratch)
+                        .expect("buffer sizes match the plan");
+                }
+            });
+    }
+
+    /// Half spectra of `spec` back to real lines in `out` (unnormalised); `spec` is scratch.
+    fn inverse(&self, spec: &mut [Complex<F>], out: &mut [F]) {
+        let (n, c) = (self.inv.len(), self.half());
+        if n == 1 {
+            out.par_iter_mut()
+                .zip(spec.par_iter())
+                .for_each(|(o, s)| *o = s.re);
+            return;
+        }
+        let lines = (65_536 / n).max(1);
+        spec.par_chunks_mut(lines * c)
+            .zip(out.par_chunks_mut(lines * n))
+            .for_each(|(s, o)| {
+                let mut scratch = self.inv.make_scratch_vec();
+                for (s, o) in s.chunks_exact_mut(c).zip(o.chunks_exact_mut(n)) {
+                    // The spectrum of a real line has real end points; rounding leaves tiny
+                    // imaginary parts there, which the real output drops.
+                    s[0].im = 0.0;
+                    if n % 2 == 0 {
+                        s[c - 1].im = 0.0;
+                    }
+                    self.inv
+                        .process_with_scratch(s, o, &mut scratch)
+                        .expect("buffer sizes match the plan");
+                }
+            });
+    }
+}
+
 /// In-place FFT of every contiguous line of `fft.len()` values in `data`, in parallel.
-fn lines(fft: &Arc<dyn Fft<f64>>, data: &mut [Complex<f64>]) {
+fn lines(fft: &Arc<dyn Fft<F>>, data: &mut [Complex<F>]) {
     let n = fft.len();
     if n == 1 {
         return;
@@ -208,9 +287,13 @@ pub(crate) struct Lattice {
     size: [usize; 3],
     /// Flat index (layout `[x][y][h]` over `size`) of every representative's node.
     reps: Vec<u32>,
-    /// Real kernel spectrum (the kernel is even), layout `[y][h][x]`, including `1/N`.
-    kernel_hat: Vec<f64>,
-    axes: [AxisFft; 3],
+    /// Real kernel spectrum (the kernel is even), layout `[y][hc][x]` with `hc = size[2] / 2
+    /// + 1` heading coefficients, including `1/N`.
+    kernel_hat: Vec<F>,
+    /// Complex plans of the x and y axes.
+    axes: [AxisFft; 2],
+    /// Real plans of the heading axis.
+    heading: RealAxis,
 }
 
 impl Lattice {
@@ -269,8 +352,8 @@ impl Lattice {
         let axes = [
             AxisFft::new(&mut planner, size[0]),
             AxisFft::new(&mut planner, size[1]),
-            AxisFft::new(&mut planner, size[2]),
         ];
+        let heading = RealAxis::new(size[2]);
         let mut lat = Self {
             dims,
             h,
@@ -280,9 +363,10 @@ impl Lattice {
             reps,
             kernel_hat: Vec::new(),
             axes,
+            heading,
         };
         // The kernel on periodic offsets.
-        let mut k = vec![Complex::default(); total];
+        let mut k: Vec<F> = vec![0.0; total];
         for ox in -reach[0]..=reach[0] {
             for oy in -reach[1]..=reach[1] {
                 for ot in 0..nh {
@@ -297,15 +381,15 @@ impl Lattice {
                     if d < cutoff {
                         let x = ox.rem_euclid(size[0] as i64) as usize;
                         let y = oy.rem_euclid(size[1] as i64) as usize;
-                        k[flat(x, y, ot)] = Complex::new((-beta * d).exp(), 0.0);
+                        k[flat(x, y, ot)] = (-beta * d).exp() as F;
                     }
                 }
             }
         }
-        let mut tmp = vec![Complex::default(); total];
-        lat.forward(&mut k, &mut tmp);
+        let mut buf = Buffers::default();
+        lat.forward(&mut k, &mut buf);
         let scale = 1.0 / total as f64;
-        lat.kernel_hat = k.iter().map(|c| c.re * scale).collect();
+        lat.kernel_hat = buf.a.iter().map(|c| (c.re as f64 * scale) as F).collect();
         Ok(lat)
     }
 
@@ -368,49 +452,62 @@ impl Lattice {
         Some((idx, w))
     }
 
-    /// 3-D forward FFT of `a` (layout `[x][y][h]` in, `[y][h][x]` out); `tmp` is scratch.
-    fn forward(&self, a: &mut [Complex<f64>], tmp: &mut [Complex<f64>]) {
-        let [sx, sy, sh] = self.size;
-        lines(&self.axes[2].fwd, a);
-        transpose::transpose(a, tmp, sh, sx * sy); // [h][x][y]
-        lines(&self.axes[1].fwd, tmp);
-        transpose::transpose(tmp, a, sy, sh * sx); // [y][h][x]
-        lines(&self.axes[0].fwd, a);
+    /// Complex values of the half spectrum (`size[0] * size[1] * (size[2] / 2 + 1)`).
+    fn spectrum_len(&self) -> usize {
+        self.size[0] * self.size[1] * self.heading.half()
     }
 
-    /// 3-D inverse FFT (unnormalised) of `a` (layout `[y][h][x]` in, `[x][y][h]` out).
-    fn inverse(&self, a: &mut [Complex<f64>], tmp: &mut [Complex<f64>]) {
-        let [sx, sy, sh] = self.size;
-        lines(&self.axes[0].inv, a);
-        transpose::transpose(a, tmp, sh * sx, sy); // [h][x][y]
-        lines(&self.axes[1].inv, tmp);
-        transpose::transpose(tmp, a, sx * sy, sh); // [x][y][h]
-        lines(&self.axes[2].inv, a);
+    /// 3-D forward FFT of the real `real` (layout `[x][y][h]`, used as scratch) into `buf.a`
+    /// (half spectrum, layout `[y][hc][x]`).
+    fn forward(&self, real: &mut [F], buf: &mut Buffers) {
+        let [sx, sy, _] = self.size;
+        let hc = self.heading.half();
+        let m = self.spectrum_len();
+        buf.a.resize(m, Complex::default());
+        buf.b.resize(m, Complex::default());
+        self.heading.forward(real, &mut buf.a); // [x][y][hc]
+        transpose::transpose(&buf.a, &mut buf.b, hc, sx * sy); // [hc][x][y]
+        lines(&self.axes[1].fwd, &mut buf.b);
+        transpose::transpose(&buf.b, &mut buf.a, sy, hc * sx); // [y][hc][x]
+        lines(&self.axes[0].fwd, &mut buf.a);
+    }
+
+    /// 3-D inverse FFT (unnormalised) of the half spectrum `buf.a` (layout `[y][hc][x]`,
+    /// consumed) into the real `out` (layout `[x][y][h]`).
+    fn inverse(&self, buf: &mut Buffers, out: &mut [F]) {
+        let [sx, sy, _] = self.size;
+        let hc = self.heading.half();
+        lines(&self.axes[0].inv, &mut buf.a);
+        transpose::transpose(&buf.a, &mut buf.b, hc * sx, sy); // [hc][x][y]
+        lines(&self.axes[1].inv, &mut buf.b);
+        transpose::transpose(&buf.b, &mut buf.a, sx * sy, hc); // [x][y][hc]
+        self.heading.inverse(&mut buf.a, out);
     }
 
     /// `K * input` on the lattice (layout `[x][y][h]`), written to `out`.
     pub fn convolve(&self, input: &[f64], out: &mut [f64], buf: &mut Buffers) {
-        let total = self.total();
-        buf.a.clear();
-        buf.a.extend(input.iter().map(|&v| Complex::new(v, 0.0)));
-        buf.b.resize(total, Complex::default());
-        self.forward(&mut buf.a, &mut buf.b);
+        let mut real = std::mem::take(&mut buf.r);
+        real.clear();
+        real.extend(input.iter().map(|&v| v as F));
+        self.forward(&mut real, buf);
         buf.a
             .par_iter_mut()
             .zip(self.kernel_hat.par_iter())
             .for_each(|(c, &k)| *c *= k);
-        self.inverse(&mut buf.a, &mut buf.b);
+        self.inverse(buf, &mut real);
         out.par_iter_mut()
-            .zip(buf.a.par_iter())
-            .for_each(|(o, c)| *o = c.re);
+            .zip(real.par_iter())
+            .for_each(|(o, &r)| *o = r as f64);
+        buf.r = real;
     }
 }
 
-/// Complex scratch of one lattice's size.
+/// FFT scratch of one lattice: the half spectrum twice and the real values.
 #[derive(Default)]
 pub(crate) struct Buffers {
-    a: Vec<Complex<f64>>,
-    b: Vec<Complex<f64>>,
+    a: Vec<Complex<F>>,
+    b: Vec<Complex<F>>,
+    r: Vec<F>,
 }
 
 /// Counts and gradient field of one level on its lattice.
@@ -598,7 +695,7 @@ mod tests {
     }
 
     /// A state on a node deposits on that node only, and the lattice counts are the kernel
-    /// between nodes (exact).
+    /// between nodes (exact up to the single-precision FFT's rounding, about 1e-7 of the peak).
     #[test]
     fn on_node_counts_are_exact() {
         let grid = Grid::new(0.1, 0.1, Some(40)).unwrap();
@@ -631,7 +728,7 @@ mod tests {
                     .sqrt();
             let want = if d < 0.5 { (-20.0 * d).exp() } else { 0.0 };
             assert!(
-                (gc.counts.c[i] - want).abs() < 1e-9,
+                (gc.counts.c[i] - want).abs() < 1e-6,
                 "{i}: {} vs {want}",
                 gc.counts.c[i]
             );

@@ -22,6 +22,7 @@
 //! - everything is seeded (initial weights, padding jitter, batch order).
 
 mod assign;
+pub mod bench;
 mod lattice;
 mod model;
 mod net;
@@ -150,8 +151,16 @@ pub struct TrainConfig {
     pub norm: Norm,
     /// Train L_0 -> L_1 as well (the reference does not, and draws the first action uniformly).
     pub train_first: bool,
-    /// Pad small level sets with seeded sub-cell jitter up to about |L_{T-1}| states.
+    /// Pad small level sets with seeded sub-cell jitter up to about |L_{T-1}| states (or
+    /// [`TrainConfig::pad_to`]).
     pub pad: bool,
+    /// Padding target in states per source level; `None` (the release's rule) pads to the
+    /// largest trained source level, about |L_{T-1}|. A smaller target keeps every state of
+    /// the big levels but gives the small ones fewer jittered copies, so an epoch takes fewer
+    /// batches (at the paper grid 32 768 gives about 16 000 batches instead of 49 000). A
+    /// missing field in a model file reads as `None`.
+    #[serde(default)]
+    pub pad_to: Option<usize>,
     /// Seed of the initial weights, the padding jitter and the batch order.
     pub seed: u64,
     /// Train only these transitions k (L_k -> L_{k+1}); `None` trains all of them.
@@ -186,6 +195,7 @@ impl Default for TrainConfig {
             norm: Norm::Layer,
             train_first: true,
             pad: true,
+            pad_to: None,
             seed: 0,
             levels: None,
             max_batches: None,
@@ -245,6 +255,9 @@ impl TrainConfig {
         }
         if self.batch < 2 {
             return Err(Error::config("batch", "must be at least 2"));
+        }
+        if self.pad_to == Some(0) {
+            return Err(Error::config("pad_to", "must be at least 1"));
         }
         if self.hidden == 0 {
             return Err(Error::config("hidden", "must be at least 1"));

@@ -202,7 +202,9 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
     if ks.is_empty() {
         return Err(Error::Input("no level-set transition to train".into()));
     }
-    let target = ks.iter().map(|&k| ls.levels[k].len()).max().unwrap_or(1);
+    let target = cfg
+        .pad_to
+        .unwrap_or_else(|| ks.iter().map(|&k| ls.levels[k].len()).max().unwrap_or(1));
     let log_last = (ls.levels[big_t].len() as f64).ln();
     let transitions: Vec<Transition> = ks
         .iter()

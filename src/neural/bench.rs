@@ -1,0 +1,131 @@
+//! A fixed training-step workload for benchmarks (`benches/train.rs`): one step of
+//! Algorithm 1 with the sparse soft assignment, at a chosen batch size and number of
+//! representatives.
+//!
+//! The level set is a toy one, as in the stack measurements: `M` seeded random states in a
+//! 4.8 m x 4.8 m box with any heading. A batch of source states from the same box is stepped
+//! under every policy action of the kinematic bicycle (`ks` config, 45 steering values by
+//! default); the step is the radius search of the images ([`Pairs::build`]), the kernel counts
+//! and their gradient, and the network's forward pass, backward pass and Adam update. The
+//! sources cycle over a fixed set of batches so repeated calls see different states.
+
+use super::assign::{
+    feature_count, psi, push_features, Assignment, Counts, Objective, Pairs, RepIndex,
+};
+use super::net::{NetSpec, Trainer, Weights};
+use super::{PolicyActions, TrainConfig};
+use crate::config::{resolve, System};
+use crate::dynamics::{Dynamics, State};
+use crate::error::Result;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Half side of the toy level set's box (m).
+const HALF: f64 = 2.4;
+
+/// Batches of source states cycled through by [`StepBench::step`].
+const BATCHES: usize = 16;
+
+/// One sparse training step of a policy network on a toy level set (see the module docs).
+pub struct StepBench {
+    system: System,
+    actions: Vec<f64>,
+    index: RepIndex,
+    counts: Counts,
+    trainer: Trainer,
+    sources: Vec<Vec<State>>,
+    next: usize,
+    /// Kernel pairs of the last step (for reporting neighbour counts).
+    pairs: usize,
+}
+
+impl StepBench {
+    /// `reps` representatives, batches of `batch` states, the default action set (45 values)
+    /// and network (256 hidden, LayerNorm), everything drawn from `seed`.
+    pub fn new(reps: usize, batch: usize, seed: u64) -> Result<Self> {
+        let system = resolve("ks")?;
+        let cfg = TrainConfig::default();
+        let actions = PolicyActions::default().values(&system)?;
+        let dims = system.model.dims();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let state = |rng: &mut ChaCha8Rng| -> State {
+            [
+                rng.random_range(-HALF..HALF),
+                rng.random_range(-HALF..HALF),
+                rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+            ]
+        };
+        let points: Vec<[f32; 4]> = (0..reps.max(1))
+            .map(|_| psi(&state(&mut rng), dims))
+            .collect();
+        let index = RepIndex::new(points, Assignment::Sparse, cfg.beta, cfg.cutoff);
+        let sources = (0..BATCHES)
+            .map(|_| (0..batch.max(2)).map(|_| state(&mut rng)).collect())
+            .collect();
+        let spec = NetSpec {
+            inputs: feature_count(dims),
+            hidden: cfg.hidden,
+            outputs: actions.len(),
+            norm: cfg.norm,
+        };
+        let init = Weights::init(&spec, &mut rng);
+        Ok(Self {
+            counts: Counts::new(reps.max(1), 1.0, Objective::Paper),
+            trainer: Trainer::new(&spec, &init, cfg.lr, cfg.adam_epsilon),
+            system,
+            actions,
+            index,
+            sources,
+            next: 0,
+            pairs: 0,
+        })
+    }
+
+    /// One training step on the next batch; returns the level's loss so far.
+    pub fn step(&mut self) -> f64 {
+        let batch = &self.sources[self.next];
+        self.next = (self.next + 1) % self.sources.len();
+        let dims = self.system.model.dims();
+        let na = self.actions.len();
+        let mut x = Vec::with_capacity(batch.len() * feature_count(dims));
+        let mut psis = Vec::with_capacity(batch.len() * na);
+        let mut images = vec![[0.0; 3]; na];
+        for s in batch {
+            push_features(s, dims, &mut x);
+            self.system
+                .model
+                .step_all(s, &self.actions, self.system.dt, &mut images);
+            psis.extend(images.iter().map(|y| psi(y, dims)));
+        }
+        let pairs = Pairs::build(&self.index, &psis, na);
+        self.pairs = pairs.entries.len();
+        let counts = &mut self.counts;
+        let mut loss = 0.0;
+        self.trainer.step(&x, batch.len(), |pi| {
+            let (l, g) = counts.accumulate(pi, &pairs, batch.len());
+            loss = l;
+            g
+        });
+        loss
+    }
+
+    /// Mean representatives within the cutoff per image, in the last step.
+    pub fn mean_neighbours(&self) -> f64 {
+        let images = self.sources[0].len() * self.actions.len();
+        self.pairs as f64 / images as f64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn steps_run_and_stay_finite() {
+        let mut b = StepBench::new(2_000, 8, 1).unwrap();
+        for _ in 0..3 {
+            assert!(b.step().is_finite());
+        }
+        assert!(b.mean_neighbours() > 0.0);
+    }
+}
