@@ -1,6 +1,6 @@
-//! A fixed training-step workload for benchmarks (`benches/train.rs`): one step of
-//! Algorithm 1 with the sparse soft assignment, at a chosen batch size and number of
-//! representatives.
+//! Fixed training-step workloads for benchmarks (`benches/train.rs`): one step of Algorithm 1
+//! with the sparse soft assignment ([`StepBench`]) or the lattice one ([`GridStepBench`]), at a
+//! chosen batch size and number of representatives.
 //!
 //! The level set is a toy one, as in the stack measurements: `M` seeded random states in a
 //! 4.8 m x 4.8 m box with any heading. A batch of source states from the same box is stepped
@@ -12,6 +12,7 @@
 use super::assign::{
     feature_count, psi, push_features, Assignment, Counts, Objective, Pairs, RepIndex,
 };
+use super::lattice::{GridCounts, Lattice, Refresh, Stencil};
 use super::net::{NetSpec, Trainer, Weights};
 use super::{PolicyActions, TrainConfig};
 use crate::config::{resolve, System};
@@ -116,6 +117,106 @@ impl StepBench {
     }
 }
 
+/// One lattice-assignment training step on a toy level set of the paper grid (`ks`: 0.03 m
+/// cells, 60 heading bins): `reps` distinct random cells of a 2.4 m square, any heading, as the
+/// representatives; sources and images as in [`StepBench`]. Each step deposits the images on
+/// the lattice, reads the gradient field back and runs the network step; the FFT refresh runs
+/// every 125 batches, about the rate of a paper-grid training level (26 refreshes in 3 268
+/// batches), so its cost is amortised as in training.
+pub struct GridStepBench {
+    system: System,
+    actions: Vec<f64>,
+    counts: GridCounts,
+    trainer: Trainer,
+    sources: Vec<Vec<State>>,
+    next: usize,
+}
+
+impl GridStepBench {
+    /// `reps` representatives (at most the square's 384 000 cells), batches of `batch`.
+    pub fn new(reps: usize, batch: usize, seed: u64) -> Result<Self> {
+        let system = resolve("ks")?;
+        let cfg = TrainConfig::default();
+        let actions = PolicyActions::default().values(&system)?;
+        let dims = system.model.dims();
+        let grid = &system.grid;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let half = HALF / 2.0;
+        let state = |rng: &mut ChaCha8Rng| -> State {
+            [
+                rng.random_range(-half..half),
+                rng.random_range(-half..half),
+                rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+            ]
+        };
+        let mut keys = std::collections::BTreeSet::new();
+        while keys.len() < reps.max(1) {
+            keys.insert(grid.key(&state(&mut rng)));
+        }
+        let keys: Vec<_> = keys.into_iter().collect();
+        let lattice = Lattice::new(grid, &keys, 1, 1, cfg.beta, cfg.cutoff)?;
+        let counts = GridCounts::new(
+            lattice,
+            1.0,
+            Objective::Paper,
+            Refresh {
+                fraction: 1.0,
+                every: 125,
+            },
+        );
+        let sources = (0..BATCHES)
+            .map(|_| (0..batch.max(2)).map(|_| state(&mut rng)).collect())
+            .collect();
+        let spec = NetSpec {
+            inputs: feature_count(dims),
+            hidden: cfg.hidden,
+            outputs: actions.len(),
+            norm: cfg.norm,
+        };
+        let init = Weights::init(&spec, &mut rng);
+        Ok(Self {
+            trainer: Trainer::new(&spec, &init, cfg.lr, cfg.adam_epsilon),
+            system,
+            actions,
+            counts,
+            sources,
+            next: 0,
+        })
+    }
+
+    /// One training step on the next batch; returns the loss as of the last refresh.
+    pub fn step(&mut self) -> f64 {
+        let batch = &self.sources[self.next];
+        self.next = (self.next + 1) % self.sources.len();
+        let dims = self.system.model.dims();
+        let na = self.actions.len();
+        let mut x = Vec::with_capacity(batch.len() * feature_count(dims));
+        let mut stencils: Vec<Stencil> = Vec::with_capacity(batch.len() * na);
+        let mut images = vec![[0.0; 3]; na];
+        for s in batch {
+            push_features(s, dims, &mut x);
+            self.system
+                .model
+                .step_all(s, &self.actions, self.system.dt, &mut images);
+            stencils.extend(images.iter().map(|y| self.counts.lattice().stencil(y)));
+        }
+        let scales = self.counts.row_scales(&stencils, &[]);
+        let counts = &mut self.counts;
+        let mut loss = 0.0;
+        self.trainer.step(&x, batch.len(), |pi| {
+            let (l, g) = counts.accumulate(pi, &stencils, &scales, batch.len());
+            loss = l;
+            g
+        });
+        loss
+    }
+
+    /// Lattice values (FFT extent).
+    pub fn lattice_nodes(&self) -> usize {
+        self.counts.lattice().total()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -127,5 +228,10 @@ mod tests {
             assert!(b.step().is_finite());
         }
         assert!(b.mean_neighbours() > 0.0);
+        let mut g = GridStepBench::new(500, 8, 1).unwrap();
+        for _ in 0..3 {
+            assert!(g.step().is_finite());
+        }
+        assert!(g.lattice_nodes() > 500);
     }
 }
