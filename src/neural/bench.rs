@@ -21,21 +21,81 @@ use crate::error::Result;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// Half side of the toy level set's box (m).
+/// Half side of the sparse workload's box (m); the grid workload uses half of it.
 const HALF: f64 = 2.4;
 
-/// Batches of source states cycled through by [`StepBench::step`].
+/// Batches of source states cycled through by the steps.
 const BATCHES: usize = 16;
 
-/// One sparse training step of a policy network on a toy level set (see the module docs).
-pub struct StepBench {
+/// What both workloads share: the system, the policy's actions, the network under training and
+/// the cycled batches of source states (uniform in a square of half side `half`, any heading).
+struct Workload {
     system: System,
     actions: Vec<f64>,
-    index: RepIndex,
-    counts: Counts,
     trainer: Trainer,
     sources: Vec<Vec<State>>,
     next: usize,
+    half: f64,
+}
+
+impl Workload {
+    fn new(config: &str, half: f64, batch: usize, rng: &mut ChaCha8Rng) -> Result<Self> {
+        let system = resolve(config)?;
+        let cfg = TrainConfig::default();
+        let actions = PolicyActions::default().values(&system)?;
+        let spec = NetSpec {
+            inputs: feature_count(system.model.dims()),
+            hidden: cfg.hidden,
+            outputs: actions.len(),
+            norm: cfg.norm,
+        };
+        let init = Weights::init(&spec, rng);
+        let mut w = Self {
+            trainer: Trainer::new(&spec, &init, cfg.lr, cfg.adam_epsilon),
+            system,
+            actions,
+            sources: Vec::new(),
+            next: 0,
+            half,
+        };
+        w.sources = (0..BATCHES)
+            .map(|_| (0..batch.max(2)).map(|_| w.state(rng)).collect())
+            .collect();
+        Ok(w)
+    }
+
+    fn state(&self, rng: &mut ChaCha8Rng) -> State {
+        [
+            rng.random_range(-self.half..self.half),
+            rng.random_range(-self.half..self.half),
+            rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
+        ]
+    }
+
+    /// The next batch: its network features, its size, and every source's image under every
+    /// action (source-major).
+    fn batch(&mut self) -> (Vec<f32>, usize, Vec<State>) {
+        let batch = &self.sources[self.next];
+        self.next = (self.next + 1) % self.sources.len();
+        let dims = self.system.model.dims();
+        let na = self.actions.len();
+        let mut x = Vec::with_capacity(batch.len() * feature_count(dims));
+        let mut images = vec![[0.0; 3]; batch.len() * na];
+        for (s, out) in batch.iter().zip(images.chunks_mut(na)) {
+            push_features(s, dims, &mut x);
+            self.system
+                .model
+                .step_all(s, &self.actions, self.system.dt, out);
+        }
+        (x, batch.len(), images)
+    }
+}
+
+/// One sparse training step of a policy network on a toy level set (see the module docs).
+pub struct StepBench {
+    work: Workload,
+    index: RepIndex,
+    counts: Counts,
     /// Kernel pairs of the last step (for reporting neighbour counts).
     pairs: usize,
 }
@@ -44,66 +104,32 @@ impl StepBench {
     /// `reps` representatives, batches of `batch` states, the default action set (45 values)
     /// and network (256 hidden, LayerNorm), everything drawn from `seed`.
     pub fn new(reps: usize, batch: usize, seed: u64) -> Result<Self> {
-        let system = resolve("ks")?;
-        let cfg = TrainConfig::default();
-        let actions = PolicyActions::default().values(&system)?;
-        let dims = system.model.dims();
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let state = |rng: &mut ChaCha8Rng| -> State {
-            [
-                rng.random_range(-HALF..HALF),
-                rng.random_range(-HALF..HALF),
-                rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
-            ]
-        };
+        let work = Workload::new("ks", HALF, batch, &mut rng)?;
+        let cfg = TrainConfig::default();
+        let dims = work.system.model.dims();
         let points: Vec<[f32; 4]> = (0..reps.max(1))
-            .map(|_| psi(&state(&mut rng), dims))
+            .map(|_| psi(&work.state(&mut rng), dims))
             .collect();
-        let index = RepIndex::new(points, Assignment::Sparse, cfg.beta, cfg.cutoff);
-        let sources = (0..BATCHES)
-            .map(|_| (0..batch.max(2)).map(|_| state(&mut rng)).collect())
-            .collect();
-        let spec = NetSpec {
-            inputs: feature_count(dims),
-            hidden: cfg.hidden,
-            outputs: actions.len(),
-            norm: cfg.norm,
-        };
-        let init = Weights::init(&spec, &mut rng);
         Ok(Self {
+            index: RepIndex::new(points, Assignment::Sparse, cfg.beta, cfg.cutoff),
             counts: Counts::new(reps.max(1), 1.0, Objective::Paper),
-            trainer: Trainer::new(&spec, &init, cfg.lr, cfg.adam_epsilon),
-            system,
-            actions,
-            index,
-            sources,
-            next: 0,
+            work,
             pairs: 0,
         })
     }
 
     /// One training step on the next batch; returns the level's loss so far.
     pub fn step(&mut self) -> f64 {
-        let batch = &self.sources[self.next];
-        self.next = (self.next + 1) % self.sources.len();
-        let dims = self.system.model.dims();
-        let na = self.actions.len();
-        let mut x = Vec::with_capacity(batch.len() * feature_count(dims));
-        let mut psis = Vec::with_capacity(batch.len() * na);
-        let mut images = vec![[0.0; 3]; na];
-        for s in batch {
-            push_features(s, dims, &mut x);
-            self.system
-                .model
-                .step_all(s, &self.actions, self.system.dt, &mut images);
-            psis.extend(images.iter().map(|y| psi(y, dims)));
-        }
-        let pairs = Pairs::build(&self.index, &psis, na);
+        let (x, n, images) = self.work.batch();
+        let dims = self.work.system.model.dims();
+        let psis: Vec<[f32; 4]> = images.iter().map(|y| psi(y, dims)).collect();
+        let pairs = Pairs::build(&self.index, &psis, self.work.actions.len());
         self.pairs = pairs.entries.len();
         let counts = &mut self.counts;
         let mut loss = 0.0;
-        self.trainer.step(&x, batch.len(), |pi| {
-            let (l, g) = counts.accumulate(pi, &pairs, batch.len());
+        self.work.trainer.step(&x, n, |pi| {
+            let (l, g) = counts.accumulate(pi, &pairs, n);
             loss = l;
             g
         });
@@ -112,7 +138,7 @@ impl StepBench {
 
     /// Mean representatives within the cutoff per image, in the last step.
     pub fn mean_neighbours(&self) -> f64 {
-        let images = self.sources[0].len() * self.actions.len();
+        let images = self.work.sources[0].len() * self.work.actions.len();
         self.pairs as f64 / images as f64
     }
 }
@@ -124,34 +150,20 @@ impl StepBench {
 /// every 125 batches, about the rate of a paper-grid training level (26 refreshes in 3 268
 /// batches), so its cost is amortised as in training.
 pub struct GridStepBench {
-    system: System,
-    actions: Vec<f64>,
+    work: Workload,
     counts: GridCounts,
-    trainer: Trainer,
-    sources: Vec<Vec<State>>,
-    next: usize,
 }
 
 impl GridStepBench {
     /// `reps` representatives (at most the square's 384 000 cells), batches of `batch`.
     pub fn new(reps: usize, batch: usize, seed: u64) -> Result<Self> {
-        let system = resolve("ks")?;
-        let cfg = TrainConfig::default();
-        let actions = PolicyActions::default().values(&system)?;
-        let dims = system.model.dims();
-        let grid = &system.grid;
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let half = HALF / 2.0;
-        let state = |rng: &mut ChaCha8Rng| -> State {
-            [
-                rng.random_range(-half..half),
-                rng.random_range(-half..half),
-                rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),
-            ]
-        };
+        let work = Workload::new("ks", HALF / 2.0, batch, &mut rng)?;
+        let cfg = TrainConfig::default();
+        let grid = &work.system.grid;
         let mut keys = std::collections::BTreeSet::new();
         while keys.len() < reps.max(1) {
-            keys.insert(grid.key(&state(&mut rng)));
+            keys.insert(grid.key(&work.state(&mut rng)));
         }
         let keys: Vec<_> = keys.into_iter().collect();
         let lattice = Lattice::new(grid, &keys, 1, 1, cfg.beta, cfg.cutoff)?;
@@ -164,47 +176,21 @@ impl GridStepBench {
                 every: 125,
             },
         );
-        let sources = (0..BATCHES)
-            .map(|_| (0..batch.max(2)).map(|_| state(&mut rng)).collect())
-            .collect();
-        let spec = NetSpec {
-            inputs: feature_count(dims),
-            hidden: cfg.hidden,
-            outputs: actions.len(),
-            norm: cfg.norm,
-        };
-        let init = Weights::init(&spec, &mut rng);
-        Ok(Self {
-            trainer: Trainer::new(&spec, &init, cfg.lr, cfg.adam_epsilon),
-            system,
-            actions,
-            counts,
-            sources,
-            next: 0,
-        })
+        Ok(Self { work, counts })
     }
 
     /// One training step on the next batch; returns the loss as of the last refresh.
     pub fn step(&mut self) -> f64 {
-        let batch = &self.sources[self.next];
-        self.next = (self.next + 1) % self.sources.len();
-        let dims = self.system.model.dims();
-        let na = self.actions.len();
-        let mut x = Vec::with_capacity(batch.len() * feature_count(dims));
-        let mut stencils: Vec<Stencil> = Vec::with_capacity(batch.len() * na);
-        let mut images = vec![[0.0; 3]; na];
-        for s in batch {
-            push_features(s, dims, &mut x);
-            self.system
-                .model
-                .step_all(s, &self.actions, self.system.dt, &mut images);
-            stencils.extend(images.iter().map(|y| self.counts.lattice().stencil(y)));
-        }
+        let (x, n, images) = self.work.batch();
+        let stencils: Vec<Stencil> = images
+            .iter()
+            .map(|y| self.counts.lattice().stencil(y))
+            .collect();
         let scales = self.counts.row_scales(&stencils, &[]);
         let counts = &mut self.counts;
         let mut loss = 0.0;
-        self.trainer.step(&x, batch.len(), |pi| {
-            let (l, g) = counts.accumulate(pi, &stencils, &scales, batch.len());
+        self.work.trainer.step(&x, n, |pi| {
+            let (l, g) = counts.accumulate(pi, &stencils, &scales, n);
             loss = l;
             g
         });
