@@ -466,6 +466,40 @@ fn flow_pipeline_beats_uniform_on_the_trajectory_metric() {
 }
 
 #[test]
+fn neural_graph_sampler_walks_inside_the_level_sets() {
+    // ks-coarse at 1 s with the shipped model: cell-to-cell walks never leave L_t.
+    let o = cuniform(&[
+        "uniformity",
+        "--sampler",
+        "neural-graph",
+        "--config",
+        "ks-coarse",
+        "--horizon",
+        "1",
+        "--n",
+        "5000",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["sampler"], "neural-graph");
+    let in_set: Vec<f64> = serde_json::from_value(v["in_set"].clone()).unwrap();
+    assert_eq!(in_set, vec![1.0; 5]);
+    let one: Vec<f64> = serde_json::from_value(v["one_step"].clone()).unwrap();
+    assert!(one.iter().all(|&x| x > 0.5 && x <= 1.0 + 1e-12), "{one:?}");
+    // --model belongs to the neural samplers only.
+    let o = cuniform(&[
+        "uniformity",
+        "--sampler",
+        "uniform",
+        "--model",
+        "m.safetensors",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("neural-graph"), "{}", stderr(&o));
+}
+
+#[test]
 fn uniformity_experiment_writes_tables_and_figures() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("u");

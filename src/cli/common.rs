@@ -22,6 +22,9 @@ pub enum SamplerKind {
     Flow,
     /// Neural C-Uniform: a trained policy (`--model`, default the shipped one).
     Neural,
+    /// Neural C-Uniform's graph variant: cell-to-cell walks on the level-set graph, arcs
+    /// weighted by the policy's probabilities (`--model`, default the shipped one).
+    NeuralGraph,
 }
 
 /// Where the system and level sets come from, and which sampler draws.
@@ -61,6 +64,8 @@ enum Source {
     Uniform(Box<UniformSampler>),
     Flow(Box<FlowNetwork>),
     Neural(Box<NeuralSampler>),
+    /// A [`FlowNetwork::from_policy`] graph (sampled like a flow, named apart).
+    NeuralGraph(Box<FlowNetwork>),
 }
 
 /// A sampler together with the level sets it is judged on.
@@ -98,8 +103,11 @@ impl SamplerArgs {
     /// Build the level sets and the sampler.
     pub fn prepare(&self) -> Result<Prepared> {
         let show = show_progress();
-        if self.model.is_some() && self.sampler != SamplerKind::Neural {
-            return Err(Error::Input("--model needs --sampler neural".into()));
+        let neural = matches!(self.sampler, SamplerKind::Neural | SamplerKind::NeuralGraph);
+        if self.model.is_some() && !neural {
+            return Err(Error::Input(
+                "--model needs --sampler neural or neural-graph".into(),
+            ));
         }
         if let Some(path) = &self.flow {
             if self.sampler != SamplerKind::Flow {
@@ -146,6 +154,14 @@ impl SamplerArgs {
                 let model = Model::load_for(&path, &system)?;
                 Source::Neural(Box::new(NeuralSampler::for_system(model, &system)?))
             }
+            SamplerKind::NeuralGraph => {
+                let path = self.model.clone().unwrap_or_else(shipped_model);
+                let model = Model::load_for(&path, &system)?;
+                let policy = NeuralSampler::for_system(model, &system)?;
+                Source::NeuralGraph(Box::new(FlowNetwork::from_policy(
+                    &levelsets, &policy, show,
+                )?))
+            }
         };
         Ok(Prepared { levelsets, source })
     }
@@ -163,6 +179,7 @@ impl Prepared {
             Source::Uniform(u) => Box::new(u.as_ref().clone()),
             Source::Flow(net) => Box::new(FlowSampler::new(net)),
             Source::Neural(n) => Box::new(n.as_ref()),
+            Source::NeuralGraph(net) => Box::new(FlowSampler::new(net).named("neural-graph")),
         }
     }
 
@@ -174,7 +191,7 @@ impl Prepared {
         let ls = &self.levelsets;
         let one_step = match &self.source {
             Source::Uniform(u) => metrics::one_step(ls, u.as_ref()),
-            Source::Flow(net) => {
+            Source::Flow(net) | Source::NeuralGraph(net) => {
                 let masses: Vec<_> = (0..net.steps()).map(|k| net.next_level_mass(k)).collect();
                 OneStep::from_masses(ls, &masses)
             }

@@ -166,7 +166,7 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
         system: &sys,
         name: "flow-balanced-continuous".into(),
     };
-    let graph_sampler = FlowSampler::new(&graph);
+    let graph_sampler = FlowSampler::new(&graph).named("neural-graph");
     let plain_sampler = FlowSampler::new(&plain);
     let balanced_sampler = FlowSampler::new(&balanced);
     let runs: Vec<(&dyn Sampler, OneStep, Option<&str>)> = vec![

@@ -17,18 +17,25 @@ use rayon::prelude::*;
 #[derive(Debug, Clone, Copy)]
 pub struct FlowSampler<'a> {
     net: &'a FlowNetwork,
+    name: &'static str,
 }
 
 impl<'a> FlowSampler<'a> {
-    /// A sampler over `net`.
+    /// A sampler over `net`, named `flow`.
     pub fn new(net: &'a FlowNetwork) -> Self {
-        Self { net }
+        Self { net, name: "flow" }
+    }
+
+    /// The same sampler under another name (for example `neural-graph` for a
+    /// [`FlowNetwork::from_policy`] graph).
+    pub fn named(self, name: &'static str) -> Self {
+        Self { name, ..self }
     }
 }
 
 impl Sampler for FlowSampler<'_> {
     fn name(&self) -> &str {
-        "flow"
+        self.name
     }
 
     fn sample(&self, n: usize, steps: usize, seed: u64) -> Result<Trajectories> {
