@@ -735,6 +735,79 @@ mod tests {
         }
     }
 
+    /// The FFT convolution (real heading transform, f32) equals the direct sum over kernel
+    /// offsets on the nodes in use, for odd and even heading counts.
+    #[test]
+    fn convolution_matches_the_direct_sum() {
+        for bins in [9u32, 8] {
+            let grid = Grid::new(0.1, 0.1, Some(bins)).unwrap();
+            let keys: Vec<CellKey> = {
+                let mut k: Vec<CellKey> = (0..3)
+                    .flat_map(|x| (0..3).flat_map(move |y| (0..2).map(move |h| pack([x, y, h]))))
+                    .collect();
+                k.sort();
+                k
+            };
+            let lat = Lattice::new(&grid, &keys, 1, 1, 20.0, 0.5).unwrap();
+            let [_, sy, sh] = lat.size;
+            let [nx, ny, nh] = lat.n;
+            let flat = |x: usize, y: usize, t: usize| (x * sy + y) * sh + t;
+            let mut input = vec![0.0; lat.total()];
+            for x in 0..nx {
+                for y in 0..ny {
+                    for t in 0..nh {
+                        input[flat(x, y, t)] = ((x * 7 + y * 13 + t * 3) % 11) as f64 / 11.0;
+                    }
+                }
+            }
+            let mut out = vec![0.0; lat.total()];
+            lat.convolve(&input, &mut out, &mut Buffers::default());
+            let [rx, ry] = lat_reach(&lat);
+            let kernel = |ox: i64, oy: i64, ot: usize| {
+                let dx = ox as f64 * lat.h[0];
+                let dy = oy as f64 * lat.h[1];
+                let chord = 2.0 * (0.5 * ot as f64 * lat.h[2]).sin();
+                let d = (dx * dx + dy * dy + chord * chord).sqrt();
+                if d < 0.5 {
+                    (-20.0 * d).exp()
+                } else {
+                    0.0
+                }
+            };
+            let mut worst: f64 = 0.0;
+            for x in 0..nx {
+                for y in 0..ny {
+                    for t in 0..nh {
+                        let mut want = 0.0;
+                        for ox in -rx..=rx {
+                            for oy in -ry..=ry {
+                                let (xi, yi) = (x as i64 - ox, y as i64 - oy);
+                                if xi < 0 || yi < 0 || xi >= nx as i64 || yi >= ny as i64 {
+                                    continue;
+                                }
+                                for ot in 0..nh {
+                                    let ti = (t + nh - ot) % nh;
+                                    want += kernel(ox, oy, ot)
+                                        * input[flat(xi as usize, yi as usize, ti)];
+                                }
+                            }
+                        }
+                        worst = worst.max((out[flat(x, y, t)] - want).abs() / want.max(1.0));
+                    }
+                }
+            }
+            assert!(worst < 1e-5, "{bins} bins: worst error {worst}");
+        }
+    }
+
+    /// Kernel reach in nodes (x, y) of `lat`, as [`Shape::new`] sets it.
+    fn lat_reach(lat: &Lattice) -> [i64; 2] {
+        [
+            (0.5 / lat.h[0]).floor() as i64,
+            (0.5 / lat.h[1]).floor() as i64,
+        ]
+    }
+
     #[test]
     fn adaptive_refine_fills_the_budget() {
         let grid = Grid::new(0.1, 0.1, Some(40)).unwrap();
