@@ -519,6 +519,7 @@ fn uniformity_experiment_writes_tables_and_figures() {
         "uniformity.md",
         "uniformity_one_step.png",
         "uniformity_trajectory.png",
+        "uniformity_trajectory_overlapping.png",
         "fig1_neural_cuniform.png",
         "fig1_mppi_sigma0.05.png",
         "fig1_cuniform_flow.png",
@@ -546,6 +547,14 @@ fn uniformity_experiment_writes_tables_and_figures() {
         ]
     );
     assert_eq!(v[0]["one_step"].as_array().unwrap().len(), 16);
+    // Every sampler is also read on overlapping level sets, which contain the disjoint ones.
+    for r in v.as_array().unwrap() {
+        let over: Vec<f64> = serde_json::from_value(r["in_set_overlapping"].clone()).unwrap();
+        let disjoint: Vec<f64> = serde_json::from_value(r["in_set"].clone()).unwrap();
+        assert_eq!(over.len(), disjoint.len());
+        assert!(over.iter().zip(&disjoint).all(|(o, d)| o >= d), "{}", r["sampler"]);
+        assert!(r["trajectory_overlapping"].as_array().is_some());
+    }
     // The graph variant walks from cell to cell, so on the level-set grid it never leaves them.
     if v[1]["sizes"] == v[1]["analysis_sizes"] {
         for x in v[1]["in_set"].as_array().unwrap() {

@@ -35,6 +35,14 @@ pub struct UniformityReport {
     pub coverage: Vec<f64>,
     /// Fraction of the states at step t that lie in L_t (analysis grid).
     pub in_set: Vec<f64>,
+    /// The trajectory-based ratio on *overlapping* analysis level sets (every cell reachable
+    /// at step t, not only the first-hitting ones), when the caller asked for it: a state
+    /// that re-enters ground covered earlier still counts there.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trajectory_overlapping: Option<Vec<f64>>,
+    /// Fraction of the states at step t inside the overlapping L_t, when computed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub in_set_overlapping: Option<Vec<f64>>,
     /// Mean of `one_step`.
     pub mean_one_step: f64,
     /// Mean of `trajectory`.
@@ -45,25 +53,30 @@ pub struct UniformityReport {
 
 /// Evaluate `sampler`: `one_step` is its one-step metric on `ls` (computed by the caller, since
 /// policies and flows produce it differently); `n` trajectories drawn with `seed` are scored on
-/// `analysis` (level sets on the analysis grid, at least as many steps as `ls`).
+/// `analysis` (level sets on the analysis grid, at least as many steps as `ls`) and, if given,
+/// also on `overlapping` (overlapping analysis level sets).
 pub fn evaluate(
     sampler: &dyn Sampler,
     one_step: OneStep,
     ls: &LevelSets,
     analysis: &LevelSets,
+    overlapping: Option<&LevelSets>,
     n: usize,
     seed: u64,
 ) -> Result<UniformityReport> {
     let steps = ls.steps();
-    if analysis.steps() < steps {
-        return Err(Error::Input(format!(
-            "analysis level sets have {} steps, need {steps}",
-            analysis.steps()
-        )));
+    for a in std::iter::once(analysis).chain(overlapping) {
+        if a.steps() < steps {
+            return Err(Error::Input(format!(
+                "analysis level sets have {} steps, need {steps}",
+                a.steps()
+            )));
+        }
     }
     let start = Instant::now();
     let trajs = sampler.sample(n, steps, seed)?;
     let tm = metrics::trajectory(&trajs, analysis);
+    let over = overlapping.map(|o| metrics::trajectory(&trajs, o));
     Ok(UniformityReport {
         sampler: sampler.name().to_string(),
         n,
@@ -79,6 +92,8 @@ pub fn evaluate(
         trajectory: tm.ratio,
         coverage: tm.coverage,
         in_set: tm.in_set,
+        trajectory_overlapping: over.as_ref().map(|m| m.ratio.clone()),
+        in_set_overlapping: over.map(|m| m.in_set),
         seconds: start.elapsed().as_secs_f64(),
     })
 }
@@ -146,6 +161,13 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
     } else {
         LevelSets::compute_on(&sys, &sys.analysis_grid, o.show)?
     };
+    // The same analysis grid with overlapping level sets: a second reading of the trajectory
+    // metric in which re-entering earlier ground is not leaving the level set.
+    let overlapping = {
+        let mut osys = sys.clone();
+        osys.mode = crate::config::LevelSetMode::Overlapping;
+        LevelSets::compute_on(&osys, &sys.analysis_grid, o.show)?
+    };
     let neural = NeuralSampler::for_system(model, &sys)?;
     let graph = FlowNetwork::from_policy(&ls, &neural, o.show)?;
     let uniform = UniformSampler::new(&sys);
@@ -184,7 +206,15 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
     let reports = runs
         .into_iter()
         .map(|(sampler, one_step, label)| {
-            let mut r = evaluate(sampler, one_step, &ls, &analysis, o.n, o.seed)?;
+            let mut r = evaluate(
+                sampler,
+                one_step,
+                &ls,
+                &analysis,
+                Some(&overlapping),
+                o.n,
+                o.seed,
+            )?;
             if let Some(l) = label {
                 r.sampler = l.into();
             }
@@ -201,6 +231,12 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
         o.n,
         crate::report::uniformity_markdown(&reports)
     );
+    let md = format!(
+        "{md}\n## Trajectory-based uniformity on overlapping analysis level sets\n\nThe same \
+         trajectories, hard-assigned to the cells reachable at exactly step t (not only those \
+         first reached then), H / ln min(N, n_t):\n\n{}",
+        crate::report::overlapping_markdown(&reports, &overlapping.sizes())
+    );
     crate::fileio::write_atomic(&o.out.join("uniformity.md"), md.as_bytes())?;
     let levels = reports[0].levels.clone();
     for (file, title, label, pick) in [
@@ -216,16 +252,22 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
             "H / ln min(N, n_t)",
             1,
         ),
+        (
+            "uniformity_trajectory_overlapping.png",
+            "Trajectory-based uniformity on overlapping level sets",
+            "H / ln min(N, n_t)",
+            2,
+        ),
     ] {
         let series: Vec<(String, Vec<f64>)> = reports
             .iter()
             .map(|r| {
-                let v = if pick == 0 {
-                    &r.one_step
-                } else {
-                    &r.trajectory
+                let v = match pick {
+                    0 => r.one_step.clone(),
+                    1 => r.trajectory.clone(),
+                    _ => r.trajectory_overlapping.clone().unwrap_or_default(),
                 };
-                (r.sampler.clone(), v.clone())
+                (r.sampler.clone(), v)
             })
             .collect();
         crate::plot::bars(&o.out.join(file), title, label, &levels, &series)?;
