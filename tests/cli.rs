@@ -552,7 +552,11 @@ fn uniformity_experiment_writes_tables_and_figures() {
         let over: Vec<f64> = serde_json::from_value(r["in_set_overlapping"].clone()).unwrap();
         let disjoint: Vec<f64> = serde_json::from_value(r["in_set"].clone()).unwrap();
         assert_eq!(over.len(), disjoint.len());
-        assert!(over.iter().zip(&disjoint).all(|(o, d)| o >= d), "{}", r["sampler"]);
+        assert!(
+            over.iter().zip(&disjoint).all(|(o, d)| o >= d),
+            "{}",
+            r["sampler"]
+        );
         assert!(r["trajectory_overlapping"].as_array().is_some());
     }
     // The graph variant walks from cell to cell, so on the level-set grid it never leaves them.

@@ -202,7 +202,15 @@ impl Prepared {
         } else {
             LevelSets::compute_on(&ls.system, &ls.system.analysis_grid, show_progress())?
         };
-        uniformity::evaluate(self.sampler().as_ref(), one_step, ls, &analysis, None, n, seed)
+        uniformity::evaluate(
+            self.sampler().as_ref(),
+            one_step,
+            ls,
+            &analysis,
+            None,
+            n,
+            seed,
+        )
     }
 }
 
