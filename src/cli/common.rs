@@ -6,7 +6,7 @@ use crate::experiment::bank::shipped_model;
 use crate::experiment::uniformity::{self, UniformityReport};
 use crate::flow::{read_flow, FlowNetwork, FlowOptions, FlowSampler, SpreadMode};
 use crate::levelset::{read_levelsets, LevelSets};
-use crate::metrics::{self, OneStep};
+use crate::metrics;
 use crate::neural::{Model, NeuralSampler};
 use crate::sampler::{Sampler, UniformSampler};
 use clap::{Args, ValueEnum};
@@ -141,29 +141,27 @@ impl SamplerArgs {
             Some(ls) if ls.steps() == system.steps => ls,
             _ => LevelSets::compute(&system, show)?,
         };
-        let source = match self.sampler {
-            SamplerKind::Uniform => Source::Uniform(Box::new(UniformSampler::new(&system))),
-            SamplerKind::Flow => {
-                let options = FlowOptions {
-                    spread: SpreadMode::from_name(&self.spread, 30)?,
-                };
-                Source::Flow(Box::new(FlowNetwork::build(&levelsets, &options, show)?))
-            }
-            SamplerKind::Neural => {
-                let path = self.model.clone().unwrap_or_else(shipped_model);
-                let model = Model::load_for(&path, &system)?;
-                Source::Neural(Box::new(NeuralSampler::for_system(model, &system)?))
-            }
-            SamplerKind::NeuralGraph => {
-                let path = self.model.clone().unwrap_or_else(shipped_model);
-                let model = Model::load_for(&path, &system)?;
-                let policy = NeuralSampler::for_system(model, &system)?;
-                Source::NeuralGraph(Box::new(FlowNetwork::from_policy(
-                    &levelsets, &policy, show,
-                )?))
-            }
-        };
+        let source =
+            match self.sampler {
+                SamplerKind::Uniform => Source::Uniform(Box::new(UniformSampler::new(&system))),
+                SamplerKind::Flow => {
+                    let options = FlowOptions {
+                        spread: SpreadMode::from_name(&self.spread, 30)?,
+                    };
+                    Source::Flow(Box::new(FlowNetwork::build(&levelsets, &options, show)?))
+                }
+                SamplerKind::Neural => Source::Neural(Box::new(self.neural_sampler(&system)?)),
+                SamplerKind::NeuralGraph => Source::NeuralGraph(Box::new(
+                    FlowNetwork::from_policy(&levelsets, &self.neural_sampler(&system)?, show)?,
+                )),
+            };
         Ok(Prepared { levelsets, source })
+    }
+
+    /// The `--model` policy (default the shipped model) as a sampler for `system`.
+    fn neural_sampler(&self, system: &System) -> Result<NeuralSampler> {
+        let path = self.model.clone().unwrap_or_else(shipped_model);
+        NeuralSampler::for_system(Model::load_for(&path, system)?, system)
     }
 }
 
@@ -191,10 +189,7 @@ impl Prepared {
         let ls = &self.levelsets;
         let one_step = match &self.source {
             Source::Uniform(u) => metrics::one_step(ls, u.as_ref()),
-            Source::Flow(net) | Source::NeuralGraph(net) => {
-                let masses: Vec<_> = (0..net.steps()).map(|k| net.next_level_mass(k)).collect();
-                OneStep::from_masses(ls, &masses)
-            }
+            Source::Flow(net) | Source::NeuralGraph(net) => net.one_step(),
             Source::Neural(n) => metrics::one_step(ls, n.as_ref()),
         };
         let analysis = if ls.system.analysis_grid == ls.system.grid {

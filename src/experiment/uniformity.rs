@@ -76,7 +76,11 @@ pub fn evaluate(
     let start = Instant::now();
     let trajs = sampler.sample(n, steps, seed)?;
     let tm = metrics::trajectory(&trajs, analysis);
-    let over = overlapping.map(|o| metrics::trajectory(&trajs, o));
+    let (trajectory_overlapping, in_set_overlapping) =
+        match overlapping.map(|o| metrics::trajectory(&trajs, o)) {
+            Some(m) => (Some(m.ratio), Some(m.in_set)),
+            None => (None, None),
+        };
     Ok(UniformityReport {
         sampler: sampler.name().to_string(),
         n,
@@ -92,8 +96,8 @@ pub fn evaluate(
         trajectory: tm.ratio,
         coverage: tm.coverage,
         in_set: tm.in_set,
-        trajectory_overlapping: over.as_ref().map(|m| m.ratio.clone()),
-        in_set_overlapping: over.map(|m| m.in_set),
+        trajectory_overlapping,
+        in_set_overlapping,
         seconds: start.elapsed().as_secs_f64(),
     })
 }
@@ -179,10 +183,6 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
         },
         o.show,
     )?;
-    let flow_one_step = |net: &FlowNetwork| {
-        let m: Vec<_> = (0..net.steps()).map(|k| net.next_level_mass(k)).collect();
-        OneStep::from_masses(&ls, &m)
-    };
     let continuous = super::bank::Rerolled {
         inner: FlowSampler::new(&balanced),
         system: &sys,
@@ -190,23 +190,19 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
     };
     let graph_sampler = FlowSampler::new(&graph).named("neural-graph");
     let plain_sampler = FlowSampler::new(&plain);
-    let balanced_sampler = FlowSampler::new(&balanced);
-    let runs: Vec<(&dyn Sampler, OneStep, Option<&str>)> = vec![
-        (&neural, metrics::one_step(&ls, &neural), None),
-        (&graph_sampler, flow_one_step(&graph), Some("neural-graph")),
-        (&plain_sampler, flow_one_step(&plain), None),
-        (
-            &balanced_sampler,
-            flow_one_step(&balanced),
-            Some("flow-balanced"),
-        ),
-        (&continuous, flow_one_step(&balanced), None),
-        (&uniform, metrics::one_step(&ls, &uniform), None),
+    let balanced_sampler = FlowSampler::new(&balanced).named("flow-balanced");
+    let runs: Vec<(&dyn Sampler, OneStep)> = vec![
+        (&neural, metrics::one_step(&ls, &neural)),
+        (&graph_sampler, graph.one_step()),
+        (&plain_sampler, plain.one_step()),
+        (&balanced_sampler, balanced.one_step()),
+        (&continuous, balanced.one_step()),
+        (&uniform, metrics::one_step(&ls, &uniform)),
     ];
     let reports = runs
         .into_iter()
-        .map(|(sampler, one_step, label)| {
-            let mut r = evaluate(
+        .map(|(sampler, one_step)| {
+            evaluate(
                 sampler,
                 one_step,
                 &ls,
@@ -214,11 +210,7 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
                 Some(&overlapping),
                 o.n,
                 o.seed,
-            )?;
-            if let Some(l) = label {
-                r.sampler = l.into();
-            }
-            Ok(r)
+            )
         })
         .collect::<Result<Vec<_>>>()?;
 

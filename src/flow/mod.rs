@@ -443,6 +443,13 @@ impl FlowNetwork {
         out
     }
 
+    /// The one-step metric of the sampler on every transition, from
+    /// [`FlowNetwork::next_level_mass`].
+    pub fn one_step(&self) -> crate::metrics::OneStep {
+        let masses: Vec<_> = (0..self.steps()).map(|k| self.next_level_mass(k)).collect();
+        crate::metrics::OneStep::from_masses(&self.levelsets, &masses)
+    }
+
     /// Position of `state`'s cell in L_t, if it is there.
     pub fn locate(&self, t: usize, state: &State) -> Option<usize> {
         let key: CellKey = self.levelsets.system.grid.key(state);
@@ -450,12 +457,12 @@ impl FlowNetwork {
     }
 }
 
-/// Arcs of transition t: flows zero, or with `policy` the summed probability
-/// `sum p(a | s)` of the (sub-cell sample s, action a) pairs that land on the arc (the actions
-/// are then the policy's own, see [`FlowNetwork::from_policy`]).
+/// Arcs of transition t under the system's actions: flows zero, or with `policy` the summed
+/// probability `sum p(a | s)` of the (sub-cell sample s, action a) pairs that land on the arc
+/// ([`FlowNetwork::from_policy`] sets the system's actions to the policy's own).
 fn build_arcs(ls: &LevelSets, t: usize, policy: Option<&dyn Policy>) -> Result<Transition> {
     let sys = &ls.system;
-    let actions: &[f64] = policy.and_then(|p| p.actions()).unwrap_or(&sys.actions);
+    let actions = &sys.actions;
     let na = actions.len();
     let from = &ls.levels[t];
     let to = &ls.levels[t + 1];
@@ -568,9 +575,6 @@ fn build_arcs(ls: &LevelSets, t: usize, policy: Option<&dyn Policy>) -> Result<T
         tr.flow.extend_from_slice(&c.weights);
         tr.action_ids.extend_from_slice(&c.ids);
         tr.action_counts.extend_from_slice(&c.counts);
-    }
-    if policy.is_none() {
-        tr.flow.iter_mut().for_each(|f| *f = 0.0);
     }
     tr.refresh(to.len());
     Ok(tr)
