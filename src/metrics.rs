@@ -89,34 +89,33 @@ pub fn policy_mass(ls: &LevelSets, policy: &dyn Policy, k: usize) -> (Vec<f64>, 
     for batch in centers.chunks(16_384) {
         probs.resize(batch.len() * na, 0.0);
         policy.probs_batch(k, batch, &mut probs);
-        let (m, e) = batch
+        // Each chunk lists its (cell, mass) hits; they are summed in chunk order, so the
+        // result does not depend on how rayon schedules the chunks.
+        let parts: Vec<(Vec<(usize, f64)>, f64)> = batch
             .par_chunks(512)
             .zip(probs.par_chunks(512 * na))
-            .fold(
-                || (vec![0.0; n_next], 0.0, vec![[0.0; 3]; na]),
-                |(mut mass, mut esc, mut next), (cells, p)| {
-                    for (c, p) in cells.iter().zip(p.chunks(na)) {
-                        prop.step_all(c, &mut next);
-                        for (y, &p) in next.iter().zip(p) {
-                            match sys.grid.try_key(y).and_then(|key| ls.position(k + 1, key)) {
-                                Some(i) => mass[i] += p,
-                                None => esc += p,
-                            }
+            .map(|(cells, p)| {
+                let mut next = vec![[0.0; 3]; na];
+                let mut hits = Vec::with_capacity(cells.len() * na);
+                let mut esc = 0.0;
+                for (c, p) in cells.iter().zip(p.chunks(na)) {
+                    prop.step_all(c, &mut next);
+                    for (y, &p) in next.iter().zip(p) {
+                        match sys.grid.try_key(y).and_then(|key| ls.position(k + 1, key)) {
+                            Some(i) => hits.push((i, p)),
+                            None => esc += p,
                         }
                     }
-                    (mass, esc, next)
-                },
-            )
-            .map(|(m, e, _)| (m, e))
-            .reduce(
-                || (vec![0.0; n_next], 0.0),
-                |(mut a, ea), (b, eb)| {
-                    a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
-                    (a, ea + eb)
-                },
-            );
-        mass.iter_mut().zip(&m).for_each(|(x, y)| *x += y);
-        esc += e;
+                }
+                (hits, esc)
+            })
+            .collect();
+        for (hits, e) in parts {
+            for (i, p) in hits {
+                mass[i] += p;
+            }
+            esc += e;
+        }
     }
     (mass, esc)
 }
