@@ -40,14 +40,14 @@ fn bench(c: &mut Criterion) {
     g.bench_function("rollout_and_cost_2560x15", |b| {
         b.iter(|| {
             rollout_block(&model, black_box(&start), T, &u, states.data_mut());
-            cost_block(&cost, T, states.data_mut(), &mut evals);
+            cost_block(&cost, T, states.data_mut(), &u, 1, &mut evals);
         })
     });
     g.finish();
 
     let sys = resolve("ks-coarse").unwrap();
     let tr = UniformSampler::new(&sys).sample(5000, T, 1).unwrap();
-    let bank = Arc::new(TrajectoryBank::new(&tr).unwrap());
+    let bank = Arc::new(TrajectoryBank::new(&tr, &sys).unwrap());
     let mut scratch = Vec::new();
     let mut rng = block_rng(0, 0);
     let idx: Vec<usize> = bank.draw(2500, &mut rng, &mut scratch).to_vec();

@@ -5,7 +5,7 @@
 //! [`SystemConfig`] is the file's literal content (it is embedded verbatim in output files);
 //! [`System`] is the validated, ready-to-use form.
 
-use crate::dynamics::{Dubins, KinematicBicycle, Model, Propagator, RandomWalk};
+use crate::dynamics::{Dubins, KinematicBicycle, Model, Propagator, RandomWalk, Vehicle};
 use crate::error::{Error, Result};
 use crate::grid::Grid;
 use serde::{Deserialize, Serialize};
@@ -35,13 +35,56 @@ pub struct SystemConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DynamicsConfig {
-    /// `bicycle`, `dubins` or `random_walk`.
+    /// `bicycle`, `unicycle`, `dubins` or `random_walk`.
     pub model: String,
-    /// Constant forward speed (m/s; x velocity for the random walk).
-    pub speed: f64,
+    /// Constant forward speed (m/s; x velocity for the random walk). With `actions.speeds` the
+    /// speed is a control instead and this field is not used (leave it out).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speed: Option<f64>,
     /// Wheelbase in m (bicycle only).
     #[serde(default)]
     pub wheelbase: Option<f64>,
+}
+
+/// A vehicle on its own: the `[dynamics]` and `[actions]` sections of a system config, the
+/// one description the level sets, the samplers, every controller and the simulator share.
+/// Embedded in controller configs as `[vehicle.dynamics]` / `[vehicle.actions]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleConfig {
+    /// Model and physical parameters.
+    pub dynamics: DynamicsConfig,
+    /// Action set; its bounds are the controllers' control limits.
+    pub actions: ActionsConfig,
+}
+
+impl Default for VehicleConfig {
+    /// The paper's F1Tenth car (the `[dynamics]` and `[actions]` of `configs/ks.toml`).
+    fn default() -> Self {
+        let c = SystemConfig::from_toml(include_str!("../configs/ks.toml"), Path::new("ks"))
+            .expect("the shipped ks config parses");
+        c.vehicle_config()
+    }
+}
+
+impl VehicleConfig {
+    /// Validate and build the vehicle for time step `dt`. Errors name the config field.
+    pub fn build(&self, dt: f64) -> Result<Vehicle> {
+        let sys = SystemConfig {
+            dynamics: self.dynamics.clone(),
+            actions: self.actions.clone(),
+            time: TimeConfig { dt, horizon: dt },
+            grid: GridConfig {
+                cell_x: 1.0,
+                cell_y: 1.0,
+                heading_bins: Some(1),
+            },
+            levelset: LevelSetConfig::default(),
+            analysis: None,
+        }
+        .build()?;
+        sys.require_vehicle()
+    }
 }
 
 /// Evenly spaced actions `linspace(min, max, count)`.
@@ -61,6 +104,11 @@ pub struct ActionsConfig {
     /// reference level-set sizes. Off by default.
     #[serde(default)]
     pub single_precision: bool,
+    /// Speeds (m/s, negative = reverse) that make speed a second control: the discrete action
+    /// set becomes the product of the angular actions and these speeds. Required by the
+    /// unicycle; optional for the bicycle (without it the bicycle runs at `dynamics.speed`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub speeds: Option<Vec<f64>>,
 }
 
 /// Discrete time.
@@ -142,9 +190,19 @@ pub struct System {
     pub mode: LevelSetMode,
     /// Sub-cell sample divisor (0 = centres only).
     pub subcell_divisor: f64,
+    /// Speeds of the speed control (m/s), empty for constant-speed models. With speeds the
+    /// discrete action set is `actions x speeds`.
+    pub speeds: Vec<f64>,
+    /// The vehicle the controllers and the simulator use (`None` for the planar random walk).
+    pub vehicle: Option<Vehicle>,
     /// The config this system was built from (embedded in output files).
     pub config: SystemConfig,
 }
+
+/// Largest number of discrete actions per control a config may ask for.
+pub const MAX_ACTIONS: usize = 4096;
+/// Largest number of speeds in `actions.speeds`.
+pub const MAX_SPEEDS: usize = 64;
 
 impl SystemConfig {
     /// Parse a config from TOML text; `origin` names the source in errors.
@@ -164,6 +222,14 @@ impl SystemConfig {
         Self::from_toml(&text, path)
     }
 
+    /// The `[dynamics]` and `[actions]` sections as a [`VehicleConfig`].
+    pub fn vehicle_config(&self) -> VehicleConfig {
+        VehicleConfig {
+            dynamics: self.dynamics.clone(),
+            actions: self.actions.clone(),
+        }
+    }
+
     /// Serialise back to TOML (used to embed the config in binary files).
     pub fn to_toml(&self) -> String {
         toml::to_string(self).expect("config serialises")
@@ -172,7 +238,50 @@ impl SystemConfig {
     /// Validate every field and build the [`System`].
     pub fn build(&self) -> Result<System> {
         let d = &self.dynamics;
-        finite_positive("dynamics.speed", d.speed)?;
+        let a = &self.actions;
+        let speeds = match &a.speeds {
+            None => Vec::new(),
+            Some(v) => {
+                if v.is_empty() || v.len() > MAX_SPEEDS {
+                    return Err(Error::config(
+                        "actions.speeds",
+                        format!("needs 1 to {MAX_SPEEDS} speeds, got {}", v.len()),
+                    ));
+                }
+                for &x in v {
+                    finite("actions.speeds", x)?;
+                }
+                if !matches!(d.model.as_str(), "bicycle" | "unicycle") {
+                    return Err(Error::config(
+                        "actions.speeds",
+                        "only the bicycle and the unicycle take speed as a control",
+                    ));
+                }
+                v.clone()
+            }
+        };
+        if d.model == "unicycle" && speeds.is_empty() {
+            return Err(Error::config(
+                "actions.speeds",
+                "required for the unicycle (its linear speeds, m/s)",
+            ));
+        }
+        // The constant speed: required without a speed control, meaningless with one.
+        let speed = if speeds.is_empty() {
+            let v = d.speed.ok_or_else(|| {
+                Error::config("dynamics.speed", "required (the constant forward speed)")
+            })?;
+            finite_positive("dynamics.speed", v)?;
+            v
+        } else {
+            if d.speed.is_some() {
+                return Err(Error::config(
+                    "dynamics.speed",
+                    "not used when actions.speeds makes speed a control; remove it",
+                ));
+            }
+            speeds.iter().fold(0.0f64, |m, v| m.max(v.abs()))
+        };
         let angular = d.model != "random_walk";
         let model = match d.model.as_str() {
             "bicycle" => {
@@ -180,14 +289,19 @@ impl SystemConfig {
                     Error::config("dynamics.wheelbase", "required for the bicycle model")
                 })?;
                 finite_positive("dynamics.wheelbase", l)?;
-                Model::Bicycle(KinematicBicycle::new(d.speed, l))
+                Model::Bicycle(KinematicBicycle::new(speed, l))
             }
-            "dubins" => Model::Dubins(Dubins::new(d.speed)),
-            "random_walk" => Model::RandomWalk(RandomWalk::new(d.speed)),
+            // With a speed control the level-set model is not used (guarded by
+            // `System::require_constant_speed`); Dubins at the top speed keeps the field valid.
+            "dubins" | "unicycle" => Model::Dubins(Dubins::new(speed)),
+            "random_walk" => Model::RandomWalk(RandomWalk::new(speed)),
             other => {
                 return Err(Error::config(
                     "dynamics.model",
-                    format!("unknown model `{other}` (expected bicycle, dubins or random_walk)"),
+                    format!(
+                        "unknown model `{other}` (expected bicycle, unicycle, dubins or \
+                         random_walk)"
+                    ),
                 ))
             }
         };
@@ -198,11 +312,13 @@ impl SystemConfig {
             ));
         }
 
-        let a = &self.actions;
         finite("actions.min", a.min)?;
         finite("actions.max", a.max)?;
-        if a.count == 0 {
-            return Err(Error::config("actions.count", "must be at least 1"));
+        if a.count == 0 || a.count > MAX_ACTIONS {
+            return Err(Error::config(
+                "actions.count",
+                format!("must be 1 to {MAX_ACTIONS}, got {}", a.count),
+            ));
         }
         if a.min > a.max {
             return Err(Error::config(
@@ -259,9 +375,40 @@ impl SystemConfig {
                 "must be 0 (centres only) or >= 2 (samples inside the cell)",
             ));
         }
+        let max_angle = a.min.abs().max(a.max.abs());
+        let vehicle = match d.model.as_str() {
+            "bicycle" if speeds.is_empty() => Some(Vehicle::Bicycle {
+                speed,
+                wheelbase: d.wheelbase.unwrap_or_default(),
+                max_steer: max_angle.to_radians(),
+            }),
+            "bicycle" => Some(Vehicle::BicycleSpeed {
+                wheelbase: d.wheelbase.unwrap_or_default(),
+                max_steer: max_angle.to_radians(),
+                min_speed: speeds.iter().copied().fold(f64::INFINITY, f64::min),
+                max_speed: speeds.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            }),
+            "unicycle" => Some(Vehicle::Unicycle {
+                max_turn_rate: max_angle.to_radians(),
+                min_speed: speeds.iter().copied().fold(f64::INFINITY, f64::min),
+                max_speed: speeds.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+            }),
+            "dubins" => Some(Vehicle::Dubins {
+                speed,
+                max_turn_rate: max_angle.to_radians(),
+            }),
+            _ => None,
+        };
+        if let Some(v) = &vehicle {
+            if max_angle > 0.0 {
+                v.validate(t.dt)?;
+            }
+        }
         Ok(System {
             model,
             actions,
+            speeds,
+            vehicle,
             dt: t.dt,
             steps,
             grid,
@@ -282,6 +429,47 @@ impl System {
     /// Parse and validate TOML text in one go.
     pub fn from_toml(text: &str) -> Result<Self> {
         SystemConfig::from_toml(text, Path::new("<string>"))?.build()
+    }
+
+    /// Error unless the system has constant speed (no `actions.speeds`): level sets, the flow
+    /// and Neural C-Uniform are built on the constant-speed action set only, for now. `what`
+    /// names the refused operation.
+    pub fn require_constant_speed(&self, what: &str) -> Result<()> {
+        if self.speeds.is_empty() && self.config.dynamics.model != "unicycle" {
+            Ok(())
+        } else {
+            Err(Error::Input(format!(
+                "{what} need a constant-speed system; this {} has speed as a control \
+                 (actions.speeds); use a uniform-action bank (`cuniform bank --sampler uniform`)",
+                self.config.dynamics.model
+            )))
+        }
+    }
+
+    /// The vehicle, or an error for systems without one (the planar random walk).
+    pub fn require_vehicle(&self) -> Result<Vehicle> {
+        self.vehicle.ok_or_else(|| {
+            Error::Input(format!(
+                "the {} system is not a vehicle a controller can drive",
+                self.model.name()
+            ))
+        })
+    }
+
+    /// The discrete action set as control vectors (`[angle, speed]` with speeds, `[angle]`
+    /// otherwise), flattened `dims` entries per action: the product set in angle-major order.
+    pub fn control_set(&self) -> (usize, Vec<f64>) {
+        if self.speeds.is_empty() {
+            (1, self.actions.clone())
+        } else {
+            let mut out = Vec::with_capacity(self.actions.len() * self.speeds.len() * 2);
+            for &a in &self.actions {
+                for &v in &self.speeds {
+                    out.extend_from_slice(&[a, v]);
+                }
+            }
+            (2, out)
+        }
     }
 
     /// A [`Propagator`] for this system's model, actions and time step.
@@ -371,6 +559,8 @@ pub fn builtin(name: &str) -> Option<&'static str> {
         "dubins" => Some(include_str!("../configs/dubins.toml")),
         "dubins-disjoint" => Some(include_str!("../configs/dubins-disjoint.toml")),
         "random-walk" => Some(include_str!("../configs/random-walk.toml")),
+        "ks-speed" => Some(include_str!("../configs/ks-speed.toml")),
+        "diff-drive" => Some(include_str!("../configs/diff-drive.toml")),
         _ => None,
     }
 }
@@ -395,6 +585,8 @@ mod tests {
             "dubins",
             "dubins-disjoint",
             "random-walk",
+            "ks-speed",
+            "diff-drive",
         ] {
             let s = resolve(name).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert!(s.steps > 0);

@@ -35,6 +35,10 @@ pub enum Error {
     /// An argument or input value is invalid (NaN state, empty set, impossible request).
     #[error("invalid input: {0}")]
     Input(String),
+    /// An artefact (level sets, flow, model, bank) was made for another vehicle or time step
+    /// than the one it is used with; the message names both.
+    #[error("vehicle mismatch: {0}")]
+    Mismatch(String),
     /// An I/O error, with the path involved.
     #[error("I/O error on {path}: {source}")]
     Io {

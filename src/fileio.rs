@@ -109,20 +109,32 @@ pub struct Reader<'a> {
     end: usize,
     /// The embedded config.
     pub config: SystemConfig,
+    /// The format version found in the header.
+    pub version: u32,
 }
 
 impl<'a> Reader<'a> {
     /// Open `path`, expecting kind `magic` (named `what` in errors) at format `version`.
     pub fn open(path: &'a Path, magic: &[u8; 8], version: u32, what: &str) -> Result<Self> {
+        Self::open_versions(path, magic, &[version], what)
+    }
+
+    /// [`Reader::open`] accepting any of `versions` (the one found is [`Reader::version`]).
+    pub fn open_versions(
+        path: &'a Path,
+        magic: &[u8; 8],
+        versions: &[u32],
+        what: &str,
+    ) -> Result<Self> {
         let data = std::fs::read(path).map_err(|e| Error::io(path, e))?;
         if data.len() < 24 || &data[..8] != magic {
             return Err(Error::format(path, format!("not a cuniform {what} file")));
         }
         let found = u32::from_le_bytes(data[8..12].try_into().expect("4 bytes"));
-        if found != version {
+        if !versions.contains(&found) {
             return Err(Error::format(
                 path,
-                format!("{what} format version {found}, this build reads version {version}"),
+                format!("{what} format version {found}, this build reads versions {versions:?}"),
             ));
         }
         let end = data.len() - 8;
@@ -149,6 +161,7 @@ impl<'a> Reader<'a> {
             pos: 16 + n,
             end,
             config,
+            version: found,
         })
     }
 
@@ -199,7 +212,12 @@ impl<'a> Reader<'a> {
         self.take(n)
     }
 
-    /// Error unless the whole body was consumed.
+    /// Bytes of body left before the checksum.
+    pub fn remaining(&self) -> usize {
+        self.end - self.pos
+    }
+
+    /// Error unless the whole body has been read.
     pub fn done(&self) -> Result<()> {
         if self.pos == self.end {
             Ok(())

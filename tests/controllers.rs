@@ -28,7 +28,7 @@ fn controller(kind: ControllerKind) -> Box<dyn Controller> {
     cfg.cost.goal_weights.heading = 0.0;
     let sys = resolve("ks-coarse").unwrap();
     let tr = UniformSampler::new(&sys).sample(2000, 15, 7).unwrap();
-    cfg.build(Some(Arc::new(TrajectoryBank::new(&tr).unwrap())))
+    cfg.build(Some(Arc::new(TrajectoryBank::new(&tr, &sys).unwrap())))
         .unwrap()
 }
 

@@ -9,7 +9,7 @@ use std::sync::Arc;
 fn bank(steps: usize) -> cuniform::Result<Arc<TrajectoryBank>> {
     let sys = resolve("ks-coarse")?;
     let t = UniformSampler::new(&sys).sample(5000, steps, 1)?;
-    Ok(Arc::new(TrajectoryBank::new(&t)?))
+    Ok(Arc::new(TrajectoryBank::new(&t, &sys)?))
 }
 
 fn opts(out: &std::path::Path) -> SuiteOptions<'static> {

@@ -23,7 +23,7 @@
 use super::{Controller, ControllerConfig, ControllerKind, Problem};
 use crate::config::resolve;
 use crate::cost::PathCost;
-use crate::dynamics::{Dynamics, KinematicBicycle, State};
+use crate::dynamics::State;
 use crate::error::{Error, Result};
 use crate::sampler::{Sampler, TrajectoryBank, UniformSampler};
 use crate::world::{Circle, Costmap, InflationParams};
@@ -182,7 +182,7 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
             spec.steps,
             spec.seed,
         )?;
-        Some(Arc::new(TrajectoryBank::new(&tr)?))
+        Some(Arc::new(TrajectoryBank::new(&tr, &sys)?))
     } else {
         None
     };
@@ -190,7 +190,7 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
     let (cm, start, goal) = scene()?;
     let cost = PathCost::new(&cm, &goal, &cfg.cost)?;
     let problem = Problem::new(&cost);
-    let bike = KinematicBicycle::new(cfg.model.speed, cfg.model.wheelbase);
+    let plant = ctl.model().vehicle;
     let mut state = start;
     let mut times = Vec::with_capacity(spec.iters);
     let mut rollout = Vec::with_capacity(spec.iters);
@@ -212,7 +212,7 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
             select.push(d.timing.select_ns as f64 * 1e-6);
             rollouts = d.rollouts;
         }
-        state = bike.step(&state, cmd.steering, 0.1);
+        state = plant.step(&state, &cmd.controls, 0.1);
         let done = (state[0] - goal[0]).hypot(state[1] - goal[1]) < 0.4;
         if done || cm.collides(state[0] as f32, state[1] as f32) {
             state = start;

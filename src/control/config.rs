@@ -1,8 +1,11 @@
 //! Controller hyperparameters (TOML), with the paper's values as defaults.
 
+use super::noise::Noise;
 use super::rollout::RolloutModel;
 use super::{Controller, CuLogMppi, CuMppi, LogMppi, Mppi, SvgMppi};
+use crate::config::{System, VehicleConfig};
 use crate::cost::PathCostParams;
+use crate::dynamics::{Vehicle, MAX_CONTROLS};
 use crate::error::{Error, Result};
 use crate::sampler::TrajectoryBank;
 use serde::{Deserialize, Serialize};
@@ -26,7 +29,7 @@ pub enum ControllerKind {
     CuLogMppi,
 }
 
-/// The vehicle model the controllers roll out.
+/// The rollout horizon and timing. The vehicle itself is [`ControllerConfig::vehicle`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ModelParams {
@@ -34,30 +37,39 @@ pub struct ModelParams {
     pub dt: f64,
     /// Horizon in steps T.
     pub steps: usize,
-    /// Constant forward speed (m/s).
-    pub speed: f64,
-    /// Wheelbase (m).
-    pub wheelbase: f64,
-    /// Steering limit (degrees); controls are clamped to +-this.
-    pub max_steer_deg: f64,
     /// Control period (s): warm starts shift by `control_period / dt` steps (fractional).
     /// The paper runs at 10 Hz (0.1 s); set it to `dt` for the released shift-by-one.
     pub control_period: f64,
+    /// Old place of the vehicle's speed (m/s). Accepted only when it equals the vehicle's
+    /// (`[vehicle.dynamics] speed`), so a config cannot plan with one car and drive another.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub speed: Option<f64>,
+    /// Old place of the wheelbase (m); must equal the vehicle's.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wheelbase: Option<f64>,
+    /// Old place of the steering limit (degrees); must equal the vehicle's action bound.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_steer_deg: Option<f64>,
 }
 
 impl Default for ModelParams {
-    /// dt 0.2 s, T = 15 (3 s), v = 1 m/s, L = 0.324 m, +-30 degrees.
+    /// dt 0.2 s, T = 15 (3 s), 10 Hz control.
     fn default() -> Self {
         Self {
             dt: 0.2,
             steps: 15,
-            speed: 1.0,
-            wheelbase: 0.324,
-            max_steer_deg: 30.0,
             control_period: 0.1,
+            speed: None,
+            wheelbase: None,
+            max_steer_deg: None,
         }
     }
 }
+
+/// Largest horizon (steps) a controller config may ask for.
+pub const MAX_STEPS: usize = 1000;
+/// Largest number of samples any stage may ask for.
+pub const MAX_SAMPLES: usize = 1 << 22;
 
 impl ModelParams {
     /// Warm-start shift in steps (`control_period / dt`).
@@ -65,23 +77,61 @@ impl ModelParams {
         self.control_period / self.dt
     }
 
-    /// Validate and build the rollout model.
-    pub fn build(&self) -> Result<RolloutModel> {
+    /// Validate the timing fields.
+    pub fn validate(&self) -> Result<()> {
         if !(self.control_period.is_finite() && self.control_period >= 0.0) {
             return Err(Error::config(
                 "model.control_period",
                 "must be finite and >= 0",
             ));
         }
-        if self.steps == 0 {
-            return Err(Error::config("model.steps", "must be >= 1"));
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return Err(Error::config("model.dt", "must be finite and > 0"));
         }
-        RolloutModel::new(
-            self.dt,
-            self.speed,
-            self.wheelbase,
-            self.max_steer_deg.to_radians(),
-        )
+        if self.steps == 0 || self.steps > MAX_STEPS {
+            return Err(Error::config(
+                "model.steps",
+                format!("must be 1 to {MAX_STEPS}, got {}", self.steps),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Check the legacy vehicle fields against the vehicle.
+    fn check_against(&self, vehicle: &Vehicle) -> Result<()> {
+        let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
+        let mismatch = |field: &str, got: f64, want: String| {
+            Err(Error::config(
+                field,
+                format!(
+                    "{got} disagrees with the vehicle, {want}; the vehicle is set once, in \
+                     [vehicle.dynamics] / [vehicle.actions] or by --config VEHICLE.toml \
+                     (remove this field)"
+                ),
+            ))
+        };
+        if let Some(v) = self.speed {
+            match *vehicle {
+                Vehicle::Bicycle { speed, .. } | Vehicle::Dubins { speed, .. }
+                    if close(v, speed) => {}
+                _ => return mismatch("model.speed", v, vehicle.describe()),
+            }
+        }
+        if let Some(l) = self.wheelbase {
+            match *vehicle {
+                Vehicle::Bicycle { wheelbase, .. } | Vehicle::BicycleSpeed { wheelbase, .. }
+                    if close(l, wheelbase) => {}
+                _ => return mismatch("model.wheelbase", l, vehicle.describe()),
+            }
+        }
+        if let Some(m) = self.max_steer_deg {
+            match *vehicle {
+                Vehicle::Bicycle { max_steer, .. } | Vehicle::BicycleSpeed { max_steer, .. }
+                    if close(m.to_radians(), max_steer) => {}
+                _ => return mismatch("model.max_steer_deg", m, vehicle.describe()),
+            }
+        }
+        Ok(())
     }
 }
 
@@ -120,6 +170,11 @@ pub struct MppiParams {
     /// Warm start: shift the solution by `model.control_period / model.dt` steps for the next
     /// tick (plain MPPI / log-MPPI).
     pub warm_start: bool,
+    /// Noise std of the speed control (m/s), for vehicles with speed as a control; read as a
+    /// variance with `sigma_is_variance`.
+    pub sigma_speed: f64,
+    /// What to command when every sample collides or the solution is not finite.
+    pub fallback: super::Fallback,
     /// gamma of the information-theoretic control cost `gamma lambda sum_t U_t eps_t / var`
     /// added to each sample's cost (Williams et al.; `var` is the effective noise variance).
     /// 0 = off, as in the released CU-MPPI code; 1 = the full importance-sampling term.
@@ -135,6 +190,8 @@ impl Default for MppiParams {
             lambda: 0.5,
             iterations: 1,
             log_normal: super::noise::LogNormalKind::Ros,
+            sigma_speed: 0.2,
+            fallback: super::Fallback::Hold,
             zero_noise_sample: true,
             update: UpdateRule::Clipped,
             warm_start: true,
@@ -153,19 +210,52 @@ impl MppiParams {
         }
     }
 
-    /// Validate ranges.
-    pub fn validate(&self) -> Result<()> {
-        if self.samples == 0 {
-            return Err(Error::config("mppi.samples", "must be >= 1"));
+    /// The speed-noise std (m/s).
+    pub fn speed_std(&self) -> f64 {
+        if self.sigma_is_variance {
+            self.sigma_speed.sqrt()
+        } else {
+            self.sigma_speed
         }
-        if !(self.sigma.is_finite() && self.sigma >= 0.0) {
-            return Err(Error::config("mppi.sigma", "must be finite and >= 0"));
+    }
+
+    /// Gaussian noise of each control entry (steering std, speed std).
+    pub fn gaussian_noise(&self) -> [Noise; MAX_CONTROLS] {
+        [
+            Noise::gaussian(self.std()),
+            Noise::gaussian(self.speed_std()),
+        ]
+    }
+
+    /// log-MPPI's normal x log-normal noise of each control entry.
+    pub fn log_normal_noise(&self) -> [Noise; MAX_CONTROLS] {
+        [
+            Noise::log_normal(self.std(), self.log_normal),
+            Noise::log_normal(self.speed_std(), self.log_normal),
+        ]
+    }
+
+    /// Validate ranges (stds small enough that every f32 draw stays finite).
+    pub fn validate(&self) -> Result<()> {
+        if self.samples == 0 || self.samples > MAX_SAMPLES {
+            return Err(Error::config(
+                "mppi.samples",
+                format!("must be 1 to {MAX_SAMPLES}, got {}", self.samples),
+            ));
+        }
+        for (name, v) in [
+            ("mppi.sigma", self.sigma),
+            ("mppi.sigma_speed", self.sigma_speed),
+        ] {
+            if !(v.is_finite() && (0.0..=1e6).contains(&v)) {
+                return Err(Error::config(name, format!("must be in [0, 1e6], got {v}")));
+            }
         }
         if !(self.lambda.is_finite() && self.lambda > 0.0) {
             return Err(Error::config("mppi.lambda", "must be finite and > 0"));
         }
-        if self.iterations == 0 {
-            return Err(Error::config("mppi.iterations", "must be >= 1"));
+        if self.iterations == 0 || self.iterations > 1000 {
+            return Err(Error::config("mppi.iterations", "must be 1 to 1000"));
         }
         if !(self.control_cost.is_finite() && self.control_cost >= 0.0) {
             return Err(Error::config(
@@ -195,6 +285,22 @@ pub struct CuParams {
     pub redraw: bool,
 }
 
+impl CuParams {
+    /// Validate ranges.
+    pub fn validate(&self) -> Result<()> {
+        if self.samples > MAX_SAMPLES {
+            return Err(Error::config(
+                "cu.samples",
+                format!("must be at most {MAX_SAMPLES}"),
+            ));
+        }
+        if !(self.tie_tolerance.is_finite() && self.tie_tolerance >= 0.0) {
+            return Err(Error::config("cu.tie_tolerance", "must be finite and >= 0"));
+        }
+        Ok(())
+    }
+}
+
 impl Default for CuParams {
     fn default() -> Self {
         Self {
@@ -221,6 +327,9 @@ pub struct SvgParams {
     pub non_biased_rate: f64,
     /// Initial / fixed steering variance (`steer_cov`).
     pub steer_cov: f64,
+    /// Fixed variance of the speed control (vehicles with speed as a control; the covariance
+    /// adaptation fits the steering only).
+    pub speed_cov: f64,
     /// Number of guide particles (`guide_sample_num`).
     pub guides: usize,
     /// Temperature of the gradient estimate (`grad_lambda`).
@@ -260,6 +369,7 @@ impl Default for SvgParams {
             alpha: 0.1,
             non_biased_rate: 0.1,
             steer_cov: 0.01,
+            speed_cov: 0.04,
             guides: 1,
             grad_lambda: 3.0,
             grad_samples: 100,
@@ -304,6 +414,20 @@ impl SvgParams {
         if !(self.step_size.is_finite() && self.step_size >= 0.0) {
             return Err(Error::config("svg.step_size", "must be finite and >= 0"));
         }
+        if self.samples > MAX_SAMPLES
+            || self.grad_samples > MAX_SAMPLES
+            || self.guides > 1024
+            || self.iterations > 1000
+        {
+            return Err(Error::config(
+                "svg.samples",
+                "samples and grad_samples at most 2^22, guides at most 1024, iterations at \
+                 most 1000",
+            ));
+        }
+        if !(self.speed_cov.is_finite() && self.speed_cov > 0.0) {
+            return Err(Error::config("svg.speed_cov", "must be finite and > 0"));
+        }
         if self.samples == 0 || self.guides == 0 || self.grad_samples == 0 {
             return Err(Error::config(
                 "svg.samples",
@@ -325,7 +449,10 @@ pub struct ControllerConfig {
     pub kind: ControllerKind,
     /// Seed of every random stream (noise, bank draws, tie-breaks).
     pub seed: u64,
-    /// Rollout model.
+    /// The vehicle (motion model and control bounds): the same `[dynamics]` + `[actions]`
+    /// a system config holds. Defaults to the paper's car.
+    pub vehicle: VehicleConfig,
+    /// Rollout horizon and timing.
     pub model: ModelParams,
     /// MPPI stage (MPPI, log-MPPI, CU-MPPI, CU-LogMPPI).
     pub mppi: MppiParams,
@@ -360,9 +487,51 @@ impl ControllerConfig {
         Self::from_toml(&text, path)
     }
 
+    /// Defaults for `kind` on the vehicle, time step and horizon of `system`.
+    pub fn for_system(kind: ControllerKind, system: &System) -> Result<Self> {
+        let mut c = Self::new(kind);
+        c.use_system(system)?;
+        Ok(c)
+    }
+
+    /// Plan with `system`'s vehicle, time step and horizon (the CLI's `--config VEHICLE.toml`).
+    pub fn use_system(&mut self, system: &System) -> Result<()> {
+        system.require_vehicle()?;
+        self.vehicle = system.config.vehicle_config();
+        self.model.dt = system.dt;
+        self.model.steps = system.steps;
+        self.model.speed = None;
+        self.model.wheelbase = None;
+        self.model.max_steer_deg = None;
+        Ok(())
+    }
+
+    /// The validated vehicle this config plans with.
+    pub fn vehicle(&self) -> Result<Vehicle> {
+        let v = self.vehicle.build(self.model.dt)?;
+        self.model.check_against(&v)?;
+        Ok(v)
+    }
+
+    /// Validate the vehicle and timing and build the rollout model.
+    pub fn rollout_model(&self) -> Result<RolloutModel> {
+        self.model.validate()?;
+        RolloutModel::for_vehicle(&self.vehicle()?, self.model.dt)
+    }
+
+    /// Validate every section, including those the configured controller does not use, so
+    /// a bad value never hides until another controller is chosen.
+    pub fn validate(&self) -> Result<()> {
+        self.rollout_model()?;
+        self.mppi.validate()?;
+        self.cu.validate()?;
+        self.svg.validate()?;
+        self.cost.validate()
+    }
+
     /// Build the controller. CU variants need a `bank` (else an error).
     pub fn build(&self, bank: Option<Arc<TrajectoryBank>>) -> Result<Box<dyn Controller>> {
-        self.cost.validate()?;
+        self.validate()?;
         let need_bank = || {
             bank.clone()
                 .ok_or_else(|| Error::Input("CU-MPPI needs a trajectory bank".into()))

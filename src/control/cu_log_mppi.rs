@@ -2,22 +2,21 @@
 //! variant the released CU-MPPI code actually runs).
 
 use super::cu_mppi::CuMppi;
-use super::noise::Noise;
-use super::rollout::TrajBuffer;
+use super::rollout::{RolloutModel, TrajBuffer};
 use super::{Command, Controller, ControllerConfig, Diagnostics, Problem};
 use crate::dynamics::State;
 use crate::error::Result;
 use crate::sampler::TrajectoryBank;
 use std::sync::Arc;
 
-/// CU-LogMPPI: [`CuMppi`] with [`Noise::NormalLogNormal`] noise.
+/// CU-LogMPPI: [`CuMppi`] with [`super::noise::Noise::NormalLogNormal`] noise.
 #[derive(Debug, Clone)]
 pub struct CuLogMppi(CuMppi);
 
 impl CuLogMppi {
     /// CU-LogMPPI from `cfg` and a trajectory bank.
     pub fn new(cfg: &ControllerConfig, bank: Arc<TrajectoryBank>) -> Result<Self> {
-        let noise = Noise::log_normal(cfg.mppi.std(), cfg.mppi.log_normal);
+        let noise = cfg.mppi.log_normal_noise();
         Ok(Self(CuMppi::with_noise(cfg, bank, noise, "cu_log_mppi")?))
     }
 }
@@ -40,5 +39,8 @@ impl Controller for CuLogMppi {
     }
     fn reset(&mut self) {
         self.0.reset()
+    }
+    fn model(&self) -> &RolloutModel {
+        self.0.model()
     }
 }

@@ -10,13 +10,13 @@
 
 use super::mppi::MppiCore;
 use super::noise::{FastRng, Noise};
-use super::rollout::{cost_block, run_inline, Rollouts, TrajBuffer, SAMPLE_BLOCK};
+use super::rollout::{cost_block, run_inline, RolloutModel, Rollouts, TrajBuffer, SAMPLE_BLOCK};
 use super::{
-    check_state, mix_seed, shift_by, Command, Controller, ControllerConfig, CuParams, Diagnostics,
-    Problem,
+    check_state, mix_seed, shift_by_dims, Command, Controller, ControllerConfig, CuParams,
+    Diagnostics, Problem,
 };
 use crate::cost::Eval;
-use crate::dynamics::State;
+use crate::dynamics::{State, MAX_CONTROLS};
 use crate::error::{Error, Result};
 use crate::sampler::TrajectoryBank;
 use rand::Rng;
@@ -37,6 +37,7 @@ pub struct CuMppi {
     scratch: Vec<usize>,
     idx: Vec<usize>,
     placed: TrajBuffer,
+    placed_u: Vec<f32>,
     evals: Vec<Eval>,
     prev: Vec<f64>,
     has_prev: bool,
@@ -48,14 +49,15 @@ pub struct CuMppi {
 impl CuMppi {
     /// Gaussian CU-MPPI from `cfg` (`model`, `mppi`, `cu` sections) and a bank.
     pub fn new(cfg: &ControllerConfig, bank: Arc<TrajectoryBank>) -> Result<Self> {
-        Self::with_noise(cfg, bank, Noise::gaussian(cfg.mppi.std()), "cu_mppi")
+        Self::with_noise(cfg, bank, cfg.mppi.gaussian_noise(), "cu_mppi")
     }
 
-    /// CU-MPPI with an arbitrary MPPI-stage noise and report name.
+    /// CU-MPPI with an arbitrary MPPI-stage noise per control entry and report name. Errors
+    /// when the bank was made for another vehicle or time step than `cfg`'s.
     pub fn with_noise(
         cfg: &ControllerConfig,
         bank: Arc<TrajectoryBank>,
-        noise: Noise,
+        noise: [Noise; MAX_CONTROLS],
         name: &'static str,
     ) -> Result<Self> {
         if bank.is_empty() {
@@ -67,11 +69,12 @@ impl CuMppi {
                 "needs at least one candidate (samples >= 1 or include_previous)",
             ));
         }
-        if !(cfg.cu.tie_tolerance.is_finite() && cfg.cu.tie_tolerance >= 0.0) {
-            return Err(Error::config("cu.tie_tolerance", "must be finite and >= 0"));
-        }
+        cfg.cu.validate()?;
         let core = MppiCore::new(cfg, noise)?;
+        bank.check_vehicle(&core.model.vehicle, core.model.dt)?;
         let t = core.steps();
+        let dims = core.dims;
+        let prev = core.u.clone();
         let n = cfg.cu.samples.min(bank.len());
         Ok(Self {
             core,
@@ -84,10 +87,11 @@ impl CuMppi {
             scratch: Vec::new(),
             idx: Vec::with_capacity(n),
             placed: TrajBuffer::new(n, t),
+            placed_u: Vec::with_capacity(n * t * dims),
             evals: vec![Eval::default(); n + 1],
-            prev: vec![0.0; t],
+            prev,
             has_prev: false,
-            single: Rollouts::new(1, t),
+            single: Rollouts::new(1, t, dims),
             ties: Vec::with_capacity(16),
             diag: Diagnostics::default(),
         })
@@ -97,10 +101,13 @@ impl CuMppi {
     /// control when the bank is shorter than the horizon).
     fn set_nominal_from_bank(&mut self, i: usize) {
         let a = self.bank.actions_of(i);
-        let m = self.core.model.max_steer;
-        for (t, u) in self.core.u.iter_mut().enumerate() {
-            let v = a[t.min(a.len() - 1)] as f64;
-            *u = v.clamp(-m, m);
+        let dims = self.core.dims;
+        let last = a.len() / dims - 1;
+        let model = &self.core.model;
+        for (j, u) in self.core.u.iter_mut().enumerate() {
+            let (t, d) = (j / dims, j % dims);
+            let v = a[t.min(last) * dims + d] as f64;
+            *u = model.clamp_f64(j, v);
         }
     }
 }
@@ -130,19 +137,30 @@ impl Controller for CuMppi {
         self.bank
             .place_prefix(&self.idx, state, horizon, &mut self.placed)?;
         let steps = self.placed.steps();
+        let dims = self.core.dims;
         let stride = TrajBuffer::stride(steps);
+        // The candidates' controls, so cost terms that see controls score them too.
+        self.placed_u.clear();
+        for &i in &self.idx {
+            self.placed_u
+                .extend_from_slice(&self.bank.actions_of(i)[..steps * dims]);
+        }
         self.evals.resize(n + 1, Eval::default());
         let placed = self.placed.data_mut();
         let evals = &mut self.evals[..n];
-        let work = |(s, e): (&[f32], &mut [Eval])| cost_block(cost, steps, s, e);
+        let row = SAMPLE_BLOCK * steps * dims;
+        let work =
+            |((s, u), e): ((&[f32], &[f32]), &mut [Eval])| cost_block(cost, steps, s, u, dims, e);
         if run_inline(n) {
             placed
                 .chunks(SAMPLE_BLOCK * stride)
+                .zip(self.placed_u.chunks(row))
                 .zip(evals.chunks_mut(SAMPLE_BLOCK))
                 .for_each(work);
         } else {
             placed
                 .par_chunks(SAMPLE_BLOCK * stride)
+                .zip(self.placed_u.par_chunks(row))
                 .zip(evals.par_chunks_mut(SAMPLE_BLOCK))
                 .for_each(work);
         }
@@ -152,15 +170,14 @@ impl Controller for CuMppi {
         let mut n_cand = n;
         if self.params.include_previous && self.has_prev {
             let prev = &self.prev;
-            let m = self.core.model.max_steer as f32;
-            self.single.resize(1, t_n);
-            self.single
-                .run(&self.core.model, state, cost, |_, _, eps, ctl| {
-                    eps.fill(0.0);
-                    for (c, &u) in ctl.iter_mut().zip(prev) {
-                        *c = (u as f32).clamp(-m, m);
-                    }
-                });
+            let model = &self.core.model;
+            self.single.resize(1, t_n, dims);
+            self.single.run(model, state, cost, |_, _, eps, ctl| {
+                eps.fill(0.0);
+                for (j, (c, &u)) in ctl.iter_mut().zip(prev).enumerate() {
+                    *c = model.clamp_f32(j, u as f32);
+                }
+            });
             self.evals[n] = self.single.evals()[0];
             n_cand = n + 1;
         }
@@ -209,9 +226,9 @@ impl Controller for CuMppi {
             .core
             .solve(state, cost, mix_seed(self.seed, self.tick, 0));
         self.core.record(state, &info, &mut self.diag);
-        let cmd = self.core.command();
+        let cmd = self.core.command(self.diag.all_collided);
         self.prev.copy_from_slice(&self.core.u);
-        shift_by(&mut self.prev, self.shift);
+        shift_by_dims(&mut self.prev, dims, self.shift);
         self.has_prev = true;
         self.tick += 1;
         self.diag.rollouts = n_cand + self.core.samples * self.core.iterations;
@@ -233,10 +250,14 @@ impl Controller for CuMppi {
     }
 
     fn reset(&mut self) {
-        self.core.u.fill(0.0);
-        self.prev.fill(0.0);
+        self.core.reset_controls();
+        self.prev.copy_from_slice(&self.core.u);
         self.has_prev = false;
         self.tick = 0;
         self.scratch.clear();
+    }
+
+    fn model(&self) -> &RolloutModel {
+        &self.core.model
     }
 }

@@ -3,26 +3,25 @@
 //! effective std are documented in [`super::noise`].
 
 use super::mppi::Mppi;
-use super::noise::Noise;
-use super::rollout::TrajBuffer;
+use super::rollout::{RolloutModel, TrajBuffer};
 use super::{Command, Controller, ControllerConfig, Diagnostics, Problem};
 use crate::dynamics::State;
 use crate::error::Result;
 
-/// log-MPPI: [`Mppi`] with [`Noise::NormalLogNormal`] noise.
+/// log-MPPI: [`Mppi`] with [`super::noise::Noise::NormalLogNormal`] noise.
 #[derive(Debug, Clone)]
 pub struct LogMppi(Mppi);
 
 impl LogMppi {
     /// log-MPPI from `cfg` (`model` and `mppi` sections; `mppi.sigma` is the normal factor's std).
     pub fn new(cfg: &ControllerConfig) -> Result<Self> {
-        let noise = Noise::log_normal(cfg.mppi.std(), cfg.mppi.log_normal);
+        let noise = cfg.mppi.log_normal_noise();
         Ok(Self(Mppi::with_noise(cfg, noise, "log_mppi")?))
     }
 
     /// The effective steering-noise std (rad) of this configuration.
     pub fn effective_std(&self) -> f64 {
-        self.0.core().noise.effective_std()
+        self.0.core().noise[0].effective_std()
     }
 }
 
@@ -41,5 +40,8 @@ impl Controller for LogMppi {
     }
     fn reset(&mut self) {
         self.0.reset()
+    }
+    fn model(&self) -> &RolloutModel {
+        self.0.model()
     }
 }

@@ -21,7 +21,7 @@
 //!
 //! // A uniform-action bank stands in for Neural C-Uniform trajectories.
 //! let sys = resolve("ks-coarse")?;
-//! let bank = TrajectoryBank::new(&UniformSampler::new(&sys).sample(500, 15, 1)?)?;
+//! let bank = TrajectoryBank::new(&UniformSampler::new(&sys).sample(500, 15, 1)?, &sys)?;
 //! let mut cfg = ControllerConfig::new(ControllerKind::CuMppi);
 //! cfg.mppi.samples = 200;
 //! let mut ctl = cfg.build(Some(Arc::new(bank)))?;
@@ -51,13 +51,13 @@ pub use config::{
 pub use cu_log_mppi::CuLogMppi;
 pub use cu_mppi::CuMppi;
 pub use log_mppi::LogMppi;
-pub use mppi::{Mppi, MppiCore, SolveInfo};
+pub use mppi::{initial_controls, Mppi, MppiCore, SolveInfo};
 pub use svg_mppi::SvgMppi;
 
 use crate::cost::Cost;
-use crate::dynamics::State;
+use crate::dynamics::{State, Vehicle, MAX_CONTROLS};
 use crate::error::{Error, Result};
-use rollout::TrajBuffer;
+use rollout::{RolloutModel, TrajBuffer};
 
 /// What to optimise: the trajectory cost (it carries the goal and the costmap).
 #[derive(Clone, Copy)]
@@ -73,13 +73,91 @@ impl<'a> Problem<'a> {
     }
 }
 
+/// Whether a command is the optimiser's or a fallback.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CommandStatus {
+    /// The first control of the optimised sequence.
+    #[default]
+    Optimal,
+    /// Every sample of the last solve collided: the command is the configured [`Fallback`].
+    Infeasible,
+    /// The optimised sequence was not finite (overflow): the command is the [`Fallback`].
+    NonFinite,
+}
+
+/// What a controller commands when no sampled trajectory is collision-free (as Nav2's MPPI
+/// optimizer's fallback), or when the solution is not finite.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Fallback {
+    /// Apply the optimiser's command anyway (today's behaviour), flagged as infeasible. A
+    /// non-finite solution becomes zero steering at the slowest-magnitude speed.
+    #[default]
+    Hold,
+    /// Zero steering at the admissible speed closest to zero (a full stop where 0 is allowed;
+    /// constant-speed vehicles cannot slow down, so this is zero steering at their speed).
+    Brake,
+    /// Zero steering at the most negative admissible speed (falls back to `brake` for
+    /// vehicles that cannot reverse).
+    Reverse,
+}
+
 /// The command to apply now.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Command {
-    /// Steering angle (rad), within the steering limit.
+    /// Angular control: the steering angle (rad, bicycle) or the turn rate (rad/s, unicycle and
+    /// Dubins), within the vehicle's bounds.
     pub steering: f64,
-    /// Forward speed (m/s).
+    /// Forward speed (m/s; negative = reverse).
     pub speed: f64,
+    /// The control vector to apply (`[steering, speed]`, or `[steering, 0]` for constant-speed
+    /// vehicles, whose speed is fixed).
+    pub controls: [f64; MAX_CONTROLS],
+    /// Whether this is the optimiser's command or a fallback.
+    pub status: CommandStatus,
+}
+
+impl Command {
+    /// The command for the first control `u0` of a solution (`dims` entries), applying
+    /// `fallback` when `all_collided` or when `u0` is not finite.
+    pub fn from_solution(
+        vehicle: &Vehicle,
+        u0: &[f64],
+        all_collided: bool,
+        fallback: Fallback,
+    ) -> Self {
+        let dims = vehicle.dims();
+        let finite = u0.iter().take(dims).all(|v| v.is_finite());
+        let status = if !finite {
+            CommandStatus::NonFinite
+        } else if all_collided {
+            CommandStatus::Infeasible
+        } else {
+            CommandStatus::Optimal
+        };
+        let mut controls = [0.0; MAX_CONTROLS];
+        let (lo, hi) = vehicle.bounds();
+        let slowest = || 0.0f64.clamp(lo[1], hi[1]);
+        match (status, fallback) {
+            (CommandStatus::Optimal, _) | (CommandStatus::Infeasible, Fallback::Hold) => {
+                controls[..dims].copy_from_slice(&u0[..dims]);
+                vehicle.clamp(&mut controls);
+            }
+            (_, Fallback::Reverse) if vehicle.can_reverse() => controls[1] = lo[1],
+            _ => {
+                if dims == 2 {
+                    controls[1] = slowest();
+                }
+            }
+        }
+        Command {
+            steering: controls[0],
+            speed: vehicle.speed_of(&controls),
+            controls,
+            status,
+        }
+    }
 }
 
 /// Wall-clock time of each stage of the last tick, in nanoseconds.
@@ -143,6 +221,10 @@ pub trait Controller: Send {
 
     /// Forget the warm start and the tick counter (the RNG restarts from the seed).
     fn reset(&mut self);
+
+    /// The vehicle model and rollout step this controller plans with; the simulator drives
+    /// this same vehicle, so the plan and the plant cannot disagree.
+    fn model(&self) -> &RolloutModel;
 }
 
 /// Error unless every entry of `state` is finite.
@@ -166,6 +248,32 @@ pub fn mix_seed(seed: u64, tick: u64, stage: u64) -> u64 {
 /// Shift a control sequence left by one step, repeating the last element (warm start).
 pub fn shift_left(u: &mut [f64]) {
     shift_by(u, 1.0);
+}
+
+/// [`shift_by`] for a flattened sequence of `dims` control entries per step (`u[t * dims + d]`):
+/// each entry's sequence is shifted on its own. `dims == 1` is exactly [`shift_by`].
+pub fn shift_by_dims(u: &mut [f64], dims: usize, s: f64) {
+    if dims <= 1 {
+        return shift_by(u, s);
+    }
+    let n = u.len() / dims;
+    let mut col = [0.0f64; 64];
+    let mut heap = Vec::new();
+    let buf: &mut [f64] = if n <= col.len() {
+        &mut col[..n]
+    } else {
+        heap.resize(n, 0.0);
+        &mut heap
+    };
+    for d in 0..dims {
+        for t in 0..n {
+            buf[t] = u[t * dims + d];
+        }
+        shift_by(buf, s);
+        for t in 0..n {
+            u[t * dims + d] = buf[t];
+        }
+    }
 }
 
 /// Shift a control sequence left by `s` steps (fractional: linear interpolation), holding the

@@ -5,11 +5,11 @@
 use super::noise::{FastRng, Noise};
 use super::rollout::{softmax_weights, RolloutModel, Rollouts, TrajBuffer};
 use super::{
-    check_state, mix_seed, shift_by, Command, Controller, ControllerConfig, Diagnostics, Problem,
-    UpdateRule,
+    check_state, mix_seed, shift_by_dims, Command, Controller, ControllerConfig, Diagnostics,
+    Fallback, Problem, UpdateRule,
 };
 use crate::cost::Cost;
-use crate::dynamics::State;
+use crate::dynamics::{State, MAX_CONTROLS};
 use crate::error::Result;
 use std::time::Instant;
 
@@ -37,8 +37,8 @@ pub struct MppiCore {
     pub samples: usize,
     /// Temperature.
     pub lambda: f64,
-    /// Noise distribution.
-    pub noise: Noise,
+    /// Noise distribution of each control entry (entry 1 unused by one-control vehicles).
+    pub noise: [Noise; MAX_CONTROLS],
     /// Iterations per solve.
     pub iterations: usize,
     /// Sample 0 is noise-free.
@@ -47,8 +47,13 @@ pub struct MppiCore {
     pub update: UpdateRule,
     /// gamma of the control cost (0 = off).
     pub control_cost: f64,
-    /// The control sequence (nominal before, solution after a solve), rad.
+    /// The control sequence (nominal before, solution after a solve), flattened
+    /// `u[t * dims + d]`.
     pub u: Vec<f64>,
+    /// Control entries per step.
+    pub dims: usize,
+    /// What to command when every sample collides or the solution is not finite.
+    pub fallback: Fallback,
     /// The sample workspace.
     pub rollouts: Rollouts,
     weights: Vec<f64>,
@@ -57,12 +62,17 @@ pub struct MppiCore {
 }
 
 impl MppiCore {
-    /// A core from `cfg`'s model and MPPI sections with the given noise.
-    pub fn new(cfg: &ControllerConfig, noise: Noise) -> Result<Self> {
+    /// A core from `cfg`'s vehicle, model and MPPI sections with the given noise per control
+    /// entry.
+    pub fn new(cfg: &ControllerConfig, noise: [Noise; MAX_CONTROLS]) -> Result<Self> {
         cfg.mppi.validate()?;
-        let model = cfg.model.build()?;
+        let model = cfg.rollout_model()?;
+        let dims = model.dims();
         let t = cfg.model.steps;
         let k = cfg.mppi.samples;
+        let n = t * dims;
+        let mut u = vec![0.0; n];
+        initial_controls(&model, &mut u);
         Ok(Self {
             model,
             samples: k,
@@ -72,23 +82,32 @@ impl MppiCore {
             zero_noise_sample: cfg.mppi.zero_noise_sample,
             update: cfg.mppi.update,
             control_cost: cfg.mppi.control_cost,
-            u: vec![0.0; t],
-            rollouts: Rollouts::new(k, t),
+            u,
+            dims,
+            fallback: cfg.mppi.fallback,
+            rollouts: Rollouts::new(k, t, dims),
             weights: Vec::with_capacity(k),
-            acc: vec![0.0; t],
-            uf: vec![0.0; t],
+            acc: vec![0.0; n],
+            uf: vec![0.0; n],
         })
     }
 
     /// Horizon T.
     pub fn steps(&self) -> usize {
-        self.u.len()
+        self.u.len() / self.dims
+    }
+
+    /// Reset the control sequence to the initial nominal (zero steering, and for speed
+    /// controls the admissible speed closest to zero... see [`initial_controls`]).
+    pub fn reset_controls(&mut self) {
+        initial_controls(&self.model, &mut self.u);
     }
 
     /// Run `iterations` MPPI updates of `self.u` from `x0`, noise seeded by `seed`.
     pub fn solve(&mut self, x0: &State, cost: &dyn Cost, seed: u64) -> SolveInfo {
-        let t_n = self.u.len();
-        let max = self.model.max_steer as f32;
+        let dims = self.dims;
+        let t_n = self.steps();
+        let row = t_n * dims;
         let mut info = SolveInfo {
             min_cost: f64::INFINITY,
             effective_samples: 0.0,
@@ -96,7 +115,7 @@ impl MppiCore {
             rollout_ns: 0,
             update_ns: 0,
         };
-        self.rollouts.resize(self.samples, t_n);
+        self.rollouts.resize(self.samples, t_n, dims);
         for it in 0..self.iterations {
             let t0 = Instant::now();
             for (f, &u) in self.uf.iter_mut().zip(&self.u) {
@@ -105,28 +124,41 @@ impl MppiCore {
             let uf = &self.uf;
             let noise = self.noise;
             let zero = self.zero_noise_sample;
+            let model = &self.model;
             let s = mix_seed(seed, it as u64, 1);
             self.rollouts
                 .run(&self.model, x0, cost, |b, first, eps, ctl| {
                     let mut rng = FastRng::for_block(s, b);
-                    for (i, (e, c)) in eps.chunks_mut(t_n).zip(ctl.chunks_mut(t_n)).enumerate() {
+                    for (i, (e, c)) in eps.chunks_mut(row).zip(ctl.chunks_mut(row)).enumerate() {
                         let z = zero && first + i == 0;
-                        for t in 0..t_n {
-                            let n = if z { 0.0 } else { noise.sample(&mut rng) };
-                            e[t] = n;
-                            c[t] = (uf[t] + n).clamp(-max, max);
+                        for j in 0..row {
+                            let d = if dims == 1 { 0 } else { j % dims };
+                            let n = if z { 0.0 } else { noise[d].sample(&mut rng) };
+                            e[j] = n;
+                            c[j] = model.clamp_f32(j, uf[j] + n);
                         }
                     }
                 });
             let t1 = Instant::now();
             if self.control_cost > 0.0 {
-                let var = self.noise.effective_std().powi(2).max(1e-12);
-                let coef = self.control_cost * self.lambda / var;
+                let mut coef = [0.0f64; MAX_CONTROLS];
+                for (d, c) in coef.iter_mut().enumerate().take(dims) {
+                    let var = self.noise[d].effective_std().powi(2).max(1e-12);
+                    *c = self.control_cost * self.lambda / var;
+                }
                 let k = self.samples;
-                let eps = &self.rollouts.noise[..k * t_n];
-                for (e, row) in self.rollouts.evals[..k].iter_mut().zip(eps.chunks(t_n)) {
-                    let dot: f64 = row.iter().zip(uf).map(|(&n, &u)| n as f64 * u as f64).sum();
-                    e.cost += (coef * dot) as f32;
+                let eps = &self.rollouts.noise[..k * row];
+                for (e, r) in self.rollouts.evals[..k].iter_mut().zip(eps.chunks(row)) {
+                    let mut dot = [0.0f64; MAX_CONTROLS];
+                    for (j, (&n, &u)) in r.iter().zip(uf).enumerate() {
+                        dot[if dims == 1 { 0 } else { j % dims }] += n as f64 * u as f64;
+                    }
+                    let total: f64 = if dims == 1 {
+                        coef[0] * dot[0]
+                    } else {
+                        (0..dims).map(|d| coef[d] * dot[d]).sum()
+                    };
+                    e.cost += total as f32;
                 }
             }
             let evals = self.rollouts.evals();
@@ -135,25 +167,24 @@ impl MppiCore {
             self.acc.fill(0.0);
             let k = self.samples;
             let (eps, ctl) = match self.update {
-                UpdateRule::Raw => (&self.rollouts.noise[..k * t_n], None),
-                UpdateRule::Clipped => (&self.rollouts.controls[..k * t_n], Some(uf)),
+                UpdateRule::Raw => (&self.rollouts.noise[..k * row], None),
+                UpdateRule::Clipped => (&self.rollouts.controls[..k * row], Some(uf)),
             };
-            for (w, row) in self.weights.iter().zip(eps.chunks(t_n)) {
-                // Negligible weights (their total effect is below K * 1e-12 rad) are skipped.
+            for (w, r) in self.weights.iter().zip(eps.chunks(row)) {
+                // Negligible weights (their total effect is below K * 1e-12) are skipped.
                 if *w < 1e-12 {
                     continue;
                 }
-                for t in 0..t_n {
+                for j in 0..row {
                     let d = match ctl {
-                        Some(uf) => row[t] - uf[t],
-                        None => row[t],
+                        Some(uf) => r[j] - uf[j],
+                        None => r[j],
                     };
-                    self.acc[t] += w * d as f64;
+                    self.acc[j] += w * d as f64;
                 }
             }
-            let m = self.model.max_steer;
-            for (u, a) in self.u.iter_mut().zip(&self.acc) {
-                *u = (*u + a).clamp(-m, m);
+            for (j, (u, a)) in self.u.iter_mut().zip(&self.acc).enumerate() {
+                *u = self.model.clamp_f64(j, *u + a);
             }
             info.min_cost = min;
             info.effective_samples = ess;
@@ -171,7 +202,7 @@ impl MppiCore {
         diag.optimal_states.clear();
         let mut s = *x0;
         diag.optimal_states.push(s);
-        for &u in &self.u {
+        for u in self.u.chunks(self.dims) {
             s = self.model.step(&s, u);
             diag.optimal_states.push(s);
         }
@@ -183,13 +214,34 @@ impl MppiCore {
         diag.timing.update_ns = info.update_ns;
     }
 
-    /// The command for the current solution.
-    pub fn command(&self) -> Command {
-        let steering = self.u.first().copied().unwrap_or(0.0);
-        Command {
-            steering: if steering.is_finite() { steering } else { 0.0 },
-            speed: self.model.speed,
-        }
+    /// The command for the current solution: its first control, or the configured
+    /// [`Fallback`] when every sample of the last solve collided (`all_collided`) or the
+    /// solution is not finite.
+    pub fn command(&self, all_collided: bool) -> Command {
+        Command::from_solution(
+            &self.model.vehicle,
+            &self.u[..self.dims],
+            all_collided,
+            self.fallback,
+        )
+    }
+}
+
+/// The nominal a controller starts from: zero angular control and, for a speed control, the
+/// fastest forward speed (the vehicle must move to be steered).
+pub fn initial_controls(model: &RolloutModel, u: &mut [f64]) {
+    let dims = model.dims();
+    let (lo, hi) = model.vehicle.bounds();
+    for (j, v) in u.iter_mut().enumerate() {
+        *v = if dims == 2 && j % 2 == 1 {
+            if hi[1] > 0.0 {
+                hi[1]
+            } else {
+                lo[1]
+            }
+        } else {
+            0.0
+        };
     }
 }
 
@@ -208,11 +260,15 @@ pub struct Mppi {
 impl Mppi {
     /// Gaussian MPPI from `cfg` (`model` and `mppi` sections).
     pub fn new(cfg: &ControllerConfig) -> Result<Self> {
-        Self::with_noise(cfg, Noise::gaussian(cfg.mppi.std()), "mppi")
+        Self::with_noise(cfg, cfg.mppi.gaussian_noise(), "mppi")
     }
 
-    /// MPPI with an arbitrary noise distribution and report name.
-    pub fn with_noise(cfg: &ControllerConfig, noise: Noise, name: &'static str) -> Result<Self> {
+    /// MPPI with an arbitrary noise distribution per control entry and report name.
+    pub fn with_noise(
+        cfg: &ControllerConfig,
+        noise: [Noise; MAX_CONTROLS],
+        name: &'static str,
+    ) -> Result<Self> {
         Ok(Self {
             core: MppiCore::new(cfg, noise)?,
             name,
@@ -244,9 +300,9 @@ impl Controller for Mppi {
             .core
             .solve(state, problem.cost, mix_seed(self.seed, self.tick, 0));
         self.core.record(state, &info, &mut self.diag);
-        let cmd = self.core.command();
+        let cmd = self.core.command(self.diag.all_collided);
         if self.warm_start {
-            shift_by(&mut self.core.u, self.shift);
+            shift_by_dims(&mut self.core.u, self.core.dims, self.shift);
         }
         self.tick += 1;
         self.diag.rollouts = self.core.samples * self.core.iterations;
@@ -265,7 +321,11 @@ impl Controller for Mppi {
     }
 
     fn reset(&mut self) {
-        self.core.u.fill(0.0);
+        self.core.reset_controls();
         self.tick = 0;
+    }
+
+    fn model(&self) -> &RolloutModel {
+        &self.core.model
     }
 }

@@ -9,7 +9,7 @@
 //! is built). Positions use the *old* heading, exactly like [`crate::dynamics::KinematicBicycle`].
 
 use crate::cost::{Cost, Eval, TrajView};
-use crate::dynamics::State;
+use crate::dynamics::{State, Vehicle, MAX_CONTROLS};
 use crate::error::{Error, Result};
 use rayon::prelude::*;
 
@@ -36,66 +36,112 @@ pub fn sincos_small(x: f32) -> (f32, f32) {
     (s, c)
 }
 
-/// The constant-speed kinematic bicycle in the form the engine integrates.
+/// A [`Vehicle`] bound to the rollout step `dt`, with the f32 constants the engine integrates
+/// (the paper's bicycle keeps its precomputed `v dt` and `v dt / L`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RolloutModel {
     /// Step length (s).
     pub dt: f64,
-    /// Forward speed (m/s).
-    pub speed: f64,
-    /// Wheelbase (m).
-    pub wheelbase: f64,
-    /// Steering limit (rad); controls are clamped to +-max_steer.
-    pub max_steer: f64,
+    /// The vehicle (motion model and control bounds).
+    pub vehicle: Vehicle,
+    /// Lower bound of each control entry, f32 (unused entries 0).
+    pub lo: [f32; MAX_CONTROLS],
+    /// Upper bound of each control entry, f32.
+    pub hi: [f32; MAX_CONTROLS],
+    dims: usize,
     v_dt: f32,
     k: f32,
+    dt32: f32,
 }
 
 impl RolloutModel {
-    /// Validate and build. Requires `0 < max_steer < 1.5 rad` and a per-step heading change
-    /// of at most pi/2, the range where the fast `sin_cos` is exact.
+    /// The paper's constant-speed bicycle: validate and build. Requires `0 < max_steer < 1.5
+    /// rad` and a per-step heading change of at most pi/2, the range where the fast `sin_cos`
+    /// is exact.
     pub fn new(dt: f64, speed: f64, wheelbase: f64, max_steer: f64) -> Result<Self> {
         for (name, v) in [
             ("model.dt", dt),
-            ("model.speed", speed),
-            ("model.wheelbase", wheelbase),
-            ("model.max_steer_deg", max_steer),
+            ("dynamics.speed", speed),
+            ("dynamics.wheelbase", wheelbase),
+            ("actions.max", max_steer),
         ] {
             if !(v.is_finite() && v > 0.0) {
                 return Err(Error::config(name, "must be finite and > 0"));
             }
         }
-        if max_steer >= 1.5 {
-            return Err(Error::config(
-                "model.max_steer_deg",
-                "must be below 86 degrees",
-            ));
-        }
-        let k = speed * dt / wheelbase;
-        if k * max_steer.tan() > std::f64::consts::FRAC_PI_2 {
-            return Err(Error::config(
-                "model.dt",
-                "heading change per step exceeds pi/2; shorten dt or the steering limit",
-            ));
-        }
+        Self::for_vehicle(
+            &Vehicle::Bicycle {
+                speed,
+                wheelbase,
+                max_steer,
+            },
+            dt,
+        )
+    }
+
+    /// Any vehicle at rollout step `dt` (validated by [`Vehicle::validate`]).
+    pub fn for_vehicle(vehicle: &Vehicle, dt: f64) -> Result<Self> {
+        vehicle.validate(dt)?;
+        let (lo, hi) = vehicle.bounds();
+        let (v_dt, k) = match *vehicle {
+            Vehicle::Bicycle {
+                speed, wheelbase, ..
+            } => (speed * dt, speed * dt / wheelbase),
+            Vehicle::BicycleSpeed { wheelbase, .. } => (0.0, dt / wheelbase),
+            Vehicle::Dubins { speed, .. } => (speed * dt, 0.0),
+            Vehicle::Unicycle { .. } => (0.0, 0.0),
+        };
         Ok(Self {
             dt,
-            speed,
-            wheelbase,
-            max_steer,
-            v_dt: (speed * dt) as f32,
+            vehicle: *vehicle,
+            lo: [lo[0] as f32, lo[1] as f32],
+            hi: [hi[0] as f32, hi[1] as f32],
+            dims: vehicle.dims(),
+            v_dt: v_dt as f32,
             k: k as f32,
+            dt32: dt as f32,
         })
     }
 
-    /// One f64 step (same equations as the f32 engine), for closed-loop simulation and tests.
-    pub fn step(&self, s: &State, delta: f64) -> State {
-        let d = delta.clamp(-self.max_steer, self.max_steer);
-        [
-            s[0] + self.speed * self.dt * s[2].cos(),
-            s[1] + self.speed * self.dt * s[2].sin(),
-            s[2] + self.speed * self.dt / self.wheelbase * d.tan(),
-        ]
+    /// Control entries per step (1 or 2).
+    #[inline]
+    pub fn dims(&self) -> usize {
+        self.dims
+    }
+
+    /// Clamp control entry `j` of a flattened `[t * dims + d]` sequence (f32).
+    #[inline(always)]
+    pub fn clamp_f32(&self, j: usize, v: f32) -> f32 {
+        let d = if self.dims == 1 { 0 } else { j % self.dims };
+        v.clamp(self.lo[d], self.hi[d])
+    }
+
+    /// Clamp control entry `j` of a flattened sequence (f64).
+    #[inline(always)]
+    pub fn clamp_f64(&self, j: usize, v: f64) -> f64 {
+        let (lo, hi) = self.vehicle.bounds();
+        let d = if self.dims == 1 { 0 } else { j % self.dims };
+        v.clamp(lo[d], hi[d])
+    }
+
+    /// One f64 step under control `u` (`dims` entries), for predicted states and tests.
+    pub fn step(&self, s: &State, u: &[f64]) -> State {
+        match self.vehicle {
+            // The operation order the engine's f32 constants use (`v dt`, `v dt / L`).
+            Vehicle::Bicycle {
+                speed,
+                wheelbase,
+                max_steer,
+            } => {
+                let d = u[0].clamp(-max_steer, max_steer);
+                [
+                    s[0] + speed * self.dt * s[2].cos(),
+                    s[1] + speed * self.dt * s[2].sin(),
+                    s[2] + speed * self.dt / wheelbase * d.tan(),
+                ]
+            }
+            _ => self.vehicle.step(s, u, self.dt),
+        }
     }
 }
 
@@ -155,7 +201,15 @@ impl TrajBuffer {
         let (y, r) = r.split_at(w);
         let (th, r) = r.split_at(w);
         let (cos, sin) = r.split_at(w);
-        TrajView { x, y, th, cos, sin }
+        TrajView {
+            x,
+            y,
+            th,
+            cos,
+            sin,
+            u: &[],
+            dims: 1,
+        }
     }
 
     /// State `t` of trajectory `i` in f64 `(x, y, heading)`.
@@ -173,34 +227,158 @@ impl TrajBuffer {
 
 const MAX_GATHER: usize = 32;
 
-/// One Euler step of `LANES` bicycles (position with the old heading, then rotate the heading).
+/// One Euler step of `LANES` vehicles of one model. Implemented per model so that
+/// [`rollout_block`] dispatches once per block and the lane loop is monomorphic (no per-sample
+/// dynamic dispatch). `u0` is the angular control, `u1` the speed (ignored by constant-speed
+/// models).
+trait LaneModel {
+    /// Control entries per step.
+    const DIMS: usize;
+
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &self,
+        u0: &[f32; LANES],
+        u1: &[f32; LANES],
+        x: &mut [f32; LANES],
+        y: &mut [f32; LANES],
+        th: &mut [f32; LANES],
+        c: &mut [f32; LANES],
+        s: &mut [f32; LANES],
+    );
+}
+
+/// Rotate the heading vectors by `dth` (fast `sin_cos`, exact for |dth| <= pi/2).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn step_lanes(
+fn rotate(dth: f32, th: &mut f32, c: &mut f32, s: &mut f32) {
+    *th += dth;
+    let (sa, ca) = sincos_small(dth);
+    let nc = *c * ca - *s * sa;
+    let ns = *s * ca + *c * sa;
+    *c = nc;
+    *s = ns;
+}
+
+/// The paper's constant-speed bicycle: position with the old heading, then
+/// `th += v dt / L tan(delta)`.
+struct BicycleLanes {
     vdt: f32,
     k: f32,
-    d: &[f32; LANES],
-    x: &mut [f32; LANES],
-    y: &mut [f32; LANES],
-    th: &mut [f32; LANES],
-    c: &mut [f32; LANES],
-    s: &mut [f32; LANES],
-) {
-    for l in 0..LANES {
-        x[l] += vdt * c[l];
-        y[l] += vdt * s[l];
-        let (sd, cd) = sincos_small(d[l]);
-        let dth = k * sd / cd;
-        th[l] += dth;
-        let (sa, ca) = sincos_small(dth);
-        let nc = c[l] * ca - s[l] * sa;
-        let ns = s[l] * ca + c[l] * sa;
-        c[l] = nc;
-        s[l] = ns;
+}
+
+impl LaneModel for BicycleLanes {
+    const DIMS: usize = 1;
+
+    #[inline(always)]
+    fn step(
+        &self,
+        d: &[f32; LANES],
+        _: &[f32; LANES],
+        x: &mut [f32; LANES],
+        y: &mut [f32; LANES],
+        th: &mut [f32; LANES],
+        c: &mut [f32; LANES],
+        s: &mut [f32; LANES],
+    ) {
+        for l in 0..LANES {
+            x[l] += self.vdt * c[l];
+            y[l] += self.vdt * s[l];
+            let (sd, cd) = sincos_small(d[l]);
+            let dth = self.k * sd / cd;
+            rotate(dth, &mut th[l], &mut c[l], &mut s[l]);
+        }
     }
 }
 
-/// Roll out `controls` (nb x T, already clamped) from `x0` into `states` (nb trajectories).
+/// The bicycle with speed as a control: `th += v dt / L tan(delta)` with the sampled `v`.
+struct BicycleSpeedLanes {
+    dt: f32,
+    dt_over_l: f32,
+}
+
+impl LaneModel for BicycleSpeedLanes {
+    const DIMS: usize = 2;
+
+    #[inline(always)]
+    fn step(
+        &self,
+        d: &[f32; LANES],
+        v: &[f32; LANES],
+        x: &mut [f32; LANES],
+        y: &mut [f32; LANES],
+        th: &mut [f32; LANES],
+        c: &mut [f32; LANES],
+        s: &mut [f32; LANES],
+    ) {
+        for l in 0..LANES {
+            let vdt = v[l] * self.dt;
+            x[l] += vdt * c[l];
+            y[l] += vdt * s[l];
+            let (sd, cd) = sincos_small(d[l]);
+            let dth = v[l] * self.dt_over_l * sd / cd;
+            rotate(dth, &mut th[l], &mut c[l], &mut s[l]);
+        }
+    }
+}
+
+/// Differential drive: position with the old heading, then `th += omega dt`.
+struct UnicycleLanes {
+    dt: f32,
+}
+
+impl LaneModel for UnicycleLanes {
+    const DIMS: usize = 2;
+
+    #[inline(always)]
+    fn step(
+        &self,
+        w: &[f32; LANES],
+        v: &[f32; LANES],
+        x: &mut [f32; LANES],
+        y: &mut [f32; LANES],
+        th: &mut [f32; LANES],
+        c: &mut [f32; LANES],
+        s: &mut [f32; LANES],
+    ) {
+        for l in 0..LANES {
+            let vdt = v[l] * self.dt;
+            x[l] += vdt * c[l];
+            y[l] += vdt * s[l];
+            rotate(w[l] * self.dt, &mut th[l], &mut c[l], &mut s[l]);
+        }
+    }
+}
+
+/// Dubins: heading first (`th += omega dt`), then position along the new heading.
+struct DubinsLanes {
+    vdt: f32,
+    dt: f32,
+}
+
+impl LaneModel for DubinsLanes {
+    const DIMS: usize = 1;
+
+    #[inline(always)]
+    fn step(
+        &self,
+        w: &[f32; LANES],
+        _: &[f32; LANES],
+        x: &mut [f32; LANES],
+        y: &mut [f32; LANES],
+        th: &mut [f32; LANES],
+        c: &mut [f32; LANES],
+        s: &mut [f32; LANES],
+    ) {
+        for l in 0..LANES {
+            rotate(w[l] * self.dt, &mut th[l], &mut c[l], &mut s[l]);
+            x[l] += self.vdt * c[l];
+            y[l] += self.vdt * s[l];
+        }
+    }
+}
+
+/// Roll out `controls` (nb x T x dims, already clamped, `[(i * T + t) * dims + d]`) from `x0`
+/// into `states` (nb trajectories).
 pub fn rollout_block(
     model: &RolloutModel,
     x0: &State,
@@ -208,24 +386,74 @@ pub fn rollout_block(
     controls: &[f32],
     states: &mut [f32],
 ) {
+    match model.vehicle {
+        Vehicle::Bicycle { .. } => rollout_lanes(
+            &BicycleLanes {
+                vdt: model.v_dt,
+                k: model.k,
+            },
+            x0,
+            steps,
+            controls,
+            states,
+        ),
+        Vehicle::BicycleSpeed { .. } => rollout_lanes(
+            &BicycleSpeedLanes {
+                dt: model.dt32,
+                dt_over_l: model.k,
+            },
+            x0,
+            steps,
+            controls,
+            states,
+        ),
+        Vehicle::Unicycle { .. } => rollout_lanes(
+            &UnicycleLanes { dt: model.dt32 },
+            x0,
+            steps,
+            controls,
+            states,
+        ),
+        Vehicle::Dubins { .. } => rollout_lanes(
+            &DubinsLanes {
+                vdt: model.v_dt,
+                dt: model.dt32,
+            },
+            x0,
+            steps,
+            controls,
+            states,
+        ),
+    }
+}
+
+#[inline(always)]
+fn rollout_lanes<M: LaneModel>(
+    m: &M,
+    x0: &State,
+    steps: usize,
+    controls: &[f32],
+    states: &mut [f32],
+) {
     let t_n = steps;
+    let dims = M::DIMS;
+    let row_len = t_n * dims;
     let w = t_n + 1;
     let stride = 5 * w;
-    let nb = controls.len() / t_n.max(1);
+    let nb = controls.len() / row_len.max(1);
     debug_assert!(states.len() >= nb * stride);
     let (x0f, y0f, th0) = (x0[0] as f32, x0[1] as f32, x0[2] as f32);
     let (s0, c0) = x0[2].sin_cos();
     let (s0, c0) = (s0 as f32, c0 as f32);
-    let (vdt, k) = (model.v_dt, model.k);
     let mut g = 0;
     while g < nb {
-        let m = LANES.min(nb - g);
+        let lanes = LANES.min(nb - g);
         let mut x = [x0f; LANES];
         let mut y = [y0f; LANES];
         let mut th = [th0; LANES];
         let mut c = [c0; LANES];
         let mut s = [s0; LANES];
-        for l in 0..m {
+        for l in 0..lanes {
             let b = (g + l) * stride;
             states[b] = x0f;
             states[b + w] = y0f;
@@ -233,19 +461,28 @@ pub fn rollout_block(
             states[b + 3 * w] = c0;
             states[b + 4 * w] = s0;
         }
-        let mut d = [[0.0f32; LANES]; MAX_GATHER];
+        let mut d0 = [[0.0f32; LANES]; MAX_GATHER];
+        let mut d1 = [[0.0f32; LANES]; MAX_GATHER];
         let mut out = [[[0.0f32; LANES]; MAX_GATHER]; 5];
         let mut t_base = 0;
         while t_base < t_n {
             let tc = MAX_GATHER.min(t_n - t_base);
-            for l in 0..m {
-                let row = &controls[(g + l) * t_n + t_base..(g + l) * t_n + t_base + tc];
-                for (dt, &u) in d.iter_mut().zip(row) {
-                    dt[l] = u;
+            for l in 0..lanes {
+                let base = (g + l) * row_len + t_base * dims;
+                let row = &controls[base..base + tc * dims];
+                if dims == 1 {
+                    for (dt, &u) in d0.iter_mut().zip(row) {
+                        dt[l] = u;
+                    }
+                } else {
+                    for (ti, u) in row.chunks_exact(2).enumerate() {
+                        d0[ti][l] = u[0];
+                        d1[ti][l] = u[1];
+                    }
                 }
             }
-            for (ti, dt) in d.iter().enumerate().take(tc) {
-                step_lanes(vdt, k, dt, &mut x, &mut y, &mut th, &mut c, &mut s);
+            for ti in 0..tc {
+                m.step(&d0[ti], &d1[ti], &mut x, &mut y, &mut th, &mut c, &mut s);
                 out[0][ti] = x;
                 out[1][ti] = y;
                 out[2][ti] = th;
@@ -253,7 +490,7 @@ pub fn rollout_block(
                 out[4][ti] = s;
             }
             // Transpose the chunk into each lane's trajectory (contiguous writes).
-            for l in 0..m {
+            for l in 0..lanes {
                 let r = &mut states[(g + l) * stride..(g + l + 1) * stride];
                 for (comp, o) in out.iter().enumerate() {
                     let dst = &mut r[comp * w + t_base + 1..comp * w + t_base + 1 + tc];
@@ -264,21 +501,33 @@ pub fn rollout_block(
             }
             t_base += tc;
         }
-        g += m;
+        g += lanes;
     }
 }
 
-/// Score `nb` trajectories stored in `states` (layout of [`TrajBuffer`]).
-pub fn cost_block(cost: &dyn Cost, steps: usize, states: &[f32], evals: &mut [Eval]) {
+/// Score `nb` trajectories stored in `states` (layout of [`TrajBuffer`]); `controls` holds
+/// their `T x dims` controls (`[(i * T + t) * dims + d]`), or is empty when not known.
+pub fn cost_block(
+    cost: &dyn Cost,
+    steps: usize,
+    states: &[f32],
+    controls: &[f32],
+    dims: usize,
+    evals: &mut [Eval],
+) {
     let w = steps + 1;
+    let row = steps * dims;
     for (i, e) in evals.iter_mut().enumerate() {
         let r = &states[i * 5 * w..(i + 1) * 5 * w];
+        let u = controls.get(i * row..(i + 1) * row).unwrap_or(&[]);
         let v = TrajView {
             x: &r[..w],
             y: &r[w..2 * w],
             th: &r[2 * w..3 * w],
             cos: &r[3 * w..4 * w],
             sin: &r[4 * w..5 * w],
+            u,
+            dims,
         };
         *e = cost.evaluate(&v);
     }
@@ -298,9 +547,11 @@ type BlockItem<'a> = (
 pub struct Rollouts {
     k: usize,
     steps: usize,
-    /// `noise[k * T + t]`: perturbation drawn for sample k at step t (before clamping).
+    dims: usize,
+    /// `noise[(k * T + t) * dims + d]`: perturbation drawn for sample k at step t (before
+    /// clamping).
     pub noise: Vec<f32>,
-    /// `controls[k * T + t]`: the clamped steering actually rolled out.
+    /// `controls[(k * T + t) * dims + d]`: the clamped controls actually rolled out.
     pub controls: Vec<f32>,
     /// The rolled-out states.
     pub states: TrajBuffer,
@@ -309,18 +560,19 @@ pub struct Rollouts {
 }
 
 impl Rollouts {
-    /// A workspace for up to `k` samples of `steps` steps.
-    pub fn new(k: usize, steps: usize) -> Self {
+    /// A workspace for up to `k` samples of `steps` steps of `dims` controls.
+    pub fn new(k: usize, steps: usize, dims: usize) -> Self {
         let mut r = Self::default();
-        r.resize(k, steps);
+        r.resize(k, steps, dims);
         r
     }
 
     /// Set the batch size (allocates only when growing past any earlier size).
-    pub fn resize(&mut self, k: usize, steps: usize) {
+    pub fn resize(&mut self, k: usize, steps: usize, dims: usize) {
         self.k = k;
         self.steps = steps;
-        let n = k * steps;
+        self.dims = dims.max(1);
+        let n = k * steps * self.dims;
         if self.noise.len() < n {
             self.noise.resize(n, 0.0);
             self.controls.resize(n, 0.0);
@@ -346,6 +598,11 @@ impl Rollouts {
         self.steps
     }
 
+    /// Control entries per step.
+    pub fn dims(&self) -> usize {
+        self.dims
+    }
+
     /// Costs of the current batch.
     pub fn evals(&self) -> &[Eval] {
         &self.evals[..self.k]
@@ -360,19 +617,21 @@ impl Rollouts {
     {
         let t_n = self.steps;
         let k = self.k;
+        let dims = self.dims;
         if k == 0 {
             return;
         }
+        debug_assert_eq!(dims, model.dims());
         let stride = TrajBuffer::stride(t_n);
-        let nb = SAMPLE_BLOCK * t_n.max(1);
-        let noise = &mut self.noise[..k * t_n];
-        let controls = &mut self.controls[..k * t_n];
+        let nb = SAMPLE_BLOCK * (t_n * dims).max(1);
+        let noise = &mut self.noise[..k * t_n * dims];
+        let controls = &mut self.controls[..k * t_n * dims];
         let evals = &mut self.evals[..k];
         let states = self.states.data_mut();
         let work = |(b, (((n, u), s), e)): BlockItem<'_>| {
             fill(b, b * SAMPLE_BLOCK, n, u);
             rollout_block(model, x0, t_n, u, s);
-            cost_block(cost, t_n, s, e);
+            cost_block(cost, t_n, s, u, dims, e);
         };
         if run_inline(k) {
             // One block, or one thread: skip the pool's wake-up latency (same results).
@@ -546,7 +805,7 @@ mod perf {
             .map(|v| v.parse().unwrap())
             .unwrap_or(2560);
         let t = 15;
-        let mut ro = Rollouts::new(k, t);
+        let mut ro = Rollouts::new(k, t, 1);
         let reps = std::env::var("BREPS")
             .map(|v| v.parse().unwrap())
             .unwrap_or(7_680_000 / k);
@@ -572,7 +831,14 @@ mod perf {
         println!("rollout {per:.2} ns");
         let t0 = cpu_ns(w);
         for _ in 0..reps {
-            cost_block(&cost, t, ro.states.data_mut(), &mut ro.evals[..k]);
+            cost_block(
+                &cost,
+                t,
+                ro.states.data_mut(),
+                &ro.controls,
+                1,
+                &mut ro.evals[..k],
+            );
         }
         let per = (cpu_ns(w) - t0) / (reps as f64 * (k * t) as f64);
         println!("cost {per:.2} ns");
@@ -581,7 +847,7 @@ mod perf {
         let tr = crate::sampler::UniformSampler::new(&sys)
             .sample(5000, 15, 1)
             .unwrap();
-        let bank = crate::sampler::TrajectoryBank::new(&tr).unwrap();
+        let bank = crate::sampler::TrajectoryBank::new(&tr, &sys).unwrap();
         let mut scratch = Vec::new();
         let mut rng = crate::sampler::block_rng(0, 0);
         let idx: Vec<usize> = bank.draw(2500, &mut rng, &mut scratch).to_vec();

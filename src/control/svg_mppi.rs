@@ -18,8 +18,8 @@
 use super::noise::FastRng;
 use super::rollout::{softmax_costs, RolloutModel, Rollouts, TrajBuffer};
 use super::{
-    check_state, mix_seed, shift_by, Command, Controller, ControllerConfig, Diagnostics, Problem,
-    SvgParams,
+    check_state, initial_controls, mix_seed, shift_by_dims, Command, Controller, ControllerConfig,
+    Diagnostics, Fallback, Problem, SvgParams,
 };
 use crate::cost::Cost;
 use crate::dynamics::State;
@@ -33,10 +33,19 @@ use std::time::Instant;
 pub struct SvgMppi {
     p: SvgParams,
     model: RolloutModel,
+    fallback: Fallback,
     seed: u64,
     shift: f64,
     tick: u64,
     steps: usize,
+    dims: usize,
+    /// The initial nominal (zero steering, top speed), the guides' first centre.
+    init: Vec<f64>,
+    /// Initial per-entry variance (`steer_cov`, `speed_cov`).
+    base_var: Vec<f64>,
+    /// Per-entry std and inverse variance of the gradient-estimate samples.
+    grad_std: Vec<f64>,
+    inv_grad_cov: Vec<f64>,
     u_prev: Vec<f64>,
     /// Guides, `guides[m * T + t]`.
     guides: Vec<f64>,
@@ -62,34 +71,48 @@ impl SvgMppi {
     /// SVG-MPPI from `cfg` (`model` and `svg` sections).
     pub fn new(cfg: &ControllerConfig) -> Result<Self> {
         cfg.svg.validate()?;
-        let model = cfg.model.build()?;
+        let model = cfg.rollout_model()?;
         let p = cfg.svg;
         let t = cfg.model.steps;
+        let dims = model.dims();
+        let n = t * dims;
         let m = p.guides;
+        let mut init = vec![0.0; n];
+        initial_controls(&model, &mut init);
+        let per_dim = |a: f64, b: f64| -> Vec<f64> {
+            (0..n).map(|j| if j % dims == 0 { a } else { b }).collect()
+        };
+        let base_var = per_dim(p.steer_cov, p.speed_cov);
         Ok(Self {
             p,
             model,
+            fallback: cfg.mppi.fallback,
             seed: cfg.seed,
             shift: cfg.model.shift(),
             tick: 0,
             steps: t,
-            u_prev: vec![0.0; t],
-            guides: vec![0.0; m * t],
+            dims,
+            grad_std: per_dim(p.grad_cov.sqrt(), p.speed_cov.sqrt()),
+            inv_grad_cov: per_dim(1.0 / p.grad_cov, 1.0 / p.speed_cov),
+            u_prev: init.clone(),
+            guides: vec![0.0; m * n],
             guides_ready: false,
-            grads: vec![0.0; m * t],
+            grads: vec![0.0; m * n],
             guide_costs: vec![0.0; m],
-            hist_u: Vec::with_capacity(p.iterations * m * t),
+            hist_u: Vec::with_capacity(p.iterations * m * n),
             hist_cost: Vec::with_capacity(p.iterations * m),
-            var: vec![p.steer_cov; t],
-            grad_ro: Rollouts::new(p.grad_samples, t),
-            guide_ro: Rollouts::new(m, t),
-            main: Rollouts::new(p.samples, t),
+            var: base_var.clone(),
+            base_var,
+            init,
+            grad_ro: Rollouts::new(p.grad_samples, t, dims),
+            guide_ro: Rollouts::new(m, t, dims),
+            main: Rollouts::new(p.samples, t, dims),
             costs: Vec::with_capacity(p.samples.max(p.grad_samples)),
             weights: Vec::with_capacity(p.samples.max(p.grad_samples)),
-            phi: vec![0.0; m * t],
-            std: vec![0.0; t],
-            coef: vec![0.0; t],
-            u: vec![0.0; t],
+            phi: vec![0.0; m * n],
+            std: vec![0.0; n],
+            coef: vec![0.0; n],
+            u: vec![0.0; n],
             diag: Diagnostics::default(),
         })
     }
@@ -111,20 +134,19 @@ impl SvgMppi {
         rate: f64,
         seed: u64,
     ) {
-        let t_n = mean.len();
+        let n_u = mean.len();
         let k = ro.len();
         let biased = k - ((k as f64 * rate).floor() as usize).min(k);
-        let max = model.max_steer as f32;
         ro.run(model, x0, cost, |b, first, eps, ctl| {
             let mut rng = FastRng::for_block(seed, b);
-            for (i, (e, c)) in eps.chunks_mut(t_n).zip(ctl.chunks_mut(t_n)).enumerate() {
+            for (i, (e, c)) in eps.chunks_mut(n_u).zip(ctl.chunks_mut(n_u)).enumerate() {
                 let around = first + i < biased;
-                for t in 0..t_n {
+                for j in 0..n_u {
                     let z: f32 = StandardNormal.sample(&mut rng);
-                    let n = z * std[t] as f32;
-                    e[t] = n;
-                    let m = if around { mean[t] as f32 } else { 0.0 };
-                    c[t] = (m + n).clamp(-max, max);
+                    let n = z * std[j] as f32;
+                    e[j] = n;
+                    let m = if around { mean[j] as f32 } else { 0.0 };
+                    c[j] = model.clamp_f32(j, m + n);
                 }
             }
         });
@@ -132,24 +154,23 @@ impl SvgMppi {
 
     /// Guide transport (step 1); fills the history. Returns the index of the best guide.
     fn transport(&mut self, x0: &State, cost: &dyn Cost) -> usize {
-        let (t_n, m_n) = (self.steps, self.p.guides);
-        let max = self.model.max_steer;
+        let (t_n, m_n) = (self.steps * self.dims, self.p.guides);
+        let dims = self.dims;
         if !self.guides_ready || !self.p.persistent_guides {
             let mut rng = block_rng(mix_seed(self.seed, self.tick, 3), 0);
-            let sd = self.p.steer_cov.sqrt();
             for m in 0..m_n {
                 for t in 0..t_n {
                     let z: f64 = StandardNormal.sample(&mut rng);
                     let base = if self.guides_ready {
                         self.u_prev[t]
                     } else {
-                        0.0
+                        self.init[t]
                     };
                     // With one guide restarted at the previous solution, no jitter is needed.
                     let jitter = if self.guides_ready && m_n == 1 {
                         0.0
                     } else {
-                        sd * z
+                        self.base_var[t].sqrt() * z
                     };
                     self.guides[m * t_n + t] = base + jitter;
                 }
@@ -158,9 +179,9 @@ impl SvgMppi {
         }
         self.hist_u.clear();
         self.hist_cost.clear();
-        self.std.fill(self.p.grad_cov.sqrt());
+        self.std.copy_from_slice(&self.grad_std);
         let inv_gc = 1.0 / self.p.grad_cov;
-        self.grad_ro.resize(self.p.grad_samples, t_n);
+        self.grad_ro.resize(self.p.grad_samples, self.steps, dims);
         for it in 0..self.p.iterations {
             for m in 0..m_n {
                 let seed = mix_seed(self.seed, self.tick, 100 + (it * m_n + m) as u64);
@@ -184,20 +205,27 @@ impl SvgMppi {
                     .zip(self.grad_ro.controls.chunks(t_n))
                     .take(k)
                 {
-                    let pull: f64 = v
-                        .iter()
-                        .zip(&self.u_prev)
-                        .map(|(&vj, &u)| (u - vj as f64).powi(2))
-                        .sum();
-                    self.costs
-                        .push(e.cost as f64 + self.p.grad_lambda * pull * inv_gc);
+                    let pull: f64 = if dims == 1 {
+                        v.iter()
+                            .zip(&self.u_prev)
+                            .map(|(&vj, &u)| (u - vj as f64).powi(2))
+                            .sum::<f64>()
+                            * inv_gc
+                    } else {
+                        v.iter()
+                            .zip(&self.u_prev)
+                            .zip(&self.inv_grad_cov)
+                            .map(|((&vj, &u), &ic)| (u - vj as f64).powi(2) * ic)
+                            .sum()
+                    };
+                    self.costs.push(e.cost as f64 + self.p.grad_lambda * pull);
                 }
                 softmax_costs(&self.costs, self.p.grad_lambda, &mut self.weights);
                 let grad = &mut self.grads[m * t_n..(m + 1) * t_n];
                 grad.fill(0.0);
                 for (w, v) in self.weights.iter().zip(self.grad_ro.controls.chunks(t_n)) {
                     for t in 0..t_n {
-                        grad[t] += w * (v[t] as f64 - guide[t]) * inv_gc;
+                        grad[t] += w * (v[t] as f64 - guide[t]) * self.inv_grad_cov[t];
                     }
                 }
             }
@@ -206,17 +234,17 @@ impl SvgMppi {
                 *g += self.p.step_size * d;
             }
             // Score the moved guides and record them.
-            self.guide_ro.resize(m_n, t_n);
+            self.guide_ro.resize(m_n, self.steps, dims);
             let guides = &self.guides;
-            let mf = max as f32;
-            self.guide_ro
-                .run(&self.model, x0, cost, |_, first, eps, ctl| {
-                    eps.fill(0.0);
-                    let n = ctl.len();
-                    for (c, &g) in ctl.iter_mut().zip(&guides[first * t_n..first * t_n + n]) {
-                        *c = (g as f32).clamp(-mf, mf);
-                    }
-                });
+            let model = &self.model;
+            self.guide_ro.run(model, x0, cost, |_, first, eps, ctl| {
+                eps.fill(0.0);
+                let n = ctl.len();
+                let src = &guides[first * t_n..first * t_n + n];
+                for (j, (c, &g)) in ctl.iter_mut().zip(src).enumerate() {
+                    *c = model.clamp_f32(j, g as f32);
+                }
+            });
             for m in 0..m_n {
                 let c = self.guide_ro.evals()[m].cost as f64;
                 self.guide_costs[m] = c;
@@ -232,14 +260,15 @@ impl SvgMppi {
 
     /// Covariance adaptation (step 2).
     fn adapt(&mut self) {
-        let t_n = self.steps;
+        let t_n = self.steps * self.dims;
         if !self.p.covariance_adaptation || self.hist_cost.is_empty() {
-            self.var.fill(self.p.steer_cov);
+            self.var.copy_from_slice(&self.base_var);
             return;
         }
         softmax_costs(&self.hist_cost, self.p.fitting_lambda, &mut self.weights);
         let n = self.hist_cost.len();
-        for t in 0..t_n {
+        // The steering entries are fitted; a speed control keeps its fixed variance.
+        for t in (0..t_n).step_by(self.dims) {
             let fit = guo_gaussian_std((0..n).map(|i| (self.hist_u[i * t_n + t], self.weights[i])));
             let v = match fit {
                 Some(s) if self.p.fitted_std_as_variance => s,
@@ -347,7 +376,7 @@ impl Controller for SvgMppi {
         check_state(state)?;
         let t0 = Instant::now();
         let cost = problem.cost;
-        let t_n = self.steps;
+        let t_n = self.steps * self.dims;
         let best = self.transport(state, cost);
         self.adapt();
         let t_sel = t0.elapsed().as_nanos() as u64;
@@ -401,25 +430,31 @@ impl Controller for SvgMppi {
                 u[t] += w * v[t] as f64;
             }
         }
-        let max = self.model.max_steer;
-        for x in u.iter_mut() {
+        let finite = u.iter().all(|x| x.is_finite());
+        for (j, x) in u.iter_mut().enumerate() {
             *x = if x.is_finite() {
-                x.clamp(-max, max)
+                self.model.clamp_f64(j, *x)
             } else {
-                0.0
+                self.init[j]
             };
         }
         let collided = self.main.evals().iter().filter(|e| e.collided).count();
 
         let d = &mut self.diag;
         d.nominal.clear();
-        d.nominal.extend(nominal.iter().map(|g| g.clamp(-max, max)));
+        let model = &self.model;
+        d.nominal.extend(
+            nominal
+                .iter()
+                .enumerate()
+                .map(|(j, &g)| model.clamp_f64(j, g)),
+        );
         d.optimal.clear();
         d.optimal.extend_from_slice(u);
         d.optimal_states.clear();
         let mut s = *state;
         d.optimal_states.push(s);
-        for &c in u.iter() {
+        for c in u.chunks(self.dims) {
             s = self.model.step(&s, c);
             d.optimal_states.push(s);
         }
@@ -430,13 +465,15 @@ impl Controller for SvgMppi {
         d.selected = Some(best);
         d.selected_cost = self.guide_costs[best];
         d.rollouts = self.p.iterations * self.p.guides * (self.p.grad_samples + 1) + k;
-        let cmd = Command {
-            steering: u[0],
-            speed: self.model.speed,
+        let first = if finite {
+            &u[..self.dims]
+        } else {
+            &[f64::NAN; 2][..self.dims]
         };
+        let cmd = Command::from_solution(&self.model.vehicle, first, d.all_collided, self.fallback);
         self.u_prev.copy_from_slice(u);
         if !self.p.no_shift {
-            shift_by(&mut self.u_prev, self.shift);
+            shift_by_dims(&mut self.u_prev, self.dims, self.shift);
         }
         self.tick += 1;
         d.timing.select_ns = t_sel;
@@ -455,10 +492,14 @@ impl Controller for SvgMppi {
     }
 
     fn reset(&mut self) {
-        self.u_prev.fill(0.0);
+        self.u_prev.copy_from_slice(&self.init);
         self.guides_ready = false;
-        self.var.fill(self.p.steer_cov);
+        self.var.copy_from_slice(&self.base_var);
         self.tick = 0;
+    }
+
+    fn model(&self) -> &RolloutModel {
+        &self.model
     }
 }
 

@@ -12,7 +12,7 @@ use std::sync::Arc;
 fn bank() -> Arc<TrajectoryBank> {
     let sys = resolve("ks-coarse").unwrap();
     let tr = UniformSampler::new(&sys).sample(600, 15, 11).unwrap();
-    Arc::new(TrajectoryBank::new(&tr).unwrap())
+    Arc::new(TrajectoryBank::new(&tr, &sys).unwrap())
 }
 
 fn scene() -> Costmap {
@@ -224,7 +224,7 @@ proptest! {
         cfg.mppi.sigma = sigma;
         cfg.mppi.control_cost = (seed % 2) as f64;
         let mut c = build(&cfg);
-        let max = cfg.model.max_steer_deg.to_radians() + 1e-9;
+        let max = 30f64.to_radians() + 1e-9;
         for _ in 0..2 {
             let cmd = c.step(&[x, y, th], &Problem::new(&cost)).unwrap();
             prop_assert!(cmd.steering.abs() <= max);

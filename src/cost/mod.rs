@@ -29,6 +29,12 @@ pub struct TrajView<'a> {
     pub cos: &'a [f32],
     /// sin(heading).
     pub sin: &'a [f32],
+    /// The T controls applied from state t to t + 1, flattened `u[t * dims + d]` (entry 0 the
+    /// steering angle or turn rate, entry 1 the speed where it is a control); empty when the
+    /// trajectory's controls are not known.
+    pub u: &'a [f32],
+    /// Control entries per step.
+    pub dims: usize,
 }
 
 impl TrajView<'_> {

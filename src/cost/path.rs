@@ -276,6 +276,8 @@ mod tests {
             th,
             cos: c,
             sin: s,
+            u: &[],
+            dims: 1,
         }
     }
 

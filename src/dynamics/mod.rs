@@ -7,10 +7,12 @@
 mod bicycle;
 mod dubins;
 mod random_walk;
+mod vehicle;
 
 pub use bicycle::KinematicBicycle;
 pub use dubins::Dubins;
 pub use random_walk::RandomWalk;
+pub use vehicle::{Vehicle, MAX_CONTROLS};
 
 /// A state: `(x, y, heading)` for cars, `(x, y, 0)` for the planar random walk.
 pub type State = [f64; 3];

@@ -70,10 +70,20 @@ impl BankSource {
 
     /// Robot-frame trajectories of `steps` steps for the paper's bicycle.
     pub fn trajectories(&self, n: usize, steps: usize, seed: u64) -> Result<Trajectories> {
+        Ok(self.sample_with_system(n, steps, seed)?.0)
+    }
+
+    /// The trajectories and the system (vehicle, dt) they were sampled for.
+    pub fn sample_with_system(
+        &self,
+        n: usize,
+        steps: usize,
+        seed: u64,
+    ) -> Result<(Trajectories, System)> {
         match self {
             Self::Uniform => {
                 let sys = config::resolve("ks")?.with_steps(steps);
-                UniformSampler::new(&sys).sample(n, steps, seed)
+                Ok((UniformSampler::new(&sys).sample(n, steps, seed)?, sys))
             }
             Self::Flow { spread } => {
                 let sys = config::resolve("ks-coarse")?.with_steps(steps);
@@ -81,24 +91,27 @@ impl BankSource {
                 let net = FlowNetwork::build(&ls, &FlowOptions { spread: *spread }, false)?;
                 let mut t = FlowSampler::new(&net).sample(n, steps, seed)?;
                 reroll(&sys, &mut t);
-                Ok(t)
+                Ok((t, sys))
             }
             Self::Neural(path) => {
-                let sampler = NeuralSampler::new(Model::load(path)?)?;
-                sampler.sample(n, steps, seed)
+                let model = Model::load(path)?;
+                let sys = model.system.build()?.with_steps(steps);
+                let sampler = NeuralSampler::new(model)?;
+                Ok((sampler.sample(n, steps, seed)?, sys))
             }
             Self::File(path) => {
                 let f = read_trajectories(path)?;
-                truncate(f.trajectories, steps, n).map_err(|m| Error::format(path, m))
+                let sys = f.config.build()?.with_steps(steps);
+                let t = truncate(f.trajectories, steps, n).map_err(|m| Error::format(path, m))?;
+                Ok((t, sys))
             }
         }
     }
 
-    /// Build a bank of `n` trajectories of `steps` steps.
+    /// Build a bank of `n` trajectories of `steps` steps (it records the source's vehicle).
     pub fn build(&self, n: usize, steps: usize, seed: u64) -> Result<Arc<TrajectoryBank>> {
-        Ok(Arc::new(TrajectoryBank::new(
-            &self.trajectories(n, steps, seed)?,
-        )?))
+        let (t, sys) = self.sample_with_system(n, steps, seed)?;
+        Ok(Arc::new(TrajectoryBank::new(&t, &sys)?))
     }
 }
 
@@ -149,11 +162,13 @@ fn truncate(t: Trajectories, steps: usize, n: usize) -> std::result::Result<Traj
         ));
     }
     let n = n.min(t.n);
-    let mut out = Trajectories::zeros(n, steps);
+    let d = t.dims;
+    let mut out = Trajectories::zeros_dims(n, steps, d);
     for i in 0..n {
         out.states[i * (steps + 1)..(i + 1) * (steps + 1)]
             .copy_from_slice(&t.states_of(i)[..=steps]);
-        out.actions[i * steps..(i + 1) * steps].copy_from_slice(&t.actions_of(i)[..steps]);
+        out.actions[i * steps * d..(i + 1) * steps * d]
+            .copy_from_slice(&t.actions_of(i)[..steps * d]);
     }
     Ok(out)
 }
@@ -166,12 +181,12 @@ pub fn bank_file(
     steps: usize,
     seed: u64,
 ) -> Result<TrajectoryFile> {
-    let config = config::resolve("ks")?.with_steps(steps).config;
+    let (trajectories, sys) = source.sample_with_system(n, steps, seed)?;
     Ok(TrajectoryFile {
-        config,
+        config: sys.config,
         sampler: name.to_string(),
         seed,
-        trajectories: source.trajectories(n, steps, seed)?,
+        trajectories,
     })
 }
 

@@ -6,32 +6,64 @@
 //! precomputed, so placing a trajectory at a pose is a rotation + translation per state written
 //! into a preallocated [`TrajBuffer`].
 
+use super::io::{read_trajectories, TrajectoryFile};
 use super::Trajectories;
+use crate::config::System;
 use crate::control::rollout::TrajBuffer;
-use crate::dynamics::State;
+use crate::dynamics::{State, Vehicle};
 use crate::error::{Error, Result};
 use rand::Rng;
+use std::path::Path;
 
-/// Robot-frame trajectories ready to be drawn and placed.
+/// Robot-frame trajectories ready to be drawn and placed, with the vehicle and time step they
+/// were made for (a controller of another vehicle refuses them).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrajectoryBank {
     n: usize,
     steps: usize,
+    dims: usize,
+    vehicle: Vehicle,
+    dt: f64,
     /// Per trajectory `[x; T+1] [y] [th] [cos] [sin]`, the [`TrajBuffer`] layout.
     local: Vec<f32>,
-    /// `actions[i * T + t]`, steering (rad).
+    /// `actions[(i * T + t) * dims + d]`, the controls (rad, m/s).
     actions: Vec<f32>,
 }
 
 impl TrajectoryBank {
-    /// Build from robot-frame trajectories (state 0 should be the origin). Errors on an empty
-    /// set, zero steps or non-finite values.
-    pub fn new(traj: &Trajectories) -> Result<Self> {
+    /// Build from robot-frame trajectories (state 0 should be the origin) sampled for
+    /// `system`, whose vehicle and time step the bank records. Errors on an empty set, zero
+    /// steps, non-finite values, or controls that do not fit the vehicle.
+    pub fn new(traj: &Trajectories, system: &System) -> Result<Self> {
+        Self::for_vehicle(traj, &system.require_vehicle()?, system.dt)
+    }
+
+    /// Build from a trajectory file: the vehicle and time step come from its embedded config.
+    pub fn from_file(file: &TrajectoryFile) -> Result<Self> {
+        Self::new(&file.trajectories, &file.config.build()?)
+    }
+
+    /// Read a bank file (`cuniform bank --out FILE`).
+    pub fn load(path: &Path) -> Result<Self> {
+        Self::from_file(&read_trajectories(path)?)
+    }
+
+    /// [`TrajectoryBank::new`] for an explicit vehicle and time step.
+    pub fn for_vehicle(traj: &Trajectories, vehicle: &Vehicle, dt: f64) -> Result<Self> {
         if traj.n == 0 || traj.steps == 0 {
             return Err(Error::Input("trajectory bank is empty".into()));
         }
+        if traj.dims != vehicle.dims() {
+            return Err(Error::Input(format!(
+                "trajectories have {} control entries per step, the {} vehicle {}",
+                traj.dims,
+                vehicle.name(),
+                vehicle.dims()
+            )));
+        }
         let w = traj.steps + 1;
-        if traj.states.len() != traj.n * w || traj.actions.len() != traj.n * traj.steps {
+        if traj.states.len() != traj.n * w || traj.actions.len() != traj.n * traj.steps * traj.dims
+        {
             return Err(Error::Input(
                 "trajectory container has inconsistent sizes".into(),
             ));
@@ -58,6 +90,9 @@ impl TrajectoryBank {
         Ok(Self {
             n: traj.n,
             steps: traj.steps,
+            dims: traj.dims,
+            vehicle: *vehicle,
+            dt,
             local,
             actions: traj.actions.iter().map(|&a| a as f32).collect(),
         })
@@ -78,9 +113,41 @@ impl TrajectoryBank {
         self.steps
     }
 
-    /// The T controls of trajectory `i`.
+    /// The T controls of trajectory `i` (`T x dims` entries, `[t * dims + d]`).
     pub fn actions_of(&self, i: usize) -> &[f32] {
-        &self.actions[i * self.steps..(i + 1) * self.steps]
+        let r = self.steps * self.dims;
+        &self.actions[i * r..(i + 1) * r]
+    }
+
+    /// Control entries per step.
+    pub fn dims(&self) -> usize {
+        self.dims
+    }
+
+    /// The vehicle the bank was made for.
+    pub fn vehicle(&self) -> &Vehicle {
+        &self.vehicle
+    }
+
+    /// The time step the bank was made for (s).
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// Error (naming both) unless the bank was made for `vehicle` at time step `dt`.
+    pub fn check_vehicle(&self, vehicle: &Vehicle, dt: f64) -> Result<()> {
+        let dt_ok = (self.dt - dt).abs() <= 1e-9 * dt.abs().max(1.0);
+        if self.vehicle.same_as(vehicle) && dt_ok {
+            return Ok(());
+        }
+        Err(Error::Mismatch(format!(
+            "the trajectory bank was made for a {} at dt {} s, but the controller drives a {} \
+             at dt {} s; build a bank for this vehicle (`cuniform prepare --config VEHICLE.toml`)",
+            self.vehicle.describe(),
+            self.dt,
+            vehicle.describe(),
+            dt
+        )))
     }
 
     /// Draw `min(k, len)` distinct indices uniformly at random. `scratch` holds a permutation of
@@ -190,7 +257,7 @@ mod tests {
     fn place_matches_dynamics_transform() {
         let sys = resolve("ks-coarse").unwrap();
         let tr = UniformSampler::new(&sys).sample(50, 15, 1).unwrap();
-        let bank = TrajectoryBank::new(&tr).unwrap();
+        let bank = TrajectoryBank::new(&tr, &sys).unwrap();
         let mut rng = block_rng(9, 0);
         let mut scratch = Vec::new();
         let idx: Vec<usize> = bank.draw(20, &mut rng, &mut scratch).to_vec();
@@ -230,6 +297,7 @@ mod tests {
     #[test]
     fn empty_bank_is_an_error() {
         let t = Trajectories::zeros(0, 15);
-        assert!(TrajectoryBank::new(&t).is_err());
+        let sys = resolve("ks-coarse").unwrap();
+        assert!(TrajectoryBank::new(&t, &sys).is_err());
     }
 }

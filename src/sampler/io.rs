@@ -1,10 +1,13 @@
-//! The trajectory file (`CUNTRAJ\0`, version 1): a pre-sampled set of robot-frame trajectories,
-//! e.g. the C-Uniform bank that CU-MPPI draws from at run time.
+//! The trajectory file (`CUNTRAJ\0`, version 2): a pre-sampled set of robot-frame trajectories,
+//! e.g. the C-Uniform bank that CU-MPPI draws from at run time. The embedded system config
+//! names the vehicle and the time step they were made for, so a bank cannot be used with
+//! another vehicle ([`crate::sampler::TrajectoryBank::from_file`]).
 //!
 //! After the common header of [`crate::fileio`] (magic, version, embedded system config):
-//! a u32 length and UTF-8 name of the sampler that drew them, u64 seed, u64 N, u64 T, then
-//! N x (T + 1) states as 3 f64 each (x, y, heading; trajectory-major) and N x T actions as f64,
-//! then the checksum.
+//! a u32 length and UTF-8 name of the sampler that drew them, u64 seed, u64 N, u64 T,
+//! (version 2) u32 control entries per step D, then N x (T + 1) states as 3 f64 each (x, y,
+//! heading; trajectory-major) and N x T x D actions as f64, then the checksum. Version 1 files
+//! (no D, one control) still load.
 
 use super::Trajectories;
 use crate::config::SystemConfig;
@@ -13,7 +16,9 @@ use crate::fileio::{Reader, Writer};
 use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"CUNTRAJ\0";
-const VERSION: u32 = 1;
+const VERSION: u32 = 2;
+/// Most trajectories a file may hold (bounds the allocation before the size check).
+pub const MAX_TRAJECTORIES: usize = 50_000_000;
 
 /// A trajectory set with its provenance.
 #[derive(Debug, Clone, PartialEq)]
@@ -37,6 +42,7 @@ pub fn write_trajectories(f: &TrajectoryFile, path: &Path) -> Result<()> {
     let t = &f.trajectories;
     w.u64(t.n as u64);
     w.u64(t.steps as u64);
+    w.u32(t.dims as u32);
     for s in &t.states {
         for v in s {
             w.f64(*v);
@@ -50,23 +56,45 @@ pub fn write_trajectories(f: &TrajectoryFile, path: &Path) -> Result<()> {
 
 /// Read a trajectory file, validating its header, sizes, values and checksum.
 pub fn read_trajectories(path: &Path) -> Result<TrajectoryFile> {
-    let mut r = Reader::open(path, MAGIC, VERSION, "trajectory")?;
+    let mut r = Reader::open_versions(path, MAGIC, &[1, VERSION], "trajectory")?;
     let config = r.config.clone();
-    config.build()?;
+    let system = config.build()?;
     let len = r.u32()? as usize;
     let name = r.bytes(len)?.to_vec();
     let sampler = String::from_utf8(name).map_err(|_| r.error("sampler name is not UTF-8"))?;
     let seed = r.u64()?;
     let n = r.count(8)?;
-    let steps = r.u64()? as usize;
+    let steps = r.u64()?;
+    let dims = if r.version >= 2 { r.u32()? as usize } else { 1 };
+    if n == 0 || n > MAX_TRAJECTORIES || steps == 0 || steps > 100_000 {
+        return Err(r.error(format!(
+            "{n} trajectories of {steps} steps (need 1 to {MAX_TRAJECTORIES} of 1 to 100000)"
+        )));
+    }
+    let steps = steps as usize;
+    let want_dims = if system.speeds.is_empty() { 1 } else { 2 };
+    if dims != want_dims {
+        return Err(r.error(format!(
+            "{dims} control entries per step, but the embedded {} vehicle has {want_dims}",
+            config.dynamics.model
+        )));
+    }
+    // The payload must be exactly what the header announces (checked before allocating).
     let want = n
         .checked_mul(steps + 1)
         .and_then(|s| s.checked_mul(24))
-        .and_then(|s| s.checked_add(n.checked_mul(steps)?.checked_mul(8)?));
-    if want.is_none() {
-        return Err(r.error("trajectory counts overflow"));
+        .and_then(|s| s.checked_add(n.checked_mul(steps)?.checked_mul(dims)?.checked_mul(8)?));
+    match want {
+        Some(w) if w == r.remaining() => {}
+        Some(w) => {
+            return Err(r.error(format!(
+                "header announces {w} bytes of trajectories, the file holds {}",
+                r.remaining()
+            )))
+        }
+        None => return Err(r.error("trajectory counts overflow")),
     }
-    let mut t = Trajectories::zeros(n, steps);
+    let mut t = Trajectories::zeros_dims(n, steps, dims);
     for s in t.states.iter_mut() {
         *s = [r.f64()?, r.f64()?, r.f64()?];
     }

@@ -26,18 +26,26 @@ pub struct Trajectories {
     pub steps: usize,
     /// `states[i * (T + 1) + t]` is the state of trajectory i at step t.
     pub states: Vec<State>,
-    /// `actions[i * T + t]` is the action (internal units) applied at step t.
+    /// `actions[(i * T + t) * dims + d]` is control entry d (internal units) applied at step t.
     pub actions: Vec<f64>,
+    /// Control entries per step (1, or 2 for vehicles with speed as a control).
+    pub dims: usize,
 }
 
 impl Trajectories {
-    /// An all-zero container for `n` trajectories of `steps` steps.
+    /// An all-zero container for `n` trajectories of `steps` steps of one control.
     pub fn zeros(n: usize, steps: usize) -> Self {
+        Self::zeros_dims(n, steps, 1)
+    }
+
+    /// An all-zero container for `n` trajectories of `steps` steps of `dims` controls.
+    pub fn zeros_dims(n: usize, steps: usize, dims: usize) -> Self {
         Self {
             n,
             steps,
             states: vec![[0.0; 3]; n * (steps + 1)],
-            actions: vec![0.0; n * steps],
+            actions: vec![0.0; n * steps * dims],
+            dims,
         }
     }
 
@@ -47,9 +55,10 @@ impl Trajectories {
         &self.states[i * w..(i + 1) * w]
     }
 
-    /// The T actions of trajectory `i`.
+    /// The T actions of trajectory `i` (`T x dims` entries).
     pub fn actions_of(&self, i: usize) -> &[f64] {
-        &self.actions[i * self.steps..(i + 1) * self.steps]
+        let r = self.steps * self.dims;
+        &self.actions[i * r..(i + 1) * r]
     }
 
     /// State of trajectory `i` at step `t`.
@@ -117,6 +126,7 @@ pub fn open_loop(
 ) -> Result<Trajectories> {
     use crate::dynamics::Dynamics;
     use rayon::prelude::*;
+    system.require_constant_speed("open-loop scalar-action samplers")?;
     if n == 0 {
         return Err(crate::error::Error::Input(
             "cannot sample zero trajectories".into(),

@@ -7,9 +7,9 @@
 //! appearance). The car footprint (a rectangle) is checked against every circle at every fine
 //! step. An episode ends at the goal, at a collision or at the time limit.
 
-use crate::control::{Controller, Problem};
+use crate::control::{CommandStatus, Controller, Problem};
 use crate::cost::{PathCost, PathCostParams};
-use crate::dynamics::{Dynamics, KinematicBicycle, State};
+use crate::dynamics::State;
 use crate::error::{Error, Result};
 use crate::scenario::Scenario;
 use crate::world::{Circle, Costmap, InflationParams};
@@ -70,14 +70,9 @@ impl Footprint {
 pub struct SimParams {
     /// Integration step of the plant (s).
     pub sim_dt: f64,
-    /// Control period (s): the command is held this long.
+    /// Control period (s): the command is held this long. The plant is the controller's own
+    /// vehicle ([`crate::control::Controller::model`]), so plan and plant cannot disagree.
     pub control_period: f64,
-    /// Forward speed (m/s).
-    pub speed: f64,
-    /// Wheelbase (m).
-    pub wheelbase: f64,
-    /// Steering limit (degrees) applied to commands.
-    pub max_steer_deg: f64,
     /// Standard deviation of the localisation noise on x and y (m); 0 = none.
     pub position_noise: f64,
     /// Standard deviation of the localisation noise on the heading (rad).
@@ -97,9 +92,6 @@ impl Default for SimParams {
         Self {
             sim_dt: 0.01,
             control_period: 0.1,
-            speed: 1.0,
-            wheelbase: 0.324,
-            max_steer_deg: 30.0,
             position_noise: 0.0,
             heading_noise: 0.0,
             footprint: Footprint::default(),
@@ -145,8 +137,6 @@ impl SimParams {
         let pos = [
             ("sim.sim_dt", self.sim_dt),
             ("sim.control_period", self.control_period),
-            ("sim.speed", self.speed),
-            ("sim.wheelbase", self.wheelbase),
             ("sim.window", self.window),
             ("sim.costmap_resolution", self.costmap_resolution),
             ("sim.footprint.length", self.footprint.length),
@@ -164,9 +154,6 @@ impl SimParams {
             if !(v.is_finite() && v >= 0.0) {
                 return Err(Error::config(f, format!("must be >= 0, got {v}")));
             }
-        }
-        if !(self.max_steer_deg > 0.0 && self.max_steer_deg < 90.0) {
-            return Err(Error::config("sim.max_steer_deg", "must lie in (0, 90)"));
         }
         if self.control_period < self.sim_dt {
             return Err(Error::config(
@@ -208,9 +195,16 @@ pub struct Episode {
     pub control_max_ms: f64,
     /// Ticks on which every sample collided.
     pub all_collided_ticks: usize,
+    /// Ticks whose command was a fallback (no feasible sample, or a non-finite solution).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub fallback_ticks: usize,
     /// The true path, one state per control tick (plus the final state).
     #[serde(skip_serializing_if = "Vec::is_empty", default)]
     pub path: Vec<State>,
+}
+
+fn is_zero(v: &usize) -> bool {
+    *v == 0
 }
 
 impl Episode {
@@ -237,8 +231,9 @@ pub fn run_episode(
     cost.validate()?;
     scenario.validate()?;
     controller.reset();
-    let plant = KinematicBicycle::new(params.speed, params.wheelbase);
-    let max_steer = params.max_steer_deg.to_radians();
+    // The plant is the vehicle the controller plans with, integrated at the fine step.
+    let plant = controller.model().vehicle;
+    let dims = plant.dims();
     let substeps = (params.control_period / params.sim_dt).round().max(1.0) as usize;
     let dt = params.control_period / substeps as f64;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -253,6 +248,7 @@ pub fn run_episode(
     let mut timings = Vec::new();
     let mut path_length = 0.0;
     let mut all_collided_ticks = 0;
+    let mut fallback_ticks = 0;
     let mut travelled_since_start = 0.0;
     let reach = params.footprint.reach();
     let mut time = 0.0;
@@ -314,17 +310,21 @@ pub fn run_episode(
         if let Some(obs) = observer.as_deref_mut() {
             obs(tick, &state, &*controller, &costmap);
         }
-        if !command.steering.is_finite() {
+        if command.controls[..dims].iter().any(|v| !v.is_finite()) {
             return Err(Error::Input(format!(
                 "controller {} returned a non-finite command",
                 controller.name()
             )));
         }
-        let steer = command.steering.clamp(-max_steer, max_steer);
+        if command.status != CommandStatus::Optimal {
+            fallback_ticks += 1;
+        }
+        // `Vehicle::step` clamps the command to the vehicle's bounds.
+        let u = command.controls;
         // Apply under zero-order hold, checking the footprint at every fine step.
         let mut hit = false;
         for _ in 0..substeps {
-            let next = plant.step(&state, steer, dt);
+            let next = plant.step(&state, &u[..dims], dt);
             let d = (next[0] - state[0]).hypot(next[1] - state[1]);
             path_length += d;
             travelled_since_start += d;
@@ -358,6 +358,7 @@ pub fn run_episode(
         control_median_ms: timings.get(timings.len() / 2).copied().unwrap_or(0.0),
         control_max_ms: timings.last().copied().unwrap_or(0.0),
         all_collided_ticks,
+        fallback_ticks,
         path,
     })
 }
@@ -431,7 +432,7 @@ mod tests {
         };
         assert!(p.validate().is_err());
         let p = SimParams {
-            max_steer_deg: 95.0,
+            control_period: 0.001,
             ..SimParams::default()
         };
         assert!(p.validate().is_err());
