@@ -751,6 +751,56 @@ mod tests {
     }
 
     #[test]
+    fn engine_matches_f64_vehicle_for_every_model() {
+        let vehicles = [
+            Vehicle::paper(),
+            Vehicle::BicycleSpeed {
+                wheelbase: 0.5,
+                max_steer: 0.45,
+                min_speed: -1.0,
+                max_speed: 2.0,
+            },
+            Vehicle::Unicycle {
+                max_turn_rate: 1.5,
+                min_speed: -0.5,
+                max_speed: 1.0,
+            },
+            Vehicle::Dubins {
+                speed: 1.0,
+                max_turn_rate: 1.0,
+            },
+        ];
+        for v in vehicles {
+            let m = RolloutModel::for_vehicle(&v, 0.2).unwrap();
+            let d = m.dims();
+            let (t_n, k) = (15, 19);
+            let controls: Vec<f32> = (0..k * t_n * d)
+                .map(|i| {
+                    let raw = ((i * 37 % 23) as f32 / 11.0 - 1.0) * 2.0;
+                    m.clamp_f32(i % (t_n * d), raw)
+                })
+                .collect();
+            let x0 = [1.0, -2.0, 2.5];
+            let mut states = TrajBuffer::new(k, t_n);
+            rollout_block(&m, &x0, t_n, &controls, states.data_mut());
+            for i in 0..k {
+                let mut s = x0;
+                for t in 0..t_n {
+                    let u: Vec<f64> = controls[(i * t_n + t) * d..(i * t_n + t + 1) * d]
+                        .iter()
+                        .map(|&c| c as f64)
+                        .collect();
+                    s = v.step(&s, &u, 0.2);
+                    let e = states.state(i, t + 1);
+                    for j in 0..3 {
+                        assert!((s[j] - e[j]).abs() < 2e-4, "{} {i} {t} {j}", v.name());
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
     fn weights_survive_underflow() {
         let evals: Vec<Eval> = [1e6f32, 1e6 + 1.0, 3e7, f32::INFINITY]
             .iter()

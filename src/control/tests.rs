@@ -328,3 +328,81 @@ fn tiny_configurations_work() {
         }
     }
 }
+
+#[test]
+fn shift_by_dims_shifts_each_entry() {
+    let mut u = [0.0, 10.0, 1.0, 11.0, 2.0, 12.0];
+    shift_by_dims(&mut u, 2, 1.0);
+    assert_eq!(u, [1.0, 11.0, 2.0, 12.0, 2.0, 12.0]);
+    let mut a = [0.0, 1.0, 2.0, 3.0];
+    let mut b = a;
+    shift_by_dims(&mut a, 1, 0.5);
+    shift_by(&mut b, 0.5);
+    assert_eq!(a, b);
+}
+
+#[test]
+fn fallback_commands() {
+    let speed = Vehicle::BicycleSpeed {
+        wheelbase: 0.324,
+        max_steer: 0.5,
+        min_speed: -1.0,
+        max_speed: 2.0,
+    };
+    let u = [0.3, 1.5];
+    let ok = Command::from_solution(&speed, &u, false, Fallback::Brake);
+    assert_eq!(
+        (ok.status, ok.controls),
+        (CommandStatus::Optimal, [0.3, 1.5])
+    );
+    let hold = Command::from_solution(&speed, &u, true, Fallback::Hold);
+    assert_eq!(
+        (hold.status, hold.controls),
+        (CommandStatus::Infeasible, [0.3, 1.5])
+    );
+    let brake = Command::from_solution(&speed, &u, true, Fallback::Brake);
+    assert_eq!(brake.controls, [0.0, 0.0]);
+    assert_eq!(brake.speed, 0.0);
+    let back = Command::from_solution(&speed, &u, true, Fallback::Reverse);
+    assert_eq!(back.controls, [0.0, -1.0]);
+    let nan = Command::from_solution(&speed, &[f64::NAN, 1.0], false, Fallback::Hold);
+    assert_eq!(nan.status, CommandStatus::NonFinite);
+    assert!(nan.controls.iter().all(|v| v.is_finite()));
+    // A constant-speed car cannot brake: zero steering at its speed, flagged.
+    let car = Vehicle::paper();
+    let c = Command::from_solution(&car, &[0.4], true, Fallback::Reverse);
+    assert_eq!(
+        (c.status, c.steering, c.speed),
+        (CommandStatus::Infeasible, 0.0, 1.0)
+    );
+    // Out-of-bound solutions are clamped.
+    let c = Command::from_solution(&speed, &[3.0, 9.0], false, Fallback::Hold);
+    assert_eq!(c.controls, [0.5, 2.0]);
+}
+
+#[test]
+fn all_colliding_samples_give_the_configured_fallback() {
+    let cm = Costmap::from_circles(
+        &[Circle {
+            x: 0.0,
+            y: 0.0,
+            r: 50.0,
+        }],
+        -5.0,
+        -5.0,
+        0.1,
+        100,
+        100,
+        &InflationParams::default(),
+    )
+    .unwrap();
+    let cost = PathCost::new(&cm, &[3.0, 0.0, 0.0], &PathCostParams::default()).unwrap();
+    let sys = resolve("ks-speed").unwrap();
+    let mut cfg = ControllerConfig::for_system(ControllerKind::Mppi, &sys).unwrap();
+    cfg.mppi.samples = 64;
+    cfg.mppi.fallback = Fallback::Brake;
+    let mut c = cfg.build(None).unwrap();
+    let cmd = c.step(&[0.0, 0.0, 0.0], &Problem::new(&cost)).unwrap();
+    assert_eq!(cmd.status, CommandStatus::Infeasible);
+    assert_eq!(cmd.controls, [0.0, 0.0]);
+}

@@ -1,9 +1,9 @@
 //! The uniform-random-action baseline: every action with probability 1/A at every step.
 
-use super::{open_loop, Policy, Sampler, Trajectories};
+use super::{block_rng, open_loop, Policy, Sampler, Trajectories, BLOCK};
 use crate::config::System;
 use crate::dynamics::State;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use rand::Rng;
 
 /// Rolls the true (continuous) dynamics forward with uniformly random actions.
@@ -27,10 +27,51 @@ impl Sampler for UniformSampler {
     }
 
     fn sample(&self, n: usize, steps: usize, seed: u64) -> Result<Trajectories> {
+        if !self.system.speeds.is_empty() {
+            return self.sample_controls(n, steps, seed);
+        }
         let actions = &self.system.actions;
         open_loop(&self.system, n, steps, seed, &|rng| {
             actions[rng.random_range(0..actions.len())]
         })
+    }
+}
+
+impl UniformSampler {
+    /// Vehicles with speed as a control: every (angle, speed) pair of the product action set
+    /// with probability 1/A, rolled through [`crate::dynamics::Vehicle::step`]. Blocks of
+    /// [`BLOCK`] trajectories have their own seeded stream, as [`open_loop`].
+    fn sample_controls(&self, n: usize, steps: usize, seed: u64) -> Result<Trajectories> {
+        use rayon::prelude::*;
+        if n == 0 {
+            return Err(Error::Input("cannot sample zero trajectories".into()));
+        }
+        let vehicle = self.system.require_vehicle()?;
+        let (dims, set) = self.system.control_set();
+        let count = set.len() / dims;
+        let dt = self.system.dt;
+        let mut out = Trajectories::zeros_dims(n, steps, dims);
+        let w = steps + 1;
+        let row = steps * dims;
+        out.states
+            .par_chunks_mut(BLOCK * w)
+            .zip(out.actions.par_chunks_mut((BLOCK * row).max(1)))
+            .enumerate()
+            .for_each(|(b, (states, actions))| {
+                let mut rng = block_rng(seed, b);
+                for (i, traj) in states.chunks_mut(w).enumerate() {
+                    let mut s: State = [0.0; 3];
+                    traj[0] = s;
+                    for t in 0..steps {
+                        let a = rng.random_range(0..count);
+                        let u = &set[a * dims..(a + 1) * dims];
+                        s = vehicle.step(&s, u, dt);
+                        traj[t + 1] = s;
+                        actions[i * row + t * dims..i * row + (t + 1) * dims].copy_from_slice(u);
+                    }
+                }
+            });
+        Ok(out)
     }
 }
 
@@ -63,6 +104,27 @@ mod tests {
                 assert_eq!(sys.model.step(&st[t], u, sys.dt), st[t + 1]);
                 assert!(sys.actions.contains(&u));
             }
+        }
+    }
+
+    #[test]
+    fn speed_controls_come_from_the_product_set() {
+        for name in ["ks-speed", "diff-drive"] {
+            let sys = resolve(name).unwrap();
+            let v = sys.require_vehicle().unwrap();
+            let a = UniformSampler::new(&sys).sample(2000, 10, 3).unwrap();
+            assert_eq!(a, UniformSampler::new(&sys).sample(2000, 10, 3).unwrap());
+            assert_eq!(a.dims, 2);
+            let mut reversed = 0;
+            for i in 0..a.n {
+                let st = a.states_of(i);
+                for (t, u) in a.actions_of(i).chunks(2).enumerate() {
+                    assert_eq!(v.step(&st[t], u, sys.dt), st[t + 1]);
+                    assert!(sys.actions.contains(&u[0]) && sys.speeds.contains(&u[1]));
+                    reversed += usize::from(u[1] < 0.0);
+                }
+            }
+            assert!(reversed > 0, "{name}: reverse speeds are drawn");
         }
     }
 }
