@@ -23,6 +23,7 @@ pub mod levelset;
 pub mod metrics;
 pub mod neural;
 pub mod plot;
+pub mod prepare;
 pub mod progress;
 pub mod report;
 pub mod sampler;

@@ -54,8 +54,11 @@ pub fn run(a: &BankArgs) -> Result<()> {
             a.horizon
         )));
     }
-    if a.out.extension().and_then(|e| e.to_str()) != Some("traj") {
-        return Err(Error::Input("--out must end in .traj".into()));
+    if !matches!(
+        a.out.extension().and_then(|e| e.to_str()),
+        Some("traj" | "cuntraj")
+    ) {
+        return Err(Error::Input("--out must end in .cuntraj or .traj".into()));
     }
     let steps = steps_for(a.horizon, 0.2);
     if steps == 0 {

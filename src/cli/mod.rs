@@ -11,6 +11,7 @@ pub mod experiment;
 pub mod flow;
 pub mod levelsets;
 pub mod plot;
+pub mod prepare;
 pub mod report;
 pub mod run;
 pub mod sample;
@@ -49,6 +50,8 @@ pub enum Command {
     Bank(bank::BankArgs),
     /// Train a Neural C-Uniform policy on a system's level sets.
     Train(train::TrainArgs),
+    /// Level sets, Neural C-Uniform (or flow, or uniform) and the bank for one vehicle file.
+    Prepare(prepare::PrepareArgs),
     /// Time the control step of a controller on a fixed costmap scene.
     Bench(bench::BenchArgs),
     /// One closed-loop episode with a picture.
@@ -74,6 +77,7 @@ pub fn main() -> ExitCode {
         Command::Bank(a) => bank::run(a),
         Command::Bench(a) => bench::run(a),
         Command::Train(a) => train::run(a),
+        Command::Prepare(a) => prepare::run(a),
         Command::Run(a) => run::run(a),
         Command::Experiment(c) => experiment::run(c),
         Command::Report(c) => report::run(c),

@@ -60,10 +60,12 @@ impl BankSource {
             "flow-balanced" => Ok(Self::Flow {
                 spread: SpreadMode::Balanced { sweeps: 30 },
             }),
-            path if path.ends_with(".traj") => Ok(Self::File(PathBuf::from(path))),
+            path if path.ends_with(".traj") || path.ends_with(".cuntraj") => {
+                Ok(Self::File(PathBuf::from(path)))
+            }
             other => Err(Error::Input(format!(
                 "--bank `{other}`: expected neural, uniform, flow, flow-balanced, a .safetensors \
-                 model or a .traj file"
+                 model or a .traj / .cuntraj bank file"
             ))),
         }
     }
