@@ -4,10 +4,68 @@
 //! distance field on a regular grid, and the distance is mapped to a cost in `[0, 1]` by an
 //! inflation rule ([`InflationParams`]). A [`Costmap`] lookup is O(1): one bounds test and one
 //! load. Cost 1.0 means "the robot footprint (a disc of `robot_radius`) touches an obstacle",
-//! i.e. a collision.
+//! i.e. a collision. What a lookup off the map returns is an explicit [`OutsidePolicy`].
 
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
+
+/// What a [`Costmap`] lookup returns for points off the map (and for NaN coordinates).
+///
+/// The default, [`OutsidePolicy::Lethal`], matches [`InflationParams::default`]
+/// (`outside_cost = 1.0`): a rollout that leaves the map collides. A rolling local window
+/// whose surroundings are simply unseen wants [`OutsidePolicy::Free`] instead (the simulator's
+/// default, see `SimParams`). In TOML / JSON: `"lethal"`, `"free"` or `{ cost = 0.5 }`.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OutsidePolicy {
+    /// Off-map points collide (cost 1): unknown space is an obstacle.
+    #[default]
+    Lethal,
+    /// Off-map points are free (cost 0).
+    Free,
+    /// Off-map points cost this value, in `[0, 1]` (1 collides, as [`OutsidePolicy::Lethal`]).
+    Cost(f32),
+}
+
+impl OutsidePolicy {
+    /// The policy of an `outside_cost` value: 1 is [`OutsidePolicy::Lethal`], 0
+    /// [`OutsidePolicy::Free`], anything else [`OutsidePolicy::Cost`].
+    pub fn from_cost(cost: f64) -> Self {
+        if cost == 1.0 {
+            Self::Lethal
+        } else if cost == 0.0 {
+            Self::Free
+        } else {
+            Self::Cost(cost as f32)
+        }
+    }
+
+    /// The cost an off-map lookup returns.
+    pub fn cost(&self) -> f32 {
+        match *self {
+            Self::Lethal => 1.0,
+            Self::Free => 0.0,
+            Self::Cost(c) => c,
+        }
+    }
+
+    /// Whether off-map space collides (cost 1).
+    pub fn is_lethal(&self) -> bool {
+        self.cost() >= 1.0
+    }
+
+    /// Error unless a [`OutsidePolicy::Cost`] lies in `[0, 1]`.
+    pub fn validate(&self) -> Result<()> {
+        let c = self.cost();
+        if !(0.0..=1.0).contains(&c) {
+            return Err(Error::config(
+                "outside",
+                format!("outside cost must lie in [0, 1], got {c}"),
+            ));
+        }
+        Ok(())
+    }
+}
 
 /// A circular obstacle (centre and radius in metres).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -173,7 +231,8 @@ pub struct InflationParams {
     pub cost_scaling: f64,
     /// Cost just outside the footprint radius (< 1 so it never reads as a collision).
     pub max_inflated: f64,
-    /// Cost of states outside the map: 1.0 treats unknown space as lethal, 0.0 as free.
+    /// Cost of states outside the map: 1.0 treats unknown space as lethal, 0.0 as free (see
+    /// [`OutsidePolicy`]; [`Costmap::with_outside`] overrides it on a built map).
     pub outside_cost: f64,
 }
 
@@ -191,6 +250,11 @@ impl Default for InflationParams {
 }
 
 impl InflationParams {
+    /// The [`OutsidePolicy`] that `outside_cost` stands for.
+    pub fn outside_policy(&self) -> OutsidePolicy {
+        OutsidePolicy::from_cost(self.outside_cost)
+    }
+
     /// Cost of a state at signed distance `d` (m) from the nearest obstacle.
     pub fn cost(&self, d: f64) -> f32 {
         if d <= self.robot_radius {
@@ -231,7 +295,9 @@ pub struct Costmap {
     /// `1 - origin / resolution`, see [`Costmap::cost_at`].
     off_x: f32,
     off_y: f32,
+    /// `outside_policy.cost()`, cached for the lookup.
     outside: f32,
+    outside_policy: OutsidePolicy,
     cost: Vec<f32>,
     /// Signed distance per cell (m), kept for inspection and plotting.
     sdf: Vec<f32>,
@@ -338,6 +404,7 @@ impl Costmap {
             off_x: (1.0 - origin_x / resolution) as f32,
             off_y: (1.0 - origin_y / resolution) as f32,
             outside: inflation.outside_cost as f32,
+            outside_policy: inflation.outside_policy(),
             cost,
             sdf,
         }
@@ -360,6 +427,20 @@ impl Costmap {
             height,
             &InflationParams::default(),
         )
+    }
+
+    /// The same map with off-map lookups answering per `policy` instead of the inflation's
+    /// `outside_cost`. Errors on a [`OutsidePolicy::Cost`] outside `[0, 1]`.
+    pub fn with_outside(mut self, policy: OutsidePolicy) -> Result<Self> {
+        policy.validate()?;
+        self.outside = policy.cost();
+        self.outside_policy = policy;
+        Ok(self)
+    }
+
+    /// What off-map lookups return.
+    pub fn outside(&self) -> OutsidePolicy {
+        self.outside_policy
     }
 
     /// Cell index of world point `(x, y)` (`u32::MAX` off the map). Branch-free, so loops
@@ -577,6 +658,64 @@ mod tests {
         assert!(OccupancyGrid::from_values(&v, 90, true, 0.0, 0.0, 0.05, 2, 2).is_err());
         let cm = Costmap::from_occupancy(&g, &InflationParams::default()).unwrap();
         assert!(cm.collides(0.11, 0.01));
+    }
+
+    #[test]
+    fn outside_policy_is_explicit() {
+        let cm = Costmap::empty(0.0, 0.0, 0.1, 10, 10).unwrap();
+        // Today's default: the inflation's outside_cost 1.0, lethal.
+        assert_eq!(cm.outside(), OutsidePolicy::Lethal);
+        assert_eq!(OutsidePolicy::default(), OutsidePolicy::Lethal);
+        assert_eq!(
+            InflationParams::default().outside_policy(),
+            OutsidePolicy::Lethal
+        );
+        assert!(cm.collides(-1.0, 0.5) && cm.collides(f32::NAN, 0.5));
+        let free = cm.clone().with_outside(OutsidePolicy::Free).unwrap();
+        assert_eq!(free.outside(), OutsidePolicy::Free);
+        assert_eq!(free.cost_at(-1.0, 0.5), 0.0);
+        assert_eq!(free.cost_at(f32::NAN, 0.5), 0.0);
+        assert_eq!(free.costs(), cm.costs(), "inside the map nothing changes");
+        let some = cm.clone().with_outside(OutsidePolicy::Cost(0.25)).unwrap();
+        assert_eq!(some.cost_at(5.0, 0.5), 0.25);
+        let back = some.with_outside(OutsidePolicy::Lethal).unwrap();
+        assert_eq!(back, cm);
+        for bad in [1.5, -0.1, f32::NAN] {
+            assert!(cm.clone().with_outside(OutsidePolicy::Cost(bad)).is_err());
+        }
+        // outside_cost maps onto the policy.
+        for (c, p) in [
+            (0.0, OutsidePolicy::Free),
+            (1.0, OutsidePolicy::Lethal),
+            (0.5, OutsidePolicy::Cost(0.5)),
+        ] {
+            let inf = InflationParams {
+                outside_cost: c,
+                ..InflationParams::default()
+            };
+            let m = Costmap::from_circles(&[], 0.0, 0.0, 0.1, 4, 4, &inf).unwrap();
+            assert_eq!(m.outside(), p);
+            assert_eq!(m.cost_at(-1.0, 0.0), c as f32);
+        }
+        assert!(OutsidePolicy::Cost(1.0).is_lethal() && !OutsidePolicy::Cost(0.9).is_lethal());
+        // Serde: snake_case names, a cost as a one-key table.
+        assert_eq!(
+            serde_json::to_string(&OutsidePolicy::Lethal).unwrap(),
+            "\"lethal\""
+        );
+        assert_eq!(
+            serde_json::to_string(&OutsidePolicy::Cost(0.5)).unwrap(),
+            "{\"cost\":0.5}"
+        );
+        #[derive(Deserialize)]
+        struct T {
+            outside: OutsidePolicy,
+        }
+        let t: T = toml::from_str("outside = \"free\"").unwrap();
+        assert_eq!(t.outside, OutsidePolicy::Free);
+        let t: T = toml::from_str("outside = { cost = 0.5 }").unwrap();
+        assert_eq!(t.outside, OutsidePolicy::Cost(0.5));
+        assert!(toml::from_str::<T>("outside = \"maybe\"").is_err());
     }
 
     #[test]
