@@ -5,6 +5,13 @@
 //! inflation rule ([`InflationParams`]). A [`Costmap`] lookup is O(1): one bounds test and one
 //! load. Cost 1.0 means "the robot footprint (a disc of `robot_radius`) touches an obstacle",
 //! i.e. a collision. What a lookup off the map returns is an explicit [`OutsidePolicy`].
+//!
+//! [`OccupancyGrid::rect_hits`] tests a car's rectangle ([`RectFootprint`]) against a grid
+//! exactly.
+
+mod collision;
+
+pub use collision::RectFootprint;
 
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
