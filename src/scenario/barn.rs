@@ -144,6 +144,7 @@ impl BarnWorld {
             time_limit: 100.0,
             reveal_distance: None,
             extent: [-5.0, -0.5, 0.5, 14.0],
+            grid: None,
         }
     }
 }

@@ -48,6 +48,7 @@ pub fn environment(count: usize, layout: usize, threshold: f64) -> Scenario {
         time_limit: 90.0,
         reveal_distance: Some(threshold),
         extent: [0.0, 0.0, LENGTH, WIDTH],
+        grid: None,
     }
 }
 

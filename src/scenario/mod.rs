@@ -11,7 +11,7 @@ pub mod dynamic;
 use crate::dynamics::State;
 use crate::error::{Error, Result};
 use crate::grid::wrap_angle;
-use crate::world::Circle;
+use crate::world::{Circle, GridMap};
 use serde::{Deserialize, Serialize};
 
 /// One episode's world and task.
@@ -37,6 +37,10 @@ pub struct Scenario {
     pub reveal_distance: Option<f64>,
     /// Plot extent `[x_min, y_min, x_max, y_max]`.
     pub extent: [f64; 4],
+    /// An occupancy-grid map (a user's `map_server` world, see `World::load`), checked besides
+    /// the circles; always visible (`reveal_distance` applies to circles only). Not serialised.
+    #[serde(skip)]
+    pub grid: Option<GridMap>,
 }
 
 impl Scenario {
@@ -68,6 +72,9 @@ impl Scenario {
                 self.name
             )));
         }
+        if let Some(g) = &self.grid {
+            g.validate()?;
+        }
         Ok(())
     }
 }
@@ -95,6 +102,7 @@ pub fn c2c(name: &str, goal: State) -> Scenario {
         time_limit: 20.0,
         reveal_distance: None,
         extent: [-3.0, -2.5, 3.0, 2.5],
+        grid: None,
     }
 }
 

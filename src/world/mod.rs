@@ -6,12 +6,18 @@
 //! load. Cost 1.0 means "the robot footprint (a disc of `robot_radius`) touches an obstacle",
 //! i.e. a collision. What a lookup off the map returns is an explicit [`OutsidePolicy`].
 //!
-//! [`OccupancyGrid::rect_hits`] tests a car's rectangle ([`RectFootprint`]) against a grid
-//! exactly.
+//! A user's world loads from a file with [`World::load`]: a CSV of circles or a ROS
+//! `map_server` map (YAML + PGM) as a [`GridMap`]. [`OccupancyGrid::rect_hits`] tests a car's
+//! rectangle ([`RectFootprint`]) against a grid exactly.
 
 mod collision;
+mod file;
 
 pub use collision::RectFootprint;
+pub use file::{
+    load_circles_csv, load_map_yaml, parse_circles_csv, GridMap, MapMode, MapOptions, World,
+    MAX_CIRCLES, MAX_MAP_CELLS, MAX_WINDOW_CELLS,
+};
 
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
