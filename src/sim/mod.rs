@@ -4,15 +4,16 @@
 //! zero-order-hold command; the controller runs at 10 Hz (every 0.1 s) on a possibly noisy state
 //! estimate and a local costmap built each tick from what the robot can see (an egocentric window;
 //! obstacles optionally revealed only within a threshold distance, the paper's sudden
-//! appearance). The car footprint (a rectangle) is checked against every circle at every fine
-//! step. An episode ends at the goal, at a collision or at the time limit.
+//! appearance). The car footprint (a rectangle) is checked against every circle, and against
+//! the scenario's occupancy grid if it has one, at every fine step. An episode ends at the goal,
+//! at a collision or at the time limit.
 
 use crate::control::{Controller, Problem};
 use crate::cost::{PathCost, PathCostParams};
 use crate::dynamics::{Dynamics, KinematicBicycle, State};
 use crate::error::{Error, Result};
 use crate::scenario::Scenario;
-use crate::world::{Circle, Costmap, InflationParams};
+use crate::world::{Circle, Costmap, InflationParams, RectFootprint};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
@@ -255,6 +256,8 @@ pub fn run_episode(
     let mut all_collided_ticks = 0;
     let mut travelled_since_start = 0.0;
     let reach = params.footprint.reach();
+    let f = &params.footprint;
+    let rect = RectFootprint::from_center(f.length, f.width, f.center_offset);
     let mut time = 0.0;
     let mut tick = 0;
     let outcome = loop {
@@ -286,15 +289,25 @@ pub fn run_episode(
             .map(|(c, _)| *c)
             .collect();
         let cells = (params.window / params.costmap_resolution).ceil() as usize;
-        let costmap = Costmap::from_circles(
-            &visible,
-            state[0] - half,
-            state[1] - half,
-            params.costmap_resolution,
-            cells,
-            cells,
-            &params.inflation,
-        )?;
+        let costmap = match &scenario.grid {
+            None => Costmap::from_circles(
+                &visible,
+                state[0] - half,
+                state[1] - half,
+                params.costmap_resolution,
+                cells,
+                cells,
+                &params.inflation,
+            )?,
+            // A grid world: the window at the map's resolution, with the visible circles.
+            Some(g) => g.local_costmap(
+                &visible,
+                state[0] - half,
+                state[1] - half,
+                params.window,
+                &params.inflation,
+            )?,
+        };
         let measured = if params.position_noise > 0.0 || params.heading_noise > 0.0 {
             [
                 state[0] + pos_noise.sample(&mut rng),
@@ -333,7 +346,11 @@ pub fn run_episode(
             if scenario.circles.iter().any(|c| {
                 (c.x - state[0]).hypot(c.y - state[1]) <= c.r + reach
                     && params.footprint.hits(&state, c)
-            }) {
+            }) || scenario
+                .grid
+                .as_ref()
+                .is_some_and(|g| g.footprint_hits(&state, &rect))
+            {
                 hit = true;
                 break;
             }
