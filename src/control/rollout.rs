@@ -155,7 +155,7 @@ impl TrajBuffer {
         let (y, r) = r.split_at(w);
         let (th, r) = r.split_at(w);
         let (cos, sin) = r.split_at(w);
-        TrajView { x, y, th, cos, sin }
+        TrajView::states(x, y, th, cos, sin)
     }
 
     /// State `t` of trajectory `i` in f64 `(x, y, heading)`.
@@ -268,17 +268,31 @@ pub fn rollout_block(
     }
 }
 
-/// Score `nb` trajectories stored in `states` (layout of [`TrajBuffer`]).
+/// Score `nb` trajectories stored in `states` (layout of [`TrajBuffer`]), without controls.
 pub fn cost_block(cost: &dyn Cost, steps: usize, states: &[f32], evals: &mut [Eval]) {
+    cost_block_with_controls(cost, steps, states, &[], evals);
+}
+
+/// [`cost_block`] with the block's controls (`nb x T`, one per step; empty = none at hand).
+pub fn cost_block_with_controls(
+    cost: &dyn Cost,
+    steps: usize,
+    states: &[f32],
+    controls: &[f32],
+    evals: &mut [Eval],
+) {
     let w = steps + 1;
     for (i, e) in evals.iter_mut().enumerate() {
         let r = &states[i * 5 * w..(i + 1) * 5 * w];
+        let u = controls.get(i * steps..(i + 1) * steps).unwrap_or(&[]);
         let v = TrajView {
             x: &r[..w],
             y: &r[w..2 * w],
             th: &r[2 * w..3 * w],
             cos: &r[3 * w..4 * w],
             sin: &r[4 * w..5 * w],
+            u,
+            dims: 1,
         };
         *e = cost.evaluate(&v);
     }
@@ -372,7 +386,7 @@ impl Rollouts {
         let work = |(b, (((n, u), s), e)): BlockItem<'_>| {
             fill(b, b * SAMPLE_BLOCK, n, u);
             rollout_block(model, x0, t_n, u, s);
-            cost_block(cost, t_n, s, e);
+            cost_block_with_controls(cost, t_n, s, u, e);
         };
         if run_inline(k) {
             // One block, or one thread: skip the pool's wake-up latency (same results).

@@ -29,9 +29,65 @@ pub struct TrajView<'a> {
     pub cos: &'a [f32],
     /// sin(heading).
     pub sin: &'a [f32],
+    /// The T controls applied from state t to t + 1, flattened `u[t * dims + d]` (control 0 =
+    /// steering angle or turn rate, control 1 = speed where speed is a control). Empty when the
+    /// trajectory's controls are not at hand (e.g. bank trajectories); control terms then
+    /// score nothing.
+    pub u: &'a [f32],
+    /// Controls per step (at least 1 whenever `u` is non-empty).
+    pub dims: usize,
 }
 
-impl TrajView<'_> {
+impl<'a> TrajView<'a> {
+    /// A view without controls (`u` empty, `dims` 1).
+    #[inline]
+    pub fn states(
+        x: &'a [f32],
+        y: &'a [f32],
+        th: &'a [f32],
+        cos: &'a [f32],
+        sin: &'a [f32],
+    ) -> Self {
+        Self {
+            x,
+            y,
+            th,
+            cos,
+            sin,
+            u: &[],
+            dims: 1,
+        }
+    }
+
+    /// The same trajectory with controls `u` of `dims` per step.
+    #[inline]
+    pub fn with_controls(self, u: &'a [f32], dims: usize) -> Self {
+        Self { u, dims, ..self }
+    }
+
+    /// Number of control steps held (`u.len() / dims`, 0 when `dims` is 0).
+    #[inline]
+    pub fn control_steps(&self) -> usize {
+        self.u.len().checked_div(self.dims).unwrap_or(0)
+    }
+
+    /// The first `states` states (clamped to `len()`) and the controls leading to them
+    /// (`states - 1` steps, as far as `u` holds them).
+    #[inline]
+    pub fn truncated(&self, states: usize) -> Self {
+        let n = states.min(self.len());
+        let nu = (n.saturating_sub(1) * self.dims).min(self.u.len());
+        Self {
+            x: &self.x[..n],
+            y: &self.y[..n.min(self.y.len())],
+            th: &self.th[..n.min(self.th.len())],
+            cos: &self.cos[..n.min(self.cos.len())],
+            sin: &self.sin[..n.min(self.sin.len())],
+            u: &self.u[..nu],
+            dims: self.dims,
+        }
+    }
+
     /// Number of states (T + 1).
     #[inline]
     pub fn len(&self) -> usize {

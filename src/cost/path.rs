@@ -270,13 +270,7 @@ mod tests {
         c: &'a [f32],
         s: &'a [f32],
     ) -> TrajView<'a> {
-        TrajView {
-            x,
-            y,
-            th,
-            cos: c,
-            sin: s,
-        }
+        TrajView::states(x, y, th, c, s)
     }
 
     type Soa = (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>);
