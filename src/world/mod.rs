@@ -406,6 +406,25 @@ impl Costmap {
         }
     }
 
+    /// Signed distance (m, negative inside obstacles) of cell `idx` from
+    /// [`Costmap::index_of`]; off the map (`u32::MAX`) `-inf` when outside space is lethal
+    /// (outside cost 1) and `+inf` otherwise.
+    #[inline(always)]
+    pub fn sdf_of(&self, idx: u32) -> f32 {
+        match self.sdf.get(idx as usize) {
+            Some(&d) => d,
+            None if self.outside >= 1.0 => f32::NEG_INFINITY,
+            None => f32::INFINITY,
+        }
+    }
+
+    /// Signed distance (m) of the cell containing world point `(x, y)`, f32 and O(1); see
+    /// [`Costmap::sdf_of`] for points off the map.
+    #[inline(always)]
+    pub fn sdf_at(&self, x: f32, y: f32) -> f32 {
+        self.sdf_of(self.index_of(x, y))
+    }
+
     /// Grid size `(width, height)` in cells.
     pub fn size(&self) -> (usize, usize) {
         (self.width, self.height)
