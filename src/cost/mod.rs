@@ -8,8 +8,10 @@
 //! inner loops are monomorphic f32 code.
 
 mod path;
+mod polyline;
 
 pub use path::{GoalCost, GoalWeights, PathCost, PathCostParams};
+pub use polyline::{Polyline, MAX_COORDINATE, MAX_POLYLINE_FILE_BYTES, MAX_POLYLINE_POINTS};
 
 use crate::world::Costmap;
 
