@@ -9,9 +9,12 @@
 
 mod path;
 mod polyline;
+mod stack;
+pub mod terms;
 
 pub use path::{GoalCost, GoalWeights, PathCost, PathCostParams};
 pub use polyline::{Polyline, MAX_COORDINATE, MAX_POLYLINE_FILE_BYTES, MAX_POLYLINE_POINTS};
+pub use stack::{CostStack, Event, Term};
 
 use crate::world::Costmap;
 
