@@ -1,17 +1,22 @@
 //! Trajectory costs: a [`Cost`] trait over structure-of-arrays trajectory views, the paper's
-//! cost J (eqs. 11-13) as [`PathCost`], and small building blocks ([`GoalCost`],
-//! [`ObstacleCost`], [`CostSum`]).
+//! cost J (eqs. 11-13) as [`PathCost`], small building blocks ([`GoalCost`],
+//! [`ObstacleCost`], [`CostSum`]), and costs as lists of terms like Nav2's critics
+//! ([`CostStack`] of [`terms`], configured by [`CostConfig`] from `[[cost]]` TOML tables).
 //!
 //! A cost sees a whole trajectory at once (states 0..=T, state 0 being the current pose), so
 //! path-dependent rules such as "after a collision every later stage pays C_collision" fit the
 //! same interface as plain stage sums. Evaluation is called once per sampled trajectory; the
 //! inner loops are monomorphic f32 code.
 
+mod config;
 mod path;
 mod polyline;
 mod stack;
 pub mod terms;
+#[cfg(test)]
+mod tests;
 
+pub use config::{CostConfig, CostPlan, CostTermConfig, MAX_COST_TERMS};
 pub use path::{GoalCost, GoalWeights, PathCost, PathCostParams};
 pub use polyline::{Polyline, MAX_COORDINATE, MAX_POLYLINE_FILE_BYTES, MAX_POLYLINE_POINTS};
 pub use stack::{CostStack, Event, Term};
