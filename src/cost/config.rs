@@ -1,51 +1,5 @@
-//! TOML configuration of a [`CostStack`]: a list of `[[cost]]` tables, one per term.
-//!
-//! ```toml
-//! [[cost]]
-//! kind = "goal"            # weight, weights = { x, y, heading }, terminal_weight, tolerance,
-//!                          # heading_tolerance_deg, stop_at_goal, include_initial
-//! [[cost]]
-//! kind = "obstacle"        # weight, collision_cost, include_initial
-//! [[cost]]
-//! kind = "footprint"       # weight, collision_cost, length, width, center_offset, circles,
-//!                          # clearance, cost_scaling, max_inflated, include_initial
-//! [[cost]]
-//! kind = "path"            # file = "ref.csv" | points = [[x, y], ...]; weight,
-//! file = "ref.csv"         # progress_weight, include_initial
-//! [[cost]]
-//! kind = "effort"          # weights = [per control dimension]
-//! weights = [0.1]
-//! [[cost]]
-//! kind = "smoothness"      # weights = [per control dimension]
-//! weights = [1.0]
-//! [[cost]]
-//! kind = "corridor"        # file | points | origin = [x, y] + heading_deg; half_width,
-//! origin = [0.0, 0.0]      # hard_limit, weight, collision_cost, include_initial
-//! half_width = 0.5
-//! [[cost]]
-//! kind = "paper"           # the paper's J: every field of PathCostParams
-//! ```
-//!
-//! Every field is optional (defaults in each term's config type). Unknown kinds and unknown
-//! fields are errors. Without any `[[cost]]` the stack is the paper's J (one `paper` term);
-//! a legacy `[cost]` table (the fields of [`PathCostParams`]) reads as that single term too.
-//!
-//! # Embedding
-//!
-//! A config struct embeds the list as a field named `cost`:
-//!
-//! ```ignore
-//! #[derive(serde::Deserialize)]
-//! #[serde(default, deny_unknown_fields)]
-//! struct ControllerConfig {
-//!     // ... other sections ...
-//!     cost: cuniform::cost::CostConfig, // `[[cost]]` entries, or a legacy `[cost]` table
-//! }
-//! ```
-//!
-//! then calls [`CostConfig::rebase`] with the config file's directory (so that relative
-//! polyline files resolve next to it), [`CostConfig::prepare`] once (validation and file
-//! loading), and [`CostPlan::build`] per problem (cheap: no I/O).
+//! TOML configuration of a [`CostStack`]: a list of `[[cost]]` tables, one per term (schema
+//! on [`CostConfig`]).
 
 use super::stack::CostStack;
 use super::terms::{
@@ -133,7 +87,59 @@ impl CostTermConfig {
 /// The cost as a list of terms; the default is the paper's J (one `paper` term with
 /// [`PathCostParams::default`]). Deserialises from a sequence of [`CostTermConfig`] (TOML
 /// `[[cost]]` entries) or, for old configs, from a map of [`PathCostParams`] fields (a
-/// `[cost]` table, read as one `paper` term). Serialises as the sequence.
+/// `[cost]` table, read as one `paper` term). Serialises as the sequence. The rules that
+/// combine the terms are on [`CostStack`].
+///
+/// # Schema
+///
+/// ```toml
+/// [[cost]]
+/// kind = "goal"            # weight, weights = { x, y, heading }, terminal_weight, tolerance,
+///                          # heading_tolerance_deg, stop_at_goal, include_initial
+/// [[cost]]
+/// kind = "obstacle"        # weight, collision_cost, include_initial
+/// [[cost]]
+/// kind = "footprint"       # weight, collision_cost, length, width, center_offset, circles,
+///                          # clearance, cost_scaling, max_inflated, include_initial
+/// [[cost]]
+/// kind = "path"            # file = "ref.csv" | points = [[x, y], ...]; weight,
+/// file = "ref.csv"         # progress_weight, include_initial
+/// [[cost]]
+/// kind = "effort"          # weights = [per control dimension]
+/// weights = [0.1]
+/// [[cost]]
+/// kind = "smoothness"      # weights = [per control dimension]
+/// weights = [1.0]
+/// [[cost]]
+/// kind = "corridor"        # file | points | origin = [x, y] + heading_deg; half_width,
+/// origin = [0.0, 0.0]      # hard_limit, weight, collision_cost, include_initial
+/// half_width = 0.5
+/// [[cost]]
+/// kind = "paper"           # the paper's J: every field of PathCostParams
+/// ```
+///
+/// Every field is optional (defaults in each term's config type). Unknown kinds and unknown
+/// fields are errors. Without any `[[cost]]` the stack is the paper's J (one `paper` term);
+/// a legacy `[cost]` table (the fields of [`PathCostParams`]) reads as that single term too.
+///
+/// # Embedding
+///
+/// A config struct embeds the list as a field named `cost`:
+///
+/// ```ignore
+/// #[derive(serde::Deserialize)]
+/// #[serde(default, deny_unknown_fields)]
+/// struct ControllerConfig {
+///     // ... other sections ...
+///     cost: cuniform::cost::CostConfig, // `[[cost]]` entries, or a legacy `[cost]` table
+/// }
+/// ```
+///
+/// then calls [`CostConfig::rebase`] with the config file's directory (so that relative
+/// polyline files resolve next to it), [`CostConfig::prepare`] once (validation and file
+/// loading), and [`CostPlan::build`] per problem (cheap: no I/O).
+///
+/// # Example
 ///
 /// ```
 /// use cuniform::cost::{Cost, CostConfig, TrajView};

@@ -1,24 +1,5 @@
-//! A cost as a list of terms (Nav2's "critics"), with the paper's coupling rules made explicit.
-//!
-//! # Semantics of a [`CostStack`]
-//!
-//! Each [`Term`] may report the first *event* of a trajectory: a [`Event::Stop`] (the goal
-//! term: state `k` is within the goal tolerance) or a [`Event::Collision`] (obstacle,
-//! footprint, corridor hard limit: state `k` is lethal). The stack takes the earliest event
-//! over all terms; on a tie a stop wins (as in J, where "reached" is tested first).
-//!
-//! * **Stop at `k`**: every term scores the trajectory cut after state `k` (states `0..=k`
-//!   and the `k` controls leading to them); the result is not a collision.
-//! * **Collision at `k`**: every term scores the whole horizon knowing `k`: the lethal terms
-//!   (obstacle, footprint, corridor) pay their `collision_cost` for every state after `k`,
-//!   progress terms (goal, reference path) freeze at state `k` (later states repeat its cost),
-//!   control terms (effort, smoothness) score every control; the result is a collision.
-//! * **No event**: every term scores the whole horizon.
-//!
-//! The total is the sum of the terms' costs (each term carries its own weights), in list
-//! order. With the goal and obstacle terms this reproduces the paper's J up to f32 rounding
-//! (the sums are accumulated per term instead of per state); the `paper` term wraps
-//! [`super::PathCost`] itself and a stack holding only it is bit-identical to it.
+//! A cost as a list of terms (Nav2's "critics"), with the paper's coupling rules made
+//! explicit (see [`CostStack`]).
 
 use super::{Cost, Eval, TrajView};
 
@@ -106,7 +87,33 @@ pub(crate) fn states_after(n: usize, c: usize, start: usize) -> f32 {
     n.saturating_sub((c + 1).max(start)) as f32
 }
 
-/// A list of terms scored as one [`Cost`] (see the module docs for the rules).
+/// A list of terms scored as one [`Cost`].
+///
+/// # Semantics
+///
+/// Each [`Term`] may report the first *event* of a trajectory: a [`Event::Stop`] (the goal
+/// term: state `k` is within the goal tolerance) or a [`Event::Collision`] (obstacle,
+/// footprint, corridor hard limit: state `k` is lethal). The stack takes the earliest event
+/// over all terms; on a tie a stop wins (as in J, where "reached" is tested first).
+///
+/// * **Stop at `k`**: every term scores the trajectory cut after state `k` (states `0..=k`
+///   and the `k` controls leading to them); the result is not a collision.
+/// * **Collision at `k`**: every term scores the whole horizon knowing `k`: the lethal terms
+///   (obstacle, footprint, corridor) pay their `collision_cost` for every state after `k`,
+///   progress terms (goal, reference path) freeze at state `k` (later states repeat its cost),
+///   control terms (effort, smoothness) score every control; the result is a collision.
+/// * **No event**: every term scores the whole horizon.
+///
+/// The `paper` term reports J's own outcome as its event but scores with J's own rules
+/// inside the (possibly cut) trajectory, whatever the other terms report.
+///
+/// The total is the sum of the terms' costs (each term carries its own weights), in list
+/// order. With the goal and obstacle terms this reproduces the paper's J up to f32 rounding
+/// (the sums are accumulated per term instead of per state); the `paper` term wraps
+/// [`super::PathCost`] itself and a stack holding only it is bit-identical to it.
+///
+/// A stack of several terms makes two passes per term (event, then score); a one-term stack
+/// calls [`Term::evaluate_alone`] (for `paper`: `PathCost::evaluate` directly).
 #[derive(Default)]
 pub struct CostStack<'a> {
     terms: Vec<Box<dyn Term + 'a>>,

@@ -56,6 +56,16 @@ impl Default for FootprintTermConfig {
 }
 
 impl FootprintTermConfig {
+    /// The defaults with the rectangle of `footprint` (length, width, centre offset).
+    pub fn for_footprint(footprint: &crate::sim::Footprint) -> Self {
+        Self {
+            length: footprint.length,
+            width: footprint.width,
+            center_offset: footprint.center_offset,
+            ..Self::default()
+        }
+    }
+
     /// Check every field; `field` prefixes the names in errors.
     pub fn validate(&self, field: &str) -> Result<()> {
         check_weight(field, "weight", self.weight)?;
@@ -217,6 +227,11 @@ mod tests {
     fn circles_cover_the_rectangle() {
         let cm = map(&[], 0.0);
         let term = FootprintTerm::new(&cm, &FootprintTermConfig::default()).unwrap();
+        let fp = crate::sim::Footprint::default();
+        assert_eq!(
+            FootprintTermConfig::for_footprint(&fp),
+            FootprintTermConfig::default()
+        );
         let c: Vec<_> = term.circles().collect();
         assert_eq!(c.len(), 3);
         assert!((c[0].0 + 0.19).abs() < 1e-6 && c[1].0.abs() < 1e-6);
