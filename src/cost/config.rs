@@ -355,6 +355,9 @@ impl CostPlan {
         if goal.iter().any(|v| !v.is_finite()) {
             return Err(Error::Input(format!("goal {goal:?} is not finite")));
         }
+        if let [Prepared::Paper(p)] = self.terms.as_slice() {
+            return Ok(CostStack::paper(PaperTerm::new(costmap, goal, p)?));
+        }
         let mut stack = CostStack::new();
         for t in &self.terms {
             match t {

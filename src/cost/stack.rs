@@ -1,7 +1,8 @@
 //! A cost as a list of terms (Nav2's "critics"), with the paper's coupling rules made
 //! explicit (see [`CostStack`]).
 
-use super::{Cost, Eval, TrajView};
+use super::terms::PaperTerm;
+use super::{Cost, Eval, PathCost, TrajView};
 
 /// The first event of a trajectory under one term (state indices).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -117,6 +118,8 @@ pub(crate) fn states_after(n: usize, c: usize, start: usize) -> f32 {
 #[derive(Default)]
 pub struct CostStack<'a> {
     terms: Vec<Box<dyn Term + 'a>>,
+    /// Set while the stack is exactly one `paper` term: evaluated without indirection.
+    paper: Option<PathCost<'a>>,
 }
 
 impl std::fmt::Debug for CostStack<'_> {
@@ -133,8 +136,17 @@ impl<'a> CostStack<'a> {
         Self::default()
     }
 
+    /// The paper's J alone (the default stack), evaluated as `cost.evaluate` itself.
+    pub fn paper(term: PaperTerm<'a>) -> Self {
+        Self {
+            paper: Some(*term.path_cost()),
+            terms: vec![Box::new(term)],
+        }
+    }
+
     /// Append a term.
     pub fn push(&mut self, term: impl Term + 'a) {
+        self.paper = None;
         self.terms.push(Box::new(term));
     }
 
@@ -168,7 +180,11 @@ impl<'a> CostStack<'a> {
 }
 
 impl Cost for CostStack<'_> {
+    #[inline]
     fn evaluate(&self, traj: &TrajView<'_>) -> Eval {
+        if let Some(j) = &self.paper {
+            return j.evaluate(traj);
+        }
         match self.terms.as_slice() {
             [] => Eval::default(),
             [one] => one.evaluate_alone(traj),

@@ -127,6 +127,20 @@ proptest! {
             let got = stack.evaluate(&v);
             prop_assert_eq!(got.cost.to_bits(), reference.cost.to_bits());
             prop_assert_eq!(got.collided, reference.collided);
+            // The same through the generic one-term path (no fast path).
+            let paper = terms::PaperTerm::new(&cm, &g, &p).unwrap();
+            let got = CostStack::new().with(paper).evaluate(&v);
+            prop_assert_eq!(got.cost.to_bits(), reference.cost.to_bits());
+            prop_assert_eq!(got.collided, reference.collided);
+            prop_assert_eq!(paper.evaluate(&v), reference);
+            // A term pushed after `CostStack::paper` leaves the fast path.
+            let zero = terms::ControlTermConfig { weights: vec![0.0] };
+            let mut two = CostStack::paper(paper);
+            two.push(terms::EffortTerm::new(&zero).unwrap());
+            let got = two.evaluate(&v);
+            prop_assert_eq!(got.cost.to_bits(), reference.cost.to_bits());
+            prop_assert_eq!(got.collided, reference.collided);
+            prop_assert_eq!(two.names(), ["paper", "effort"]);
             // With a zero-weight extra term the paper term scores the cut trajectory: still
             // the same bits.
             let mut cfg = CostConfig::from(p);
