@@ -212,6 +212,7 @@ tolerance = 0.3
 
 [[cost]]
 kind = "obstacle"
+collision_cost = 500
 
 [[cost]]
 kind = "footprint"
