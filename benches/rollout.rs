@@ -35,7 +35,7 @@ fn bench(c: &mut Criterion) {
     });
     rollout_block(&model, &start, T, &u, states.data_mut());
     g.bench_function("cost_2560x15", |b| {
-        b.iter(|| cost_block(&cost, T, black_box(states.data_mut()), &mut evals))
+        b.iter(|| cost_block(&cost, T, black_box(states.data_mut()), &u, 1, &mut evals))
     });
     g.bench_function("rollout_and_cost_2560x15", |b| {
         b.iter(|| {

@@ -1,11 +1,11 @@
 //! User worlds from files in closed loop: a ROS map_server map (YAML + PGM) with a wall across
 //! the whole corridor; the simulator must stop the car at the wall, never let it through.
 
-use cuniform::control::rollout::TrajBuffer;
+use cuniform::control::rollout::{RolloutModel, TrajBuffer};
 use cuniform::control::{
     Command, Controller, ControllerConfig, ControllerKind, Diagnostics, Problem,
 };
-use cuniform::dynamics::State;
+use cuniform::dynamics::{State, Vehicle};
 use cuniform::scenario::{c2c, Scenario};
 use cuniform::sim::{run_episode, Outcome, SimParams};
 use cuniform::world::{Costmap, World};
@@ -48,10 +48,20 @@ fn scenario(world: Option<World>) -> Scenario {
 }
 
 /// Drives straight ahead whatever it sees.
-#[derive(Default)]
 struct Straight {
     diag: Diagnostics,
     samples: TrajBuffer,
+    model: RolloutModel,
+}
+
+impl Default for Straight {
+    fn default() -> Self {
+        Self {
+            diag: Diagnostics::default(),
+            samples: TrajBuffer::default(),
+            model: RolloutModel::for_vehicle(&Vehicle::paper(), 0.2).unwrap(),
+        }
+    }
 }
 
 impl Controller for Straight {
@@ -62,6 +72,7 @@ impl Controller for Straight {
         Ok(Command {
             steering: 0.0,
             speed: 1.0,
+            ..Command::default()
         })
     }
     fn diagnostics(&self) -> &Diagnostics {
@@ -71,6 +82,9 @@ impl Controller for Straight {
         &self.samples
     }
     fn reset(&mut self) {}
+    fn model(&self) -> &RolloutModel {
+        &self.model
+    }
 }
 
 #[test]

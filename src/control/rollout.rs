@@ -201,15 +201,7 @@ impl TrajBuffer {
         let (y, r) = r.split_at(w);
         let (th, r) = r.split_at(w);
         let (cos, sin) = r.split_at(w);
-        TrajView {
-            x,
-            y,
-            th,
-            cos,
-            sin,
-            u: &[],
-            dims: 1,
-        }
+        TrajView::states(x, y, th, cos, sin)
     }
 
     /// State `t` of trajectory `i` in f64 `(x, y, heading)`.

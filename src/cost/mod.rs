@@ -1,15 +1,25 @@
 //! Trajectory costs: a [`Cost`] trait over structure-of-arrays trajectory views, the paper's
-//! cost J (eqs. 11-13) as [`PathCost`], and small building blocks ([`GoalCost`],
-//! [`ObstacleCost`], [`CostSum`]).
+//! cost J (eqs. 11-13) as [`PathCost`], small building blocks ([`GoalCost`],
+//! [`ObstacleCost`], [`CostSum`]), and costs as lists of terms like Nav2's critics
+//! ([`CostStack`] of [`terms`], configured by [`CostConfig`] from `[[cost]]` TOML tables).
 //!
 //! A cost sees a whole trajectory at once (states 0..=T, state 0 being the current pose), so
 //! path-dependent rules such as "after a collision every later stage pays C_collision" fit the
 //! same interface as plain stage sums. Evaluation is called once per sampled trajectory; the
 //! inner loops are monomorphic f32 code.
 
+mod config;
 mod path;
+mod polyline;
+mod stack;
+pub mod terms;
+#[cfg(test)]
+mod tests;
 
+pub use config::{CostConfig, CostPlan, CostTermConfig, MAX_COST_TERMS};
 pub use path::{GoalCost, GoalWeights, PathCost, PathCostParams};
+pub use polyline::{Polyline, MAX_COORDINATE, MAX_POLYLINE_FILE_BYTES, MAX_POLYLINE_POINTS};
+pub use stack::{CostStack, Event, Term};
 
 use crate::world::Costmap;
 
@@ -29,15 +39,65 @@ pub struct TrajView<'a> {
     pub cos: &'a [f32],
     /// sin(heading).
     pub sin: &'a [f32],
-    /// The T controls applied from state t to t + 1, flattened `u[t * dims + d]` (entry 0 the
-    /// steering angle or turn rate, entry 1 the speed where it is a control); empty when the
-    /// trajectory's controls are not known.
+    /// The T controls applied from state t to t + 1, flattened `u[t * dims + d]` (control 0 =
+    /// steering angle or turn rate, control 1 = speed where speed is a control). Empty when the
+    /// trajectory's controls are not at hand (e.g. bank trajectories); control terms then
+    /// score nothing.
     pub u: &'a [f32],
-    /// Control entries per step.
+    /// Controls per step (at least 1 whenever `u` is non-empty).
     pub dims: usize,
 }
 
-impl TrajView<'_> {
+impl<'a> TrajView<'a> {
+    /// A view without controls (`u` empty, `dims` 1).
+    #[inline]
+    pub fn states(
+        x: &'a [f32],
+        y: &'a [f32],
+        th: &'a [f32],
+        cos: &'a [f32],
+        sin: &'a [f32],
+    ) -> Self {
+        Self {
+            x,
+            y,
+            th,
+            cos,
+            sin,
+            u: &[],
+            dims: 1,
+        }
+    }
+
+    /// The same trajectory with controls `u` of `dims` per step.
+    #[inline]
+    pub fn with_controls(self, u: &'a [f32], dims: usize) -> Self {
+        Self { u, dims, ..self }
+    }
+
+    /// Number of control steps held (`u.len() / dims`, 0 when `dims` is 0).
+    #[inline]
+    pub fn control_steps(&self) -> usize {
+        self.u.len().checked_div(self.dims).unwrap_or(0)
+    }
+
+    /// The first `states` states (clamped to `len()`) and the controls leading to them
+    /// (`states - 1` steps, as far as `u` holds them).
+    #[inline]
+    pub fn truncated(&self, states: usize) -> Self {
+        let n = states.min(self.len());
+        let nu = (n.saturating_sub(1) * self.dims).min(self.u.len());
+        Self {
+            x: &self.x[..n],
+            y: &self.y[..n.min(self.y.len())],
+            th: &self.th[..n.min(self.th.len())],
+            cos: &self.cos[..n.min(self.cos.len())],
+            sin: &self.sin[..n.min(self.sin.len())],
+            u: &self.u[..nu],
+            dims: self.dims,
+        }
+    }
+
     /// Number of states (T + 1).
     #[inline]
     pub fn len(&self) -> usize {
