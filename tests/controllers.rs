@@ -25,7 +25,7 @@ fn controller(kind: ControllerKind) -> Box<dyn Controller> {
     cfg.svg.samples = 800;
     cfg.svg.grad_samples = 50;
     // Position-only goal: the heading is free.
-    cfg.cost.goal_weights.heading = 0.0;
+    cfg.cost.paper_mut().unwrap().goal_weights.heading = 0.0;
     let sys = resolve("ks-coarse").unwrap();
     let tr = UniformSampler::new(&sys).sample(2000, 15, 7).unwrap();
     cfg.build(Some(Arc::new(TrajectoryBank::new(&tr, &sys).unwrap())))
@@ -35,7 +35,7 @@ fn controller(kind: ControllerKind) -> Box<dyn Controller> {
 /// Run the closed loop; returns the number of ticks to reach the goal, or None.
 fn drive(kind: ControllerKind, cm: &Costmap, start: State, goal: State) -> Option<usize> {
     let mut ctl = controller(kind);
-    let mut params = ControllerConfig::new(kind).cost;
+    let mut params = *ControllerConfig::new(kind).cost.paper().unwrap();
     // The planner aims tighter than the 0.4 m success radius, so replanning drift does not
     // leave the car passing just outside it.
     params.goal_tolerance = 0.2;

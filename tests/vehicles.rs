@@ -33,13 +33,13 @@ fn drive(sys: &System, kind: ControllerKind, sc: &Scenario) -> cuniform::sim::Ep
     let cost = PathCostParams {
         goal_tolerance: 0.1,
         heading_tolerance_deg: sc.heading_tolerance_deg.unwrap_or(-1.0),
-        ..cfg.cost
+        ..*cfg.cost.paper().unwrap()
     };
     run_episode(
         ctl.as_mut(),
         sc,
         &SimParams::default(),
-        &cost,
+        &cost.into(),
         0,
         true,
         None,

@@ -126,7 +126,7 @@ fn mppi_does_not_pass_through_the_wall() {
     let s = scenario(Some(World::load(&write_map(dir.path())).unwrap()));
     let mut cfg = ControllerConfig::new(ControllerKind::Mppi);
     cfg.mppi.samples = 200;
-    cfg.cost.goal_weights.heading = 0.0;
+    cfg.cost.paper_mut().unwrap().goal_weights.heading = 0.0;
     let mut ctl = cfg.build(None).unwrap();
     let mut saw_wall = false;
     let mut observe = |_tick: usize, st: &State, _c: &dyn Controller, cm: &Costmap| {

@@ -120,6 +120,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             ));
             let (_, ep) = single::run_with_picture(
                 ControllerConfig::new(kind),
+                false,
                 &sc,
                 &bank,
                 a.seed,

@@ -22,7 +22,6 @@
 
 use super::{Controller, ControllerConfig, ControllerKind, Problem};
 use crate::config::resolve;
-use crate::cost::PathCost;
 use crate::dynamics::State;
 use crate::error::{Error, Result};
 use crate::sampler::{Sampler, TrajectoryBank, UniformSampler};
@@ -188,7 +187,8 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
     };
     let mut ctl: Box<dyn Controller> = cfg.build(bank)?;
     let (cm, start, goal) = scene()?;
-    let cost = PathCost::new(&cm, &goal, &cfg.cost)?;
+    let plan = cfg.cost.prepare()?;
+    let cost = plan.build(&cm, &goal)?;
     let problem = Problem::new(&cost);
     let plant = ctl.model().vehicle;
     let mut state = start;

@@ -4,7 +4,7 @@ use super::noise::Noise;
 use super::rollout::RolloutModel;
 use super::{Controller, CuLogMppi, CuMppi, LogMppi, Mppi, SvgMppi};
 use crate::config::{System, VehicleConfig};
-use crate::cost::PathCostParams;
+use crate::cost::CostConfig;
 use crate::dynamics::{Vehicle, MAX_CONTROLS};
 use crate::error::{Error, Result};
 use crate::sampler::TrajectoryBank;
@@ -460,8 +460,9 @@ pub struct ControllerConfig {
     pub cu: CuParams,
     /// SVG-MPPI.
     pub svg: SvgParams,
-    /// The paper's cost J (used to build [`crate::cost::PathCost`] for a costmap and goal).
-    pub cost: PathCostParams,
+    /// The cost terms (`[[cost]] kind = ...`; a `[cost]` table is the paper's J with those
+    /// parameters, the default). The simulator and every CLI command score with this list.
+    pub cost: CostConfig,
 }
 
 impl ControllerConfig {

@@ -14,7 +14,6 @@
 //! ```
 //! use cuniform::config::resolve;
 //! use cuniform::control::{ControllerConfig, ControllerKind, Problem};
-//! use cuniform::cost::PathCost;
 //! use cuniform::sampler::{Sampler, TrajectoryBank, UniformSampler};
 //! use cuniform::world::{Circle, Costmap, InflationParams};
 //! use std::sync::Arc;
@@ -28,7 +27,7 @@
 //!
 //! let obstacles = [Circle { x: 2.0, y: 0.0, r: 0.5 }];
 //! let map = Costmap::from_circles(&obstacles, -2.0, -4.0, 0.05, 160, 160, &InflationParams::default())?;
-//! let cost = PathCost::new(&map, &[4.0, 0.0, 0.0], &cfg.cost)?;
+//! let cost = cfg.cost.build(&map, &[4.0, 0.0, 0.0])?;
 //! let cmd = ctl.step(&[0.0, 0.0, 0.0], &Problem::new(&cost))?;
 //! assert!(cmd.steering.abs() <= 30f64.to_radians());
 //! println!("{:?}", ctl.diagnostics().timing);

@@ -252,6 +252,23 @@ struct CostDocument {
 }
 
 impl CostConfig {
+    /// The parameters of the paper's J when the list is exactly one `paper` term (the
+    /// default), for code that tunes J itself (the experiments' scenario rules).
+    pub fn paper(&self) -> Option<&PathCostParams> {
+        match self.terms.as_slice() {
+            [CostTermConfig::Paper(p)] => Some(p),
+            _ => None,
+        }
+    }
+
+    /// Mutable [`CostConfig::paper`].
+    pub fn paper_mut(&mut self) -> Option<&mut PathCostParams> {
+        match self.terms.as_mut_slice() {
+            [CostTermConfig::Paper(p)] => Some(p),
+            _ => None,
+        }
+    }
+
     /// Check the list: 1 to [`MAX_COST_TERMS`] terms, each valid (errors name `cost[i].field`).
     /// Polyline files are checked by [`CostConfig::prepare`].
     pub fn validate(&self) -> Result<()> {

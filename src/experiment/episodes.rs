@@ -6,7 +6,7 @@
 
 use super::single::{scenario_cost, scenario_sim};
 use crate::control::{ControllerConfig, ControllerKind};
-use crate::cost::PathCostParams;
+use crate::cost::{CostConfig, PathCostParams};
 use crate::error::{Error, Result};
 use crate::fileio::fnv1a;
 use crate::progress;
@@ -171,10 +171,10 @@ fn run_one(
     record_path: bool,
 ) -> Result<(u64, crate::sim::Episode)> {
     let seed = episode_seed(experiment, &scenario.name, trial, &method.name);
-    let cost = scenario_cost(scenario, PathCostParams::default());
+    let cost: CostConfig = scenario_cost(scenario, PathCostParams::default()).into();
     let mut config = method.config.clone();
     config.seed = seed;
-    config.cost = cost;
+    config.cost = cost.clone();
     let mut ctrl = config.build(method.bank.clone())?;
     let sim = scenario_sim(scenario);
     let ep = run_episode(

@@ -6,7 +6,7 @@ use crate::dynamics::State;
 use crate::error::Result;
 use crate::experiment::episodes::needs_bank;
 use crate::sampler::TrajectoryBank;
-use crate::scenario::Scenario;
+use crate::scenario::{Scenario, SimProfile};
 use crate::sim::{run_episode, Episode, SimParams};
 use crate::world::Costmap;
 use std::path::Path;
@@ -29,27 +29,32 @@ pub fn scenario_cost(scenario: &Scenario, base: PathCostParams) -> PathCostParam
 /// The simulator settings the experiments use for `scenario`: [`SimParams::barn`] for BARN
 /// worlds, [`SimParams::dynamic`] for the sudden-obstacle corridors, the defaults otherwise.
 pub fn scenario_sim(scenario: &Scenario) -> SimParams {
-    if scenario.name.starts_with("barn/") {
-        SimParams::barn()
-    } else if scenario.name.starts_with("dynamic/") {
-        SimParams::dynamic()
-    } else {
-        SimParams::default()
+    match scenario.profile {
+        SimProfile::Barn => SimParams::barn(),
+        SimProfile::Dynamic => SimParams::dynamic(),
+        SimProfile::Default => SimParams::default(),
     }
 }
 
-/// The controller config and cost the experiments use for `scenario`: C2C tasks get 4.5 s
-/// horizons; the cost is [`scenario_cost`].
+/// The controller config the experiments use for `scenario`: the scenario's planning horizon
+/// ([`Scenario::horizon`], 4.5 s for C2C) and, for the paper's J, the scenario's goal
+/// tolerances ([`scenario_cost`]). With `user_config` (a config the user wrote) nothing the
+/// user set is overwritten: their horizon and cost terms are used as they are.
 pub fn configure(
     mut config: ControllerConfig,
     scenario: &Scenario,
-) -> (ControllerConfig, PathCostParams) {
-    if scenario.name.starts_with("c2c/") {
-        config.model.steps = crate::config::steps_for(4.5, config.model.dt);
+    user_config: bool,
+) -> ControllerConfig {
+    if user_config {
+        return config;
     }
-    let cost = scenario_cost(scenario, config.cost);
-    config.cost = cost;
-    (config, cost)
+    if let Some(h) = scenario.horizon {
+        config.model.steps = crate::config::steps_for(h, config.model.dt).max(1);
+    }
+    if let Some(p) = config.cost.paper_mut() {
+        *p = scenario_cost(scenario, *p);
+    }
+    config
 }
 
 /// Optional animation of a single run: every `every`-th control tick becomes a GIF frame.
@@ -84,8 +89,10 @@ fn sample_lines(c: &dyn Controller) -> Vec<Vec<(f64, f64)>> {
 /// Run `config` on `scenario` with path recording and draw the path, the last tick's sampled
 /// trajectories and the obstacles into `png` (and, with `gif`, an animation of the run).
 /// `bank` builds the C-Uniform bank for CU variants.
+#[allow(clippy::too_many_arguments)]
 pub fn run_with_picture(
     config: ControllerConfig,
+    user_config: bool,
     scenario: &Scenario,
     bank: &dyn Fn(usize) -> Result<Arc<TrajectoryBank>>,
     seed: u64,
@@ -101,8 +108,9 @@ pub fn run_with_picture(
         }
         crate::plot::check_gif_path(&a.path)?;
     }
-    let (mut config, cost) = configure(config, scenario);
+    let mut config = configure(config, scenario, user_config);
     config.seed = seed;
+    let cost = config.cost.clone();
     let bank = if needs_bank(config.kind) {
         Some(bank(config.model.steps)?)
     } else {

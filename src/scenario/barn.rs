@@ -145,6 +145,8 @@ impl BarnWorld {
             reveal_distance: None,
             extent: [-5.0, -0.5, 0.5, 14.0],
             grid: None,
+            horizon: None,
+            profile: super::SimProfile::Barn,
         }
     }
 }

@@ -49,6 +49,8 @@ pub fn environment(count: usize, layout: usize, threshold: f64) -> Scenario {
         reveal_distance: Some(threshold),
         extent: [0.0, 0.0, LENGTH, WIDTH],
         grid: None,
+        horizon: None,
+        profile: super::SimProfile::Dynamic,
     }
 }
 

@@ -14,6 +14,26 @@ use crate::grid::wrap_angle;
 use crate::world::{Circle, GridMap};
 use serde::{Deserialize, Serialize};
 
+/// The simulator settings a scenario is meant for (the simulator maps each to its parameters).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SimProfile {
+    /// Defaults: noise-free localisation, 3 m sensing window, 0.6 m inflation.
+    #[default]
+    Default,
+    /// BARN: the released Nav2 costmap's 0.3 m inflation.
+    Barn,
+    /// Sudden obstacles: small localisation noise.
+    Dynamic,
+}
+
+impl SimProfile {
+    /// Whether this is [`SimProfile::Default`].
+    pub fn is_default(&self) -> bool {
+        *self == SimProfile::Default
+    }
+}
+
 /// One episode's world and task.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Scenario {
@@ -41,6 +61,13 @@ pub struct Scenario {
     /// the circles; always visible (`reveal_distance` applies to circles only). Not serialised.
     #[serde(skip)]
     pub grid: Option<GridMap>,
+    /// Planning horizon the experiments give controllers here (s); `None` keeps the
+    /// controller's own. C2C tasks plan 4.5 s ahead.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub horizon: Option<f64>,
+    /// Which simulator settings the task is run with.
+    #[serde(default, skip_serializing_if = "SimProfile::is_default")]
+    pub profile: SimProfile,
 }
 
 impl Scenario {
@@ -103,6 +130,47 @@ pub fn c2c(name: &str, goal: State) -> Scenario {
         reveal_distance: None,
         extent: [-3.0, -2.5, 3.0, 2.5],
         grid: None,
+        horizon: Some(4.5),
+        profile: SimProfile::Default,
+    }
+}
+
+/// A user's task: drive from `start` to `goal` (x, y, heading) in open space (add a world with
+/// `World::apply_to`), succeeding within `tolerance` metres and, when given,
+/// `heading_tolerance_deg` degrees, inside `time_limit` seconds. The controller's own horizon
+/// is kept (`horizon: None`); the plot extent covers start and goal with a 2 m margin.
+pub fn goal_task(
+    start: State,
+    goal: State,
+    tolerance: f64,
+    heading_tolerance_deg: Option<f64>,
+    time_limit: f64,
+) -> Scenario {
+    let m = 2.0;
+    Scenario {
+        name: "goal".into(),
+        circles: Vec::new(),
+        start,
+        goal,
+        goal_tolerance: tolerance,
+        heading_tolerance_deg,
+        // A goal at the start pose counts only after moving away (as the C2C full circle).
+        min_travel: if (start[0] - goal[0]).hypot(start[1] - goal[1]) < tolerance {
+            2.0 * tolerance
+        } else {
+            0.0
+        },
+        time_limit,
+        reveal_distance: None,
+        extent: [
+            start[0].min(goal[0]) - m,
+            start[1].min(goal[1]) - m,
+            start[0].max(goal[0]) + m,
+            start[1].max(goal[1]) + m,
+        ],
+        grid: None,
+        horizon: None,
+        profile: SimProfile::Default,
     }
 }
 

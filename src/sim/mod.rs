@@ -9,7 +9,7 @@
 //! at a collision or at the time limit.
 
 use crate::control::{CommandStatus, Controller, Problem};
-use crate::cost::{PathCost, PathCostParams};
+use crate::cost::CostConfig;
 use crate::dynamics::State;
 use crate::error::{Error, Result};
 use crate::scenario::Scenario;
@@ -218,18 +218,20 @@ impl Episode {
 /// Optional per-tick observer (for pictures): gets the tick, the true state and the controller.
 pub type Observer<'a> = dyn FnMut(usize, &State, &dyn Controller, &Costmap) + 'a;
 
-/// Run one episode of `controller` in `scenario`. `seed` drives the localisation noise.
+/// Run one episode of `controller` in `scenario`, scoring with the configured `cost` terms
+/// (the paper's J by default) for the scenario's goal. `seed` drives the localisation noise.
 pub fn run_episode(
     controller: &mut dyn Controller,
     scenario: &Scenario,
     params: &SimParams,
-    cost: &PathCostParams,
+    cost: &CostConfig,
     seed: u64,
     record_path: bool,
     mut observer: Option<&mut Observer<'_>>,
 ) -> Result<Episode> {
     params.validate()?;
-    cost.validate()?;
+    // The configured cost terms, validated and with their files loaded once.
+    let plan = cost.prepare()?;
     scenario.validate()?;
     controller.reset();
     // The plant is the vehicle the controller plans with, integrated at the fine step.
@@ -313,7 +315,7 @@ pub fn run_episode(
         } else {
             state
         };
-        let goal_cost = PathCost::new(&costmap, &scenario.goal, cost)?;
+        let goal_cost = plan.build(&costmap, &scenario.goal)?;
         let start = Instant::now();
         let command = controller.step(&measured, &Problem::new(&goal_cost))?;
         timings.push(start.elapsed().as_secs_f64() * 1e3);
