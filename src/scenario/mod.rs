@@ -138,7 +138,7 @@ pub fn c2c(name: &str, goal: State) -> Scenario {
 /// A user's task: drive from `start` to `goal` (x, y, heading) in open space (add a world with
 /// `World::apply_to`), succeeding within `tolerance` metres and, when given,
 /// `heading_tolerance_deg` degrees, inside `time_limit` seconds. The controller's own horizon
-/// is kept (`horizon: None`); the plot extent covers start and goal with a 2 m margin.
+/// is kept (`horizon: None`); the plot extent covers start and goal with a 3 m margin.
 pub fn goal_task(
     start: State,
     goal: State,
@@ -146,7 +146,7 @@ pub fn goal_task(
     heading_tolerance_deg: Option<f64>,
     time_limit: f64,
 ) -> Scenario {
-    let m = 2.0;
+    let m = 3.0;
     Scenario {
         name: "goal".into(),
         circles: Vec::new(),
