@@ -2,20 +2,12 @@
 //! command) to a reachable goal in open space, and around an obstacle.
 
 use cuniform::config::resolve;
-use cuniform::control::{Controller, ControllerConfig, ControllerKind, Problem};
+use cuniform::control::{registry, Controller, ControllerConfig, ControllerKind, Problem};
 use cuniform::cost::PathCost;
 use cuniform::dynamics::{Dynamics, KinematicBicycle, State};
 use cuniform::sampler::{Sampler, TrajectoryBank, UniformSampler};
 use cuniform::world::{Circle, Costmap, InflationParams};
 use std::sync::Arc;
-
-const KINDS: [ControllerKind; 5] = [
-    ControllerKind::Mppi,
-    ControllerKind::LogMppi,
-    ControllerKind::SvgMppi,
-    ControllerKind::CuMppi,
-    ControllerKind::CuLogMppi,
-];
 
 fn controller(kind: ControllerKind) -> Box<dyn Controller> {
     let mut cfg = ControllerConfig::new(kind);
@@ -67,8 +59,7 @@ fn every_controller_reaches_a_goal_in_open_space() {
         [2.5, -3.0, 0.0],
         [3.0, 3.5, 0.0],
     ] {
-        let failed: Vec<_> = KINDS
-            .into_iter()
+        let failed: Vec<_> = registry::kinds()
             .filter(|&kind| drive(kind, &cm, [0.0, 0.0, 0.0], goal).is_none())
             .collect();
         assert!(failed.is_empty(), "{failed:?} did not reach {goal:?}");
@@ -82,8 +73,7 @@ fn every_controller_reaches_a_goal_in_open_space() {
 fn every_controller_reaches_high_curvature_goals() {
     let cm = Costmap::empty(-10.0, -10.0, 0.1, 200, 200).unwrap();
     for goal in [[-2.0, 1.5, 0.0], [0.5, 3.0, 0.0], [-1.0, -3.0, 0.0]] {
-        let failed: Vec<_> = KINDS
-            .into_iter()
+        let failed: Vec<_> = registry::kinds()
             .filter(|&kind| drive(kind, &cm, [0.0, 0.0, 0.0], goal).is_none())
             .collect();
         assert!(failed.is_empty(), "{failed:?} did not reach {goal:?}");
@@ -106,7 +96,7 @@ fn every_controller_avoids_an_obstacle() {
         &InflationParams::default(),
     )
     .unwrap();
-    for kind in KINDS {
+    for kind in registry::kinds() {
         let ticks = drive(kind, &cm, [0.0, 0.0, 0.0], [5.5, 0.0, 0.0]);
         assert!(ticks.is_some(), "{kind:?} did not get around the obstacle");
     }

@@ -1,8 +1,8 @@
 //! `cuniform bench`: time the control step of one controller on the fixed costmap scene.
 
 use crate::control::bench::{run as run_bench, BenchSpec};
-use crate::control::ControllerKind;
-use crate::error::{Error, Result};
+use crate::control::registry;
+use crate::error::Result;
 
 /// Arguments of `cuniform bench`.
 #[derive(clap::Args, Debug)]
@@ -27,26 +27,10 @@ pub struct BenchArgs {
     pub iters: usize,
 }
 
-/// Parse a controller name (`-` and `_` are interchangeable).
-pub fn parse_kind(name: &str) -> Result<ControllerKind> {
-    Ok(match name.replace('-', "_").as_str() {
-        "mppi" => ControllerKind::Mppi,
-        "log_mppi" => ControllerKind::LogMppi,
-        "svg_mppi" => ControllerKind::SvgMppi,
-        "cu_mppi" => ControllerKind::CuMppi,
-        "cu_log_mppi" => ControllerKind::CuLogMppi,
-        other => {
-            return Err(Error::Input(format!(
-                "unknown controller `{other}` (mppi, log_mppi, svg_mppi, cu_mppi, cu_log_mppi)"
-            )))
-        }
-    })
-}
-
 /// Run the benchmark and print the report (JSON with `--json`, else one line per figure).
 pub fn run(args: &BenchArgs) -> Result<()> {
     let spec = BenchSpec {
-        controller: parse_kind(&args.controller)?,
+        controller: registry::parse_kind(&args.controller)?,
         samples: args.samples,
         cu_samples: args.cu_samples,
         steps: args.steps,
@@ -108,6 +92,6 @@ mod tests {
         assert!(cli.args.json);
         assert_eq!(cli.args.cu_samples, 40);
         run(&cli.args).unwrap();
-        assert!(parse_kind("nope").is_err());
+        assert!(registry::parse_kind("nope").is_err());
     }
 }

@@ -7,10 +7,9 @@
 //! on one BARN world, prints their outcomes and writes `closed_loop.md` and one picture each.
 
 use super::common::{SamplerArgs, SamplerKind};
-use crate::control::{ControllerConfig, ControllerKind};
+use crate::control::{registry, ControllerConfig, ControllerKind};
 use crate::error::Result;
 use crate::experiment::bank::BankSource;
-use crate::experiment::episodes::kind_name;
 use crate::experiment::single;
 use crate::fileio::write_atomic;
 use crate::report;
@@ -116,7 +115,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             let png = a.out.join(format!(
                 "{}_{}.png",
                 name.replace('/', "_"),
-                kind_name(kind)
+                registry::info(kind).name
             ));
             let (_, ep) = single::run_with_picture(
                 ControllerConfig::new(kind),
@@ -128,7 +127,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
             )?;
             table.push_str(&format!(
                 "| {name} | {} | {:?} | {:.1} | {:.1} | {:.2} |\n",
-                kind_name(kind),
+                registry::info(kind).name,
                 ep.outcome,
                 ep.time,
                 ep.path_length,

@@ -135,7 +135,7 @@ pub fn run(c: &ExperimentCommand) -> Result<()> {
         Some(names) => Some(
             names
                 .iter()
-                .map(|n| super::bench::parse_kind(n))
+                .map(|n| crate::control::registry::parse_kind(n))
                 .collect::<Result<Vec<_>>>()?,
         ),
         None => None,

@@ -78,7 +78,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     let sc = scenario_by_name(&a.scenario)?;
     let config = match &a.controller_config {
         Some(p) => ControllerConfig::load(p)?,
-        None => ControllerConfig::new(super::bench::parse_kind(&a.controller)?),
+        None => ControllerConfig::new(crate::control::registry::parse_kind(&a.controller)?),
     };
     let source = BankSource::parse(&a.bank)?;
     let bank = |steps: usize| source.build(100_000, steps, 2025);

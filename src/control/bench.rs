@@ -276,7 +276,7 @@ mod tests {
         let kinds = std::env::var("BENCH").unwrap_or_else(|_| "cu_mppi".into());
         for name in kinds.split(',') {
             let mut spec = BenchSpec {
-                controller: crate::cli::bench::parse_kind(name).unwrap(),
+                controller: crate::control::registry::parse_kind(name).unwrap(),
                 ..BenchSpec::default()
             };
             if let Ok(k) = std::env::var("BENCH_SAMPLES") {

@@ -42,6 +42,7 @@ mod cu_mppi;
 mod log_mppi;
 mod mppi;
 pub mod noise;
+pub mod registry;
 pub mod rollout;
 mod svg_mppi;
 

@@ -5,7 +5,7 @@
 //! run on different machines and be merged afterwards (`cuniform report merge`).
 
 use super::single::{scenario_cost, scenario_sim};
-use crate::control::{ControllerConfig, ControllerKind};
+use crate::control::ControllerConfig;
 use crate::cost::PathCostParams;
 use crate::error::{Error, Result};
 use crate::fileio::fnv1a;
@@ -187,22 +187,6 @@ fn run_one(
         None,
     )?;
     Ok((seed, ep))
-}
-
-/// Whether a controller kind needs a C-Uniform bank.
-pub fn needs_bank(kind: ControllerKind) -> bool {
-    matches!(kind, ControllerKind::CuMppi | ControllerKind::CuLogMppi)
-}
-
-/// Short name of a controller kind.
-pub fn kind_name(kind: ControllerKind) -> &'static str {
-    match kind {
-        ControllerKind::Mppi => "mppi",
-        ControllerKind::LogMppi => "log_mppi",
-        ControllerKind::SvgMppi => "svg_mppi",
-        ControllerKind::CuMppi => "cu_mppi",
-        ControllerKind::CuLogMppi => "cu_log_mppi",
-    }
 }
 
 #[cfg(test)]

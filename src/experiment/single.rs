@@ -1,10 +1,9 @@
 //! One closed-loop episode with a picture (what `cuniform run` and the demo show).
 
-use crate::control::{Controller, ControllerConfig};
+use crate::control::{registry, Controller, ControllerConfig};
 use crate::cost::PathCostParams;
 use crate::dynamics::State;
 use crate::error::Result;
-use crate::experiment::episodes::needs_bank;
 use crate::sampler::TrajectoryBank;
 use crate::scenario::Scenario;
 use crate::sim::{run_episode, Episode, SimParams};
@@ -103,7 +102,7 @@ pub fn run_with_picture(
     }
     let (mut config, cost) = configure(config, scenario);
     config.seed = seed;
-    let bank = if needs_bank(config.kind) {
+    let bank = if registry::info(config.kind).needs_bank {
         Some(bank(config.model.steps)?)
     } else {
         None

@@ -2,10 +2,8 @@
 //! (Sec. VI-E). Each writes `rows.json` (one row per episode), `table.md` and figures into its
 //! output folder; `--quick` runs a few scenarios and trials for tests and smoke runs.
 
-use super::episodes::{
-    kind_name, needs_bank, run_jobs, run_recorded, EpisodeRow, Job, Method, Shard,
-};
-use crate::control::{ControllerConfig, ControllerKind};
+use super::episodes::{run_jobs, run_recorded, EpisodeRow, Job, Method, Shard};
+use crate::control::{registry, ControllerConfig, ControllerKind};
 use crate::error::{Error, Result};
 use crate::fileio::write_atomic;
 use crate::sampler::TrajectoryBank;
@@ -71,7 +69,7 @@ fn methods(
                     c.model.steps = steps;
                     c.mppi.sigma = sigma;
                     c.mppi.sigma_is_variance = variance;
-                    let b = if needs_bank(kind) {
+                    let b = if registry::info(kind).needs_bank {
                         // K trajectories in all: half C-Uniform candidates, half MPPI samples.
                         c.cu.samples = k / 2;
                         c.mppi.samples = k - k / 2;
@@ -88,9 +86,9 @@ fn methods(
                     };
                     let reading = if variance { "var" } else { "std" };
                     let name = if kind == ControllerKind::SvgMppi {
-                        format!("{}/k{k}", kind_name(kind))
+                        format!("{}/k{k}", registry::info(kind).name)
                     } else {
-                        format!("{}/s{sigma:.2}/k{k}/{reading}", kind_name(kind))
+                        format!("{}/s{sigma:.2}/k{k}/{reading}", registry::info(kind).name)
                     };
                     if out.iter().any(|m: &Method| m.name == name) {
                         continue; // SVG-MPPI has its own covariance: one entry per K.
@@ -106,14 +104,6 @@ fn methods(
     }
     Ok(out)
 }
-
-const ALL_KINDS: [ControllerKind; 5] = [
-    ControllerKind::Mppi,
-    ControllerKind::LogMppi,
-    ControllerKind::SvgMppi,
-    ControllerKind::CuMppi,
-    ControllerKind::CuLogMppi,
-];
 
 fn jobs(scenarios: usize, methods: usize, trials: usize) -> Vec<Job> {
     let mut v = Vec::new();
@@ -156,7 +146,7 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
     let sigmas: &[f64] = if o.quick { &[0.1] } else { &[0.05, 0.1] };
     let readings: &[bool] = if o.quick { &[false] } else { &[false, true] };
     let ms = methods(
-        o.kinds(kinds),
+        o.kinds(&kinds),
         o.sigmas(sigmas),
         &[2500],
         readings,
@@ -195,7 +185,7 @@ pub fn dynamic(o: &SuiteOptions<'_>) -> Result<Results> {
     let sigmas: &[f64] = if o.quick { &[0.1] } else { &[0.05, 0.1] };
     let samples: &[usize] = if o.quick { &[1000] } else { &[5000, 2500] };
     let ms = methods(
-        o.kinds(kinds),
+        o.kinds(&kinds),
         o.sigmas(sigmas),
         samples,
         &[false],
@@ -220,7 +210,7 @@ pub fn barn(o: &SuiteOptions<'_>) -> Result<Results> {
     let kinds = default_kinds(o);
     let sigmas: &[f64] = if o.quick { &[0.1] } else { &[0.05, 0.1] };
     let ms = methods(
-        o.kinds(kinds),
+        o.kinds(&kinds),
         o.sigmas(sigmas),
         &[1500],
         &[false],
@@ -232,13 +222,13 @@ pub fn barn(o: &SuiteOptions<'_>) -> Result<Results> {
     finish(o, "barn", rows)
 }
 
-/// The controllers an experiment runs unless `--controllers` says otherwise: all five, or
-/// MPPI and CU-MPPI in a `--quick` run.
-fn default_kinds(o: &SuiteOptions<'_>) -> &'static [ControllerKind] {
+/// The controllers an experiment runs unless `--controllers` says otherwise: every registered
+/// one ([`registry::CONTROLLERS`]), or MPPI and CU-MPPI in a `--quick` run.
+fn default_kinds(o: &SuiteOptions<'_>) -> Vec<ControllerKind> {
     if o.quick {
-        &[ControllerKind::Mppi, ControllerKind::CuMppi]
+        vec![ControllerKind::Mppi, ControllerKind::CuMppi]
     } else {
-        &ALL_KINDS
+        registry::kinds().collect()
     }
 }
 
