@@ -10,12 +10,16 @@
 //!   all (with disjoint sets, a state may sit in a cell first reached earlier). This is what proves
 //!   a sampler keeps long trajectories uniform.
 //!
+//! [`evaluate`] runs both on one sampler into a [`UniformityReport`].
+//!
 //! Entropies are in nats; ratios are scale-free.
 
+use crate::error::{Error, Result};
 use crate::levelset::LevelSets;
-use crate::sampler::{Policy, Trajectories};
+use crate::sampler::{Policy, Sampler, Trajectories};
 use rayon::prelude::*;
 use serde::Serialize;
+use std::time::Instant;
 
 /// Shannon entropy (nats) of non-negative weights, normalised internally; zero weights add 0.
 pub fn entropy(weights: &[f64]) -> f64 {
@@ -178,6 +182,101 @@ pub fn mean(v: &[f64]) -> f64 {
     } else {
         v.iter().sum::<f64>() / v.len() as f64
     }
+}
+
+/// The uniformity evaluation of one sampler (what `cuniform uniformity` reports). Arrays are per level, index `t - 1`
+/// for level L_t, t = 1..=T (level 0 is a single cell and trivially uniform).
+#[derive(Debug, Clone, Serialize)]
+pub struct UniformityReport {
+    /// Sampler name.
+    pub sampler: String,
+    /// Trajectories sampled for the trajectory metric.
+    pub n: usize,
+    /// Seed of the trajectory sample.
+    pub seed: u64,
+    /// Number of steps T.
+    pub steps: usize,
+    /// Level labels 1..=T (for tables and plots).
+    pub levels: Vec<usize>,
+    /// |L_t| on the level-set grid, t = 0..=T.
+    pub sizes: Vec<usize>,
+    /// |L_t| on the analysis grid, t = 0..=T.
+    pub analysis_sizes: Vec<usize>,
+    /// One-step uniformity H(p)/ln|L_t|.
+    pub one_step: Vec<f64>,
+    /// Fraction of one-step mass that left L_t.
+    pub escaped: Vec<f64>,
+    /// Trajectory-based entropy ratio H/ln(min(N, n_t)).
+    pub trajectory: Vec<f64>,
+    /// Fraction of the cells of L_t (analysis grid) hit.
+    pub coverage: Vec<f64>,
+    /// Fraction of the states at step t that lie in L_t (analysis grid).
+    pub in_set: Vec<f64>,
+    /// The trajectory-based ratio on *overlapping* analysis level sets (every cell reachable
+    /// at step t, not only the first-hitting ones), when the caller asked for it: a state
+    /// that re-enters ground covered earlier still counts there.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub trajectory_overlapping: Option<Vec<f64>>,
+    /// Fraction of the states at step t inside the overlapping L_t, when computed.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub in_set_overlapping: Option<Vec<f64>>,
+    /// Mean of `one_step`.
+    pub mean_one_step: f64,
+    /// Mean of `trajectory`.
+    pub mean_trajectory: f64,
+    /// Wall-clock seconds of the evaluation (sampling and both metrics).
+    pub seconds: f64,
+}
+
+/// Evaluate `sampler`: `one_step` is its one-step metric on `ls` (computed by the caller, since
+/// policies and flows produce it differently); `n` trajectories drawn with `seed` are scored on
+/// `analysis` (level sets on the analysis grid, at least as many steps as `ls`) and, if given,
+/// also on `overlapping` (overlapping analysis level sets).
+pub fn evaluate(
+    sampler: &dyn Sampler,
+    one_step: OneStep,
+    ls: &LevelSets,
+    analysis: &LevelSets,
+    overlapping: Option<&LevelSets>,
+    n: usize,
+    seed: u64,
+) -> Result<UniformityReport> {
+    let steps = ls.steps();
+    for a in std::iter::once(analysis).chain(overlapping) {
+        if a.steps() < steps {
+            return Err(Error::Input(format!(
+                "analysis level sets have {} steps, need {steps}",
+                a.steps()
+            )));
+        }
+    }
+    let start = Instant::now();
+    let trajs = sampler.sample(n, steps, seed)?;
+    let tm = trajectory(&trajs, analysis);
+    let (trajectory_overlapping, in_set_overlapping) =
+        match overlapping.map(|o| trajectory(&trajs, o)) {
+            Some(m) => (Some(m.ratio), Some(m.in_set)),
+            None => (None, None),
+        };
+    Ok(UniformityReport {
+        sampler: sampler.name().to_string(),
+        n,
+        seed,
+        steps,
+        levels: (1..=steps).collect(),
+        sizes: ls.sizes(),
+        analysis_sizes: analysis.sizes()[..=steps].to_vec(),
+        mean_one_step: mean(&one_step.uniformity),
+        mean_trajectory: mean(&tm.ratio),
+        one_step: one_step.uniformity,
+        escaped: one_step.escaped,
+        trajectory: tm.ratio,
+        coverage: tm.coverage,
+        in_set: tm.in_set,
+        trajectory_overlapping,
+        in_set_overlapping,
+        seconds: start.elapsed().as_secs_f64(),
+    })
 }
 
 #[cfg(test)]

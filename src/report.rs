@@ -1,6 +1,6 @@
 //! Human-readable reports: markdown tables of the uniformity results.
 
-use crate::experiment::uniformity::UniformityReport;
+use crate::metrics::UniformityReport;
 use std::fmt::Write;
 
 /// A markdown table with one row per level and, per sampler, the one-step uniformity, the
