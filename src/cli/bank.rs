@@ -3,8 +3,8 @@
 use super::common::print_json;
 use crate::config::steps_for;
 use crate::error::{Error, Result};
-use crate::experiment::bank::{bank_file, BankSource};
 use crate::sampler::write_trajectories;
+use crate::sampler::{bank_file, BankSource};
 use clap::Args;
 use serde::Serialize;
 use std::path::PathBuf;

@@ -2,12 +2,12 @@
 
 use crate::config::{self, System};
 use crate::error::{Error, Result};
-use crate::experiment::bank::shipped_model;
 use crate::experiment::uniformity::{self, UniformityReport};
 use crate::flow::{read_flow, FlowNetwork, FlowOptions, FlowSampler, SpreadMode};
 use crate::levelset::{read_levelsets, LevelSets};
 use crate::metrics;
 use crate::neural::{Model, NeuralSampler};
+use crate::sampler::shipped_model;
 use crate::sampler::{Sampler, UniformSampler};
 use clap::{Args, ValueEnum};
 use std::io::IsTerminal;

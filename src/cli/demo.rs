@@ -9,10 +9,10 @@
 use super::common::{SamplerArgs, SamplerKind};
 use crate::control::{registry, ControllerConfig, ControllerKind};
 use crate::error::Result;
-use crate::experiment::bank::BankSource;
 use crate::experiment::single;
 use crate::fileio::write_atomic;
 use crate::report;
+use crate::sampler::BankSource;
 use clap::Args;
 use std::path::PathBuf;
 

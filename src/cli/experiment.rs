@@ -2,9 +2,9 @@
 
 use super::common::show_progress;
 use crate::error::Result;
-use crate::experiment::bank::BankSource;
 use crate::experiment::episodes::Shard;
 use crate::experiment::suite::{self, SuiteOptions};
+use crate::sampler::BankSource;
 use clap::{Args, Subcommand};
 use std::path::PathBuf;
 
@@ -100,7 +100,7 @@ fn uniformity(a: &UniformityArgs) -> Result<()> {
         model: a
             .model
             .clone()
-            .unwrap_or_else(crate::experiment::bank::shipped_model),
+            .unwrap_or_else(crate::sampler::shipped_model),
         train,
         system: a.config.clone(),
         horizon: a.horizon,

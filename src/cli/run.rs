@@ -2,8 +2,8 @@
 
 use crate::control::ControllerConfig;
 use crate::error::{Error, Result};
-use crate::experiment::bank::BankSource;
 use crate::experiment::single;
+use crate::sampler::BankSource;
 use crate::scenario::{self, barn, dynamic, Scenario};
 use clap::Args;
 use std::path::PathBuf;

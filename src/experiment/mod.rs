@@ -1,7 +1,6 @@
 //! Experiments: end-to-end evaluations that combine samplers, metrics, controllers, the
 //! simulator, reports and plots.
 
-pub mod bank;
 pub mod episodes;
 pub mod single;
 pub mod suite;

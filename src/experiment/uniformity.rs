@@ -89,7 +89,7 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
         },
         o.show,
     )?;
-    let continuous = super::bank::Rerolled {
+    let continuous = crate::sampler::Rerolled {
         inner: FlowSampler::new(&balanced),
         system: &sys,
         name: "flow-balanced-continuous".into(),

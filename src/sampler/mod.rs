@@ -3,13 +3,19 @@
 //! A [`Sampler`] draws N trajectories of T steps from the origin. A [`Policy`] exposes the action
 //! distribution p(u|x) that the one-step uniformity metric weights actions by. The uniform-action
 //! baseline lives here; the flow-network sampler is in [`crate::flow`].
+//!
+//! CU-MPPI's [`TrajectoryBank`] holds robot-frame trajectories; [`BankSource`] builds one from a
+//! sampler, a trained model or a `cuniform bank` file (this sits above the flow and neural
+//! samplers, which use the traits here).
 
 mod bank;
+mod build;
 mod io;
 mod perturbed;
 mod uniform;
 
 pub use bank::TrajectoryBank;
+pub use build::{bank_file, reroll, shipped_model, BankSource, Rerolled};
 pub use io::{read_trajectories, write_trajectories, TrajectoryFile};
 pub use perturbed::NoiseSampler;
 pub use uniform::UniformSampler;

@@ -1,19 +1,20 @@
-//! Where CU-MPPI's trajectory bank comes from, and `cuniform bank` files.
+//! Building CU-MPPI's trajectory bank from a sampler or a trained model, and `cuniform bank`
+//! files.
 //!
 //! A bank holds robot-frame trajectories from the origin: control sequences and the states they
 //! produce under the true bicycle dynamics. Because the kinematic bicycle is SE(2)-equivariant,
 //! a trajectory sampled from the origin and moved to the current pose has the distribution the
 //! sampler gives from that pose, so the bank is sampled once and only transformed at run time.
 
+use super::{
+    read_trajectories, Sampler, Trajectories, TrajectoryBank, TrajectoryFile, UniformSampler,
+};
 use crate::config::{self, System};
 use crate::dynamics::Dynamics;
 use crate::error::{Error, Result};
 use crate::flow::{FlowNetwork, FlowOptions, FlowSampler, SpreadMode};
 use crate::levelset::LevelSets;
 use crate::neural::{Model, NeuralSampler};
-use crate::sampler::{
-    read_trajectories, Sampler, Trajectories, TrajectoryBank, TrajectoryFile, UniformSampler,
-};
 use std::path::PathBuf;
 use std::sync::Arc;
 
