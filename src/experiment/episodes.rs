@@ -73,6 +73,17 @@ impl EpisodeRow {
     }
 }
 
+/// Results of one experiment run (possibly one shard).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Results {
+    /// Experiment name (`c2c`, `dynamic`, `barn`).
+    pub experiment: String,
+    /// Shard `i/n` these rows come from (`1/1` for a full run; `merged` after merging).
+    pub shard: String,
+    /// One row per episode.
+    pub rows: Vec<EpisodeRow>,
+}
+
 /// A shard `index/count` of a job list (1-based index, as in `--shard 3/8`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Shard {

@@ -4,4 +4,5 @@
 pub mod episodes;
 pub mod single;
 pub mod suite;
+mod suite_tables;
 pub mod uniformity;

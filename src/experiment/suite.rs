@@ -1,6 +1,12 @@
 //! The paper's closed-loop experiments: C2C (Sec. VI-C), sudden obstacles (Sec. VI-D) and BARN
 //! (Sec. VI-E). Each writes `rows.json` (one row per episode), `table.md` and figures into its
 //! output folder; `--quick` runs a few scenarios and trials for tests and smoke runs.
+//!
+//! This file holds the method grid and the runner; the markdown tables are in `suite_tables`
+//! (re-exported here).
+
+pub use super::episodes::Results;
+pub use super::suite_tables::{paper_layout, table};
 
 use super::episodes::{run_jobs, run_recorded, EpisodeRow, Job, Method, Shard};
 use crate::control::{registry, ControllerConfig, ControllerKind};
@@ -8,9 +14,7 @@ use crate::error::{Error, Result};
 use crate::fileio::write_atomic;
 use crate::sampler::TrajectoryBank;
 use crate::scenario::{self, barn, dynamic, Scenario};
-use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::fmt::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -119,17 +123,6 @@ fn jobs(scenarios: usize, methods: usize, trials: usize) -> Vec<Job> {
         }
     }
     v
-}
-
-/// Results of one experiment run (possibly one shard).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct Results {
-    /// Experiment name (`c2c`, `dynamic`, `barn`).
-    pub experiment: String,
-    /// Shard `i/n` these rows come from (`1/1` for a full run; `merged` after merging).
-    pub shard: String,
-    /// One row per episode.
-    pub rows: Vec<EpisodeRow>,
 }
 
 /// The C2C experiment: 4 goals, every method, Sigma 0.05/0.1 read both as a std and as a
@@ -287,240 +280,4 @@ pub fn merge(parts: &[Results]) -> Result<Results> {
         shard: "merged".into(),
         rows: map.into_values().collect(),
     })
-}
-
-#[derive(Default)]
-struct Agg {
-    n: usize,
-    ok: usize,
-    collisions: usize,
-    time: f64,
-    length: f64,
-    score: f64,
-    ctrl_ms: f64,
-}
-
-/// The paper's layouts: Table I (sudden obstacles: success rate averaged over every environment
-/// and threshold, and at the 0.5 m threshold, per method and K) and Table II (BARN: success
-/// rate and mean path length of successes per difficulty group, and over all worlds).
-pub fn paper_layout(res: &Results) -> Option<String> {
-    let mut by: BTreeMap<String, Vec<&EpisodeRow>> = BTreeMap::new();
-    for r in &res.rows {
-        by.entry(r.method.clone()).or_default().push(r);
-    }
-    let rate = |rows: &[&EpisodeRow]| -> String {
-        if rows.is_empty() {
-            "-".into()
-        } else {
-            format!(
-                "{:.2}",
-                rows.iter().filter(|r| r.success()).count() as f64 / rows.len() as f64
-            )
-        }
-    };
-    let mut s = String::new();
-    match res.experiment.as_str() {
-        "dynamic" => {
-            s.push_str("| method | success (all environments and thresholds) | success at threshold 0.5 m | episodes |\n|---|---|---|---|\n");
-            for (m, rows) in &by {
-                let half: Vec<&EpisodeRow> = rows
-                    .iter()
-                    .copied()
-                    .filter(|r| r.scenario.ends_with("-t0.50"))
-                    .collect();
-                let _ = writeln!(
-                    s,
-                    "| {m} | {} | {} | {} |",
-                    rate(rows),
-                    rate(&half),
-                    rows.len()
-                );
-            }
-        }
-        "barn" => {
-            s.push_str("| method | SR easy | SR medium | SR hard | length easy (m) | length medium (m) | length hard (m) | SR all |\n|---|---|---|---|---|---|---|---|\n");
-            for (m, rows) in &by {
-                let group = |g: &str| -> Vec<&EpisodeRow> {
-                    rows.iter()
-                        .copied()
-                        .filter(|r| {
-                            let idx: usize =
-                                r.scenario.trim_start_matches("barn/").parse().unwrap_or(0);
-                            barn::difficulty(idx) == g
-                        })
-                        .collect()
-                };
-                let length = |rows: &[&EpisodeRow]| -> String {
-                    let ok: Vec<f64> = rows
-                        .iter()
-                        .filter(|r| r.success())
-                        .map(|r| r.path_length)
-                        .collect();
-                    if ok.is_empty() {
-                        "-".into()
-                    } else {
-                        format!("{:.1}", ok.iter().sum::<f64>() / ok.len() as f64)
-                    }
-                };
-                let (e, md, h) = (group("easy"), group("medium"), group("hard"));
-                let _ = writeln!(
-                    s,
-                    "| {m} | {} | {} | {} | {} | {} | {} | {} |",
-                    rate(&e),
-                    rate(&md),
-                    rate(&h),
-                    length(&e),
-                    length(&md),
-                    length(&h),
-                    rate(rows)
-                );
-            }
-        }
-        "c2c" => {
-            let mut goals: Vec<String> = res
-                .rows
-                .iter()
-                .map(|r| r.scenario.clone())
-                .collect::<std::collections::BTreeSet<_>>()
-                .into_iter()
-                .collect();
-            // The paper's order: full circle first.
-            goals.sort_by_key(|g| (!g.ends_with("full_circle"), g.clone()));
-            let _ = writeln!(
-                s,
-                "Successes out of the trials (mean time to goal of the successes, s).\n\n| method | {} |\n|---|{}",
-                goals.join(" | "),
-                "---|".repeat(goals.len())
-            );
-            for (m, rows) in &by {
-                let cells: Vec<String> = goals
-                    .iter()
-                    .map(|g| {
-                        let rs: Vec<&&EpisodeRow> =
-                            rows.iter().filter(|r| &r.scenario == g).collect();
-                        let ok: Vec<f64> =
-                            rs.iter().filter(|r| r.success()).map(|r| r.time).collect();
-                        if ok.is_empty() {
-                            format!("0/{}", rs.len())
-                        } else {
-                            format!(
-                                "{}/{} ({:.1})",
-                                ok.len(),
-                                rs.len(),
-                                ok.iter().sum::<f64>() / ok.len() as f64
-                            )
-                        }
-                    })
-                    .collect();
-                let _ = writeln!(s, "| {m} | {} |", cells.join(" | "));
-            }
-        }
-        _ => return None,
-    }
-    Some(s)
-}
-
-/// Markdown tables of an experiment's rows: per (group, method) success counts or rates, mean
-/// time and path length of successes, and (BARN) the mean challenge score; then the paper's
-/// layout where there is one.
-pub fn table(res: &Results) -> String {
-    let mut s = detail_table(res);
-    if let Some(p) = paper_layout(res) {
-        let _ = write!(s, "\n## In the paper's layout\n\n{p}");
-    }
-    s
-}
-
-fn detail_table(res: &Results) -> String {
-    let barn_data = if res.experiment == "barn" {
-        barn::Barn::shipped().ok()
-    } else {
-        None
-    };
-    let group_of = |r: &EpisodeRow| -> String {
-        match res.experiment.as_str() {
-            "barn" => {
-                let idx: usize = r.scenario.trim_start_matches("barn/").parse().unwrap_or(0);
-                barn::difficulty(idx).to_string()
-            }
-            "dynamic" => r
-                .scenario
-                .rsplit_once("-t")
-                .map(|(_, t)| format!("threshold {t} m"))
-                .unwrap_or_default(),
-            _ => r.scenario.clone(),
-        }
-    };
-    // BARN groups in difficulty order; other groups alphabetically.
-    let rank = |g: &str| match g {
-        "easy" => 0,
-        "medium" => 1,
-        "hard" => 2,
-        _ => 3,
-    };
-    let mut agg: BTreeMap<(u8, String, String), Agg> = BTreeMap::new();
-    for r in &res.rows {
-        let g = group_of(r);
-        let a = agg.entry((rank(&g), g, r.method.clone())).or_default();
-        a.n += 1;
-        a.ctrl_ms += r.control_median_ms;
-        if r.outcome == crate::sim::Outcome::Collision {
-            a.collisions += 1;
-        }
-        if r.success() {
-            a.ok += 1;
-            a.time += r.time;
-            a.length += r.path_length;
-        }
-        if let Some(b) = &barn_data {
-            let idx: usize = r.scenario.trim_start_matches("barn/").parse().unwrap_or(0);
-            if let Some(w) = b.worlds.get(idx) {
-                a.score += barn::score(r.success(), r.time, w.optimal_time);
-            }
-        }
-    }
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "# {} ({} episodes, shard {})\n",
-        res.experiment,
-        res.rows.len(),
-        res.shard
-    );
-    let score_col = barn_data.is_some();
-    let _ = write!(s, "| group | method | success | rate | collisions | mean time of successes (s) | mean path length (m) | median control step (ms) |");
-    if score_col {
-        s.push_str(" BARN score |");
-    }
-    s.push('\n');
-    s.push_str("|---|---|---|---|---|---|---|---|");
-    if score_col {
-        s.push_str("---|");
-    }
-    s.push('\n');
-    for ((_, g, m), a) in &agg {
-        let mean = |v: f64, n: usize| {
-            if n > 0 {
-                format!("{:.2}", v / n as f64)
-            } else {
-                "-".into()
-            }
-        };
-        let _ = write!(
-            s,
-            "| {g} | {m} | {}/{} | {:.2} | {} | {} | {} | {:.2} |",
-            a.ok,
-            a.n,
-            a.ok as f64 / a.n as f64,
-            a.collisions,
-            mean(a.time, a.ok),
-            mean(a.length, a.ok),
-            a.ctrl_ms / a.n as f64
-        );
-        if score_col {
-            let _ = write!(s, " {:.3} |", a.score / a.n as f64);
-        }
-        s.push('\n');
-    }
-    s
 }
