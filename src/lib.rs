@@ -6,10 +6,9 @@
 //! Data flows through the modules in this order:
 //!
 //! [`dynamics`] → [`grid`] → [`levelset`] → samplers ([`flow`], [`sampler`]) → [`metrics`] →
-//! [`plot`] / [`report`], with [`config`] describing a system and [`cli`] wiring it to the
-//! command line.
+//! [`plot`] / [`report`], with [`config`] describing a system. The `cuniform` binary wires it to
+//! the command line; its `cli` module lives under `src/main.rs`, not in the library.
 
-pub mod cli;
 pub mod config;
 pub mod control;
 pub mod cost;

@@ -1,8 +1,10 @@
-//! The `cuniform` binary: parses arguments and calls the library (see [`cuniform::cli`]).
+//! The `cuniform` binary: parses arguments (the [`cli`] module) and calls the library.
+
+mod cli;
 
 fn main() -> std::process::ExitCode {
     restore_sigpipe();
-    cuniform::cli::main()
+    cli::main()
 }
 
 /// Let a closed pipe (`cuniform ... | head`) end the process quietly, as command-line tools do,

@@ -225,56 +225,6 @@ fn faithful_model_draws_the_first_action_uniformly() {
 }
 
 #[test]
-fn cli_trains_and_writes_model_and_log() {
-    use clap::Parser;
-    #[derive(Parser)]
-    struct W {
-        #[command(flatten)]
-        a: cuniform::cli::train::TrainArgs,
-    }
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("m.safetensors");
-    let log = dir.path().join("log.jsonl");
-    let toml = dir.path().join("sys.toml");
-    let text = cuniform::config::builtin("ks-coarse")
-        .unwrap()
-        .replace("horizon = 3.0", "horizon = 0.4");
-    std::fs::write(&toml, text).unwrap();
-    let w = W::parse_from([
-        "x",
-        "--config",
-        toml.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--log",
-        log.to_str().unwrap(),
-        "--epochs",
-        "2",
-        "--actions",
-        "5",
-        "--seed",
-        "9",
-        "--quiet",
-    ]);
-    cuniform::cli::train::run(&w.a).unwrap();
-    let m = Model::load(&out).unwrap();
-    assert_eq!(m.meta.train.seed, 9);
-    assert_eq!(m.action_count(), 5);
-    let lines: Vec<serde_json::Value> = std::fs::read_to_string(&log)
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect();
-    // 2 epochs x (2 levels + 1 epoch line).
-    assert_eq!(lines.len(), 6);
-    assert!(lines.iter().any(|l| l["kind"] == "epoch"));
-    assert!(lines
-        .iter()
-        .filter(|l| l["kind"] == "level")
-        .all(|l| l["one_step"].as_f64().is_some() && l["loss"].as_f64().is_some()));
-}
-
-#[test]
 fn grid_assignment_trains_the_car_and_the_planar_walk() {
     use cuniform::neural::{Assignment, Objective};
     let sys = resolve("ks-coarse").unwrap().with_steps(4);
@@ -319,55 +269,6 @@ fn grid_assignment_trains_the_car_and_the_planar_walk() {
         .levels
         .iter()
         .all(|r| r.loss.is_finite() && r.loss < 0.0));
-}
-
-#[test]
-fn cli_grid_options_are_checked() {
-    use clap::Parser;
-    use cuniform::neural::Assignment;
-    #[derive(Parser)]
-    struct W {
-        #[command(flatten)]
-        a: cuniform::cli::train::TrainArgs,
-    }
-    let parse = |extra: &[&str]| {
-        let mut v = vec!["x", "--out", "m.safetensors"];
-        v.extend_from_slice(extra);
-        W::try_parse_from(v).map(|w| w.a.train_config())
-    };
-    let cfg = parse(&[
-        "--assignment",
-        "grid",
-        "--refine",
-        "2",
-        "--refresh-fraction",
-        "0.1",
-    ])
-    .unwrap()
-    .unwrap();
-    assert_eq!(cfg.assignment, Assignment::Grid);
-    assert_eq!((cfg.refine, cfg.refresh_fraction), (2, 0.1));
-    assert_eq!(
-        parse(&["--dense"]).unwrap().unwrap().assignment,
-        Assignment::Dense
-    );
-    assert!(parse(&["--assignment", "bogus"]).is_err());
-    assert_eq!(
-        parse(&["--pad-to", "500"]).unwrap().unwrap().pad_to,
-        Some(500)
-    );
-    for bad in [
-        &["--refine", "0"][..],
-        &["--refresh-fraction", "NaN"],
-        &["--refresh-fraction", "2"],
-        &["--dense", "--assignment", "grid"],
-        &["--pad-to", "0"],
-    ] {
-        match parse(bad).unwrap() {
-            Err(Error::Config { .. }) => {}
-            other => panic!("{bad:?}: {other:?}"),
-        }
-    }
 }
 
 #[test]

@@ -1,11 +1,11 @@
 //! `cuniform bank`: pre-sample the robot-frame trajectory bank CU-MPPI draws from.
 
 use super::common::print_json;
-use crate::config::steps_for;
-use crate::error::{Error, Result};
-use crate::sampler::write_trajectories;
-use crate::sampler::{bank_file, BankSource};
 use clap::Args;
+use cuniform::config::steps_for;
+use cuniform::error::{Error, Result};
+use cuniform::sampler::write_trajectories;
+use cuniform::sampler::{bank_file, BankSource};
 use serde::Serialize;
 use std::path::PathBuf;
 

@@ -1,15 +1,16 @@
 //! `cuniform bench`: time the control step of one controller on the fixed costmap scene.
 
-use crate::control::bench::{run as run_bench, BenchSpec};
-use crate::control::registry;
-use crate::error::Result;
+use super::common::ControllerParser;
+use cuniform::control::bench::{run as run_bench, BenchSpec};
+use cuniform::control::ControllerKind;
+use cuniform::error::Result;
 
 /// Arguments of `cuniform bench`.
 #[derive(clap::Args, Debug)]
 pub struct BenchArgs {
-    /// Controller: mppi, log_mppi, svg_mppi, cu_mppi or cu_log_mppi.
-    #[arg(long, default_value = "cu_mppi")]
-    pub controller: String,
+    /// Controller.
+    #[arg(long, default_value = "cu_mppi", value_parser = ControllerParser)]
+    pub controller: ControllerKind,
     /// MPPI-stage samples K (SVG-MPPI: final-stage samples).
     #[arg(long, default_value_t = 2500)]
     pub samples: usize,
@@ -30,7 +31,7 @@ pub struct BenchArgs {
 /// Run the benchmark and print the report (JSON with `--json`, else one line per figure).
 pub fn run(args: &BenchArgs) -> Result<()> {
     let spec = BenchSpec {
-        controller: registry::parse_kind(&args.controller)?,
+        controller: args.controller,
         samples: args.samples,
         cu_samples: args.cu_samples,
         steps: args.steps,
@@ -91,7 +92,8 @@ mod tests {
         .unwrap();
         assert!(cli.args.json);
         assert_eq!(cli.args.cu_samples, 40);
+        assert_eq!(cli.args.controller, ControllerKind::CuLogMppi);
         run(&cli.args).unwrap();
-        assert!(registry::parse_kind("nope").is_err());
+        assert!(Cli::try_parse_from(["bench", "--controller", "nope"]).is_err());
     }
 }

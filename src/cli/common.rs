@@ -1,15 +1,18 @@
 //! Pieces shared by several subcommands: sampler selection and output helpers.
 
-use crate::config::{self, System};
-use crate::error::{Error, Result};
-use crate::experiment::uniformity::{self, UniformityReport};
-use crate::flow::{read_flow, FlowNetwork, FlowOptions, FlowSampler, SpreadMode};
-use crate::levelset::{read_levelsets, LevelSets};
-use crate::metrics;
-use crate::neural::{Model, NeuralSampler};
-use crate::sampler::shipped_model;
-use crate::sampler::{Sampler, UniformSampler};
+use clap::builder::{PossibleValue, TypedValueParser};
 use clap::{Args, ValueEnum};
+use cuniform::config::{self, System};
+use cuniform::control::{registry, ControllerKind};
+use cuniform::error::{Error, Result};
+use cuniform::experiment::uniformity::{self, UniformityReport};
+use cuniform::flow::{read_flow, FlowNetwork, FlowOptions, FlowSampler, SpreadMode};
+use cuniform::levelset::{read_levelsets, LevelSets};
+use cuniform::metrics;
+use cuniform::neural::{Model, NeuralSampler};
+use cuniform::sampler::shipped_model;
+use cuniform::sampler::{Sampler, UniformSampler};
+use std::ffi::OsStr;
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
@@ -166,11 +169,6 @@ impl SamplerArgs {
 }
 
 impl Prepared {
-    /// The system being sampled.
-    pub fn system(&self) -> &System {
-        &self.levelsets.system
-    }
-
     /// The sampler.
     pub fn sampler(&self) -> Box<dyn Sampler + '_> {
         match &self.source {
@@ -206,6 +204,40 @@ impl Prepared {
             n,
             seed,
         )
+    }
+}
+
+/// Parses `--controller` values into a [`ControllerKind`] by the names of
+/// [`registry::CONTROLLERS`] (`-` and `_` are interchangeable); `--help` lists them.
+#[derive(Debug, Clone, Copy)]
+pub struct ControllerParser;
+
+impl TypedValueParser for ControllerParser {
+    type Value = ControllerKind;
+
+    fn parse_ref(
+        &self,
+        cmd: &clap::Command,
+        arg: Option<&clap::Arg>,
+        value: &OsStr,
+    ) -> std::result::Result<ControllerKind, clap::Error> {
+        let name = value.to_string_lossy();
+        registry::parse_kind(&name).map_err(|e| {
+            let arg = arg.map_or_else(|| "--controller".to_string(), |a| a.to_string());
+            clap::Error::raw(
+                clap::error::ErrorKind::InvalidValue,
+                format!("invalid value '{name}' for '{arg}': {e}\n"),
+            )
+            .with_cmd(cmd)
+        })
+    }
+
+    fn possible_values(&self) -> Option<Box<dyn Iterator<Item = PossibleValue> + '_>> {
+        Some(Box::new(
+            registry::CONTROLLERS
+                .iter()
+                .map(|c| PossibleValue::new(c.name).help(c.summary)),
+        ))
     }
 }
 

@@ -7,13 +7,13 @@
 //! on one BARN world, prints their outcomes and writes `closed_loop.md` and one picture each.
 
 use super::common::{SamplerArgs, SamplerKind};
-use crate::control::{registry, ControllerConfig, ControllerKind};
-use crate::error::Result;
-use crate::experiment::single;
-use crate::fileio::write_atomic;
-use crate::report;
-use crate::sampler::BankSource;
 use clap::Args;
+use cuniform::control::{registry, ControllerConfig, ControllerKind};
+use cuniform::error::Result;
+use cuniform::experiment::single;
+use cuniform::fileio::write_atomic;
+use cuniform::report;
+use cuniform::sampler::BankSource;
 use std::path::PathBuf;
 
 /// Arguments of `cuniform demo`.
@@ -75,7 +75,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         let trajs = p.sampler().sample(10_000.min(a.n), ls.steps(), a.seed)?;
         let reachable: Vec<_> = (0..=ls.steps()).flat_map(|t| ls.centers(t)).collect();
         let png = a.out.join(format!("samples_{}.png", r.sampler));
-        crate::plot::samples(
+        cuniform::plot::samples(
             &png,
             &format!("{} samples", r.sampler),
             &reachable,
@@ -93,7 +93,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
         .iter()
         .map(|r| (format!("{} (trajectory)", r.sampler), r.trajectory.clone()))
         .collect();
-    crate::plot::bars(
+    cuniform::plot::bars(
         &a.out.join("uniformity.png"),
         "Trajectory-based uniformity per level",
         "H / ln min(N, n_t)",

@@ -1,11 +1,12 @@
 //! `cuniform experiment ...`: the paper's experiments, one command each.
 
-use super::common::show_progress;
-use crate::error::Result;
-use crate::experiment::episodes::Shard;
-use crate::experiment::suite::{self, SuiteOptions};
-use crate::sampler::BankSource;
+use super::common::{show_progress, ControllerParser};
 use clap::{Args, Subcommand};
+use cuniform::control::ControllerKind;
+use cuniform::error::Result;
+use cuniform::experiment::episodes::Shard;
+use cuniform::experiment::suite::{self, SuiteOptions};
+use cuniform::sampler::BankSource;
 use std::path::PathBuf;
 
 /// Experiment subcommands.
@@ -78,29 +79,31 @@ pub struct SuiteArgs {
     /// Only these Sigma values (comma-separated), instead of the experiment's.
     #[arg(long, value_delimiter = ',')]
     pub sigmas: Option<Vec<f64>>,
-    /// Only these controllers (comma-separated: mppi,log_mppi,svg_mppi,cu_mppi,cu_log_mppi).
-    #[arg(long, value_delimiter = ',')]
-    pub controllers: Option<Vec<String>>,
+    /// Only these controllers (comma-separated).
+    #[arg(long, value_delimiter = ',', value_parser = ControllerParser)]
+    pub controllers: Option<Vec<ControllerKind>>,
 }
 
 /// Run `cuniform experiment uniformity`.
 fn uniformity(a: &UniformityArgs) -> Result<()> {
     if a.n == 0 {
-        return Err(crate::error::Error::Input("--n must be at least 1".into()));
+        return Err(cuniform::error::Error::Input(
+            "--n must be at least 1".into(),
+        ));
     }
     let train = if a.train {
-        Some(crate::neural::TrainConfig {
+        Some(cuniform::neural::TrainConfig {
             epochs: a.epochs,
-            ..crate::neural::TrainConfig::default()
+            ..cuniform::neural::TrainConfig::default()
         })
     } else {
         None
     };
-    let o = crate::experiment::uniformity::UniformityOptions {
+    let o = cuniform::experiment::uniformity::UniformityOptions {
         model: a
             .model
             .clone()
-            .unwrap_or_else(crate::sampler::shipped_model),
+            .unwrap_or_else(cuniform::sampler::shipped_model),
         train,
         system: a.config.clone(),
         horizon: a.horizon,
@@ -109,8 +112,8 @@ fn uniformity(a: &UniformityArgs) -> Result<()> {
         out: a.out.clone(),
         show: show_progress(),
     };
-    let reports = crate::experiment::uniformity::experiment(&o)?;
-    print!("{}", crate::report::uniformity_markdown(&reports));
+    let reports = cuniform::experiment::uniformity::experiment(&o)?;
+    print!("{}", cuniform::report::uniformity_markdown(&reports));
     println!("wrote {}", a.out.display());
     Ok(())
 }
@@ -131,15 +134,6 @@ pub fn run(c: &ExperimentCommand) -> Result<()> {
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from(format!("results/{name}")));
-    let kinds = match &a.controllers {
-        Some(names) => Some(
-            names
-                .iter()
-                .map(|n| crate::control::registry::parse_kind(n))
-                .collect::<Result<Vec<_>>>()?,
-        ),
-        None => None,
-    };
     let o = SuiteOptions {
         quick: a.quick,
         shard,
@@ -147,7 +141,7 @@ pub fn run(c: &ExperimentCommand) -> Result<()> {
         show: show_progress(),
         bank: &bank,
         trials: a.trials,
-        kinds,
+        kinds: a.controllers.clone(),
         layouts: a.layouts,
         sigmas: a.sigmas.clone(),
     };

@@ -1,10 +1,10 @@
 //! `cuniform flow`: build the flow-network C-Uniform sampler from saved level sets.
 
 use super::common::{print_json, show_progress};
-use crate::error::Result;
-use crate::flow::{write_flow, FlowNetwork, FlowOptions, SpreadMode};
-use crate::levelset::read_levelsets;
 use clap::Args;
+use cuniform::error::Result;
+use cuniform::flow::{write_flow, FlowNetwork, FlowOptions, SpreadMode};
+use cuniform::levelset::read_levelsets;
 use serde::Serialize;
 use std::path::PathBuf;
 

@@ -1,10 +1,10 @@
 //! `cuniform levelsets`: compute reachable level sets and save them.
 
 use super::common::{print_json, show_progress};
-use crate::config;
-use crate::error::Result;
-use crate::levelset::{write_levelsets, LevelSets};
 use clap::Args;
+use cuniform::config;
+use cuniform::error::Result;
+use cuniform::levelset::{write_levelsets, LevelSets};
 use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Instant;

@@ -1,8 +1,8 @@
 //! `cuniform plot ...`: figures.
 
 use super::common::SamplerArgs;
-use crate::error::{Error, Result};
 use clap::{Args, Subcommand};
+use cuniform::error::{Error, Result};
 use std::path::PathBuf;
 
 /// Plot subcommands.
@@ -43,7 +43,7 @@ pub fn run(c: &PlotCommand) -> Result<()> {
                 ls.system.model.name(),
                 ls.steps() as f64 * ls.system.dt
             );
-            crate::plot::samples(&a.out, &title, &reachable, &trajs, a.n)?;
+            cuniform::plot::samples(&a.out, &title, &reachable, &trajs, a.n)?;
             println!("wrote {}", a.out.display());
             Ok(())
         }

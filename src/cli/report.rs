@@ -1,8 +1,8 @@
 //! `cuniform report merge`: combine the shards of an experiment into one set of tables.
 
-use crate::error::{Error, Result};
-use crate::experiment::suite::{self, Results};
 use clap::{Args, Subcommand};
+use cuniform::error::{Error, Result};
+use cuniform::experiment::suite::{self, Results};
 use std::path::PathBuf;
 
 /// Report subcommands.

@@ -1,11 +1,12 @@
 //! `cuniform run`: one episode with a picture.
 
-use crate::control::ControllerConfig;
-use crate::error::{Error, Result};
-use crate::experiment::single;
-use crate::sampler::BankSource;
-use crate::scenario::{self, barn, dynamic, Scenario};
+use super::common::ControllerParser;
 use clap::Args;
+use cuniform::control::{ControllerConfig, ControllerKind};
+use cuniform::error::{Error, Result};
+use cuniform::experiment::single;
+use cuniform::sampler::BankSource;
+use cuniform::scenario::{self, barn, dynamic, Scenario};
 use std::path::PathBuf;
 
 /// Arguments of `cuniform run`.
@@ -15,9 +16,9 @@ pub struct RunArgs {
     /// `dynamic/COUNT/LAYOUT/THRESHOLD` (e.g. `dynamic/20/3/1.0`).
     #[arg(long, default_value = "c2c/full_circle")]
     pub scenario: String,
-    /// Controller: mppi, log_mppi, svg_mppi, cu_mppi, cu_log_mppi.
-    #[arg(long, default_value = "cu_mppi")]
-    pub controller: String,
+    /// Controller.
+    #[arg(long, default_value = "cu_mppi", value_parser = ControllerParser)]
+    pub controller: ControllerKind,
     /// Controller config TOML (overrides --controller); see configs/controllers/.
     #[arg(long)]
     pub controller_config: Option<PathBuf>,
@@ -78,7 +79,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     let sc = scenario_by_name(&a.scenario)?;
     let config = match &a.controller_config {
         Some(p) => ControllerConfig::load(p)?,
-        None => ControllerConfig::new(crate::control::registry::parse_kind(&a.controller)?),
+        None => ControllerConfig::new(a.controller),
     };
     let source = BankSource::parse(&a.bank)?;
     let bank = |steps: usize| source.build(100_000, steps, 2025);

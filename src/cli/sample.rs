@@ -1,9 +1,9 @@
 //! `cuniform sample`: draw trajectories and write them as CSV.
 
 use super::common::{print_json, SamplerArgs};
-use crate::error::{Error, Result};
-use crate::fileio::write_atomic;
 use clap::Args;
+use cuniform::error::{Error, Result};
+use cuniform::fileio::write_atomic;
 use serde::Serialize;
 use std::fmt::Write;
 use std::path::PathBuf;

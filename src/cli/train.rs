@@ -1,10 +1,10 @@
 //! `cuniform train`: compute the level sets of a system, train a Neural C-Uniform policy on them
 //! and write the model (safetensors) and, optionally, a JSON-lines training log.
 
-use crate::config;
-use crate::error::{Error, Result};
-use crate::levelset::LevelSets;
-use crate::neural::{self, Assignment, Norm, TrainConfig};
+use cuniform::config;
+use cuniform::error::{Error, Result};
+use cuniform::levelset::LevelSets;
+use cuniform::neural::{self, Assignment, Norm, TrainConfig};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
@@ -217,4 +217,107 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+    use cuniform::neural::Model;
+
+    #[test]
+    fn cli_trains_and_writes_model_and_log() {
+        #[derive(Parser)]
+        struct W {
+            #[command(flatten)]
+            a: TrainArgs,
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("m.safetensors");
+        let log = dir.path().join("log.jsonl");
+        let toml = dir.path().join("sys.toml");
+        let text = cuniform::config::builtin("ks-coarse")
+            .unwrap()
+            .replace("horizon = 3.0", "horizon = 0.4");
+        std::fs::write(&toml, text).unwrap();
+        let w = W::parse_from([
+            "x",
+            "--config",
+            toml.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--log",
+            log.to_str().unwrap(),
+            "--epochs",
+            "2",
+            "--actions",
+            "5",
+            "--seed",
+            "9",
+            "--quiet",
+        ]);
+        run(&w.a).unwrap();
+        let m = Model::load(&out).unwrap();
+        assert_eq!(m.meta.train.seed, 9);
+        assert_eq!(m.action_count(), 5);
+        let lines: Vec<serde_json::Value> = std::fs::read_to_string(&log)
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        // 2 epochs x (2 levels + 1 epoch line).
+        assert_eq!(lines.len(), 6);
+        assert!(lines.iter().any(|l| l["kind"] == "epoch"));
+        assert!(lines
+            .iter()
+            .filter(|l| l["kind"] == "level")
+            .all(|l| l["one_step"].as_f64().is_some() && l["loss"].as_f64().is_some()));
+    }
+
+    #[test]
+    fn cli_grid_options_are_checked() {
+        #[derive(Parser)]
+        struct W {
+            #[command(flatten)]
+            a: TrainArgs,
+        }
+        let parse = |extra: &[&str]| {
+            let mut v = vec!["x", "--out", "m.safetensors"];
+            v.extend_from_slice(extra);
+            W::try_parse_from(v).map(|w| w.a.train_config())
+        };
+        let cfg = parse(&[
+            "--assignment",
+            "grid",
+            "--refine",
+            "2",
+            "--refresh-fraction",
+            "0.1",
+        ])
+        .unwrap()
+        .unwrap();
+        assert_eq!(cfg.assignment, Assignment::Grid);
+        assert_eq!((cfg.refine, cfg.refresh_fraction), (2, 0.1));
+        assert_eq!(
+            parse(&["--dense"]).unwrap().unwrap().assignment,
+            Assignment::Dense
+        );
+        assert!(parse(&["--assignment", "bogus"]).is_err());
+        assert_eq!(
+            parse(&["--pad-to", "500"]).unwrap().unwrap().pad_to,
+            Some(500)
+        );
+        for bad in [
+            &["--refine", "0"][..],
+            &["--refresh-fraction", "NaN"],
+            &["--refresh-fraction", "2"],
+            &["--dense", "--assignment", "grid"],
+            &["--pad-to", "0"],
+        ] {
+            match parse(bad).unwrap() {
+                Err(Error::Config { .. }) => {}
+                other => panic!("{bad:?}: {other:?}"),
+            }
+        }
+    }
 }

@@ -1,10 +1,10 @@
 //! `cuniform uniformity`: one-step and trajectory-based uniformity of a sampler.
 
 use super::common::{print_json, SamplerArgs};
-use crate::error::Result;
-use crate::fileio::write_atomic;
-use crate::report;
 use clap::Args;
+use cuniform::error::Result;
+use cuniform::fileio::write_atomic;
+use cuniform::report;
 use std::path::PathBuf;
 
 /// Arguments of `cuniform uniformity`.
