@@ -5,22 +5,42 @@
 //!
 //! Data flows through the modules in this order:
 //!
-//! [`dynamics`] → [`grid`] → [`levelset`] → samplers ([`flow`], [`sampler`]) → [`metrics`] →
-//! [`plot`] / [`report`], with [`config`] describing a system. The `cuniform` binary wires it to
-//! the command line; its `cli` module lives under `src/main.rs`, not in the library.
+//! [`dynamics`] → [`grid`] → [`levelset`] → samplers ([`flow`], `neural`, [`sampler`], with
+//! [`metrics`]) → trajectory banks ([`sampler::TrajectoryBank`], [`sampler::BankSource`]) →
+//! controllers ([`control`], fed by [`cost`] and [`world`]) → [`sim`] → `experiment`, with
+//! [`config`] describing a system and [`report`] / `plot` formatting and drawing results.
+//!
+//! The `cuniform` binary wires the library to the command line; its `cli` module lives under
+//! `src/main.rs` and is not part of the library.
+//!
+//! ## Features
+//!
+//! `default` builds everything. Without default features only the core library is built (no
+//! burn, plotters, clap or indicatif); turn parts back on with:
+//!
+//! - `neural`: Neural C-Uniform (the `neural` module, neural banks); burn and friends.
+//! - `plot`: figures (the `plot` module); plotters.
+//! - `progress`: progress bars on stderr; indicatif. Without it [`progress::Bar`] draws
+//!   nothing.
+//! - `experiments`: the paper's experiments (the `experiment` module); implies `neural` and
+//!   `plot`.
+//! - `cli`: the `cuniform` binary; implies `experiments` and `progress`, adds clap.
 
 pub mod config;
 pub mod control;
 pub mod cost;
 pub mod dynamics;
 pub mod error;
+#[cfg(feature = "experiments")]
 pub mod experiment;
 pub mod fileio;
 pub mod flow;
 pub mod grid;
 pub mod levelset;
 pub mod metrics;
+#[cfg(feature = "neural")]
 pub mod neural;
+#[cfg(feature = "plot")]
 pub mod plot;
 pub mod progress;
 pub mod report;

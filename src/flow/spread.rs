@@ -27,11 +27,11 @@
 //! action probabilities stay meaningful. The transitions are solved one after the other.
 
 use super::Transition;
-use indicatif::ProgressBar;
+use crate::progress::Bar;
 
 /// Replace every transition's flow by the balanced allocation of the module docs, with
 /// `sweeps` block-coordinate sweeps per transition. `sizes` are the level sizes |L_0|..|L_T|.
-pub fn balanced(transitions: &mut [Transition], sizes: &[usize], sweeps: u32, bar: &ProgressBar) {
+pub fn balanced(transitions: &mut [Transition], sizes: &[usize], sweeps: u32, bar: &Bar) {
     let mut mass = vec![0.0; sizes[0]];
     mass.iter_mut().for_each(|m| *m = 1.0);
     let mut order: Vec<usize> = Vec::new();

@@ -14,6 +14,7 @@ use crate::dynamics::Dynamics;
 use crate::error::{Error, Result};
 use crate::flow::{FlowNetwork, FlowOptions, FlowSampler, SpreadMode};
 use crate::levelset::LevelSets;
+#[cfg(feature = "neural")]
 use crate::neural::{Model, NeuralSampler};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -30,7 +31,7 @@ pub enum BankSource {
         spread: SpreadMode,
     },
     /// Neural C-Uniform: trajectories sampled from a trained policy (any horizon, extrapolating
-    /// beyond the trained one).
+    /// beyond the trained one). Building it needs the `neural` feature.
     Neural(PathBuf),
     /// A trajectory file written by `cuniform bank` (truncated to the requested horizon).
     File(PathBuf),
@@ -84,10 +85,16 @@ impl BankSource {
                 reroll(&sys, &mut t);
                 Ok(t)
             }
+            #[cfg(feature = "neural")]
             Self::Neural(path) => {
                 let sampler = NeuralSampler::new(Model::load(path)?)?;
                 sampler.sample(n, steps, seed)
             }
+            #[cfg(not(feature = "neural"))]
+            Self::Neural(path) => Err(Error::Input(format!(
+                "the neural bank {} needs cuniform's `neural` feature",
+                path.display()
+            ))),
             Self::File(path) => {
                 let f = read_trajectories(path)?;
                 truncate(f.trajectories, steps, n).map_err(|m| Error::format(path, m))
@@ -201,8 +208,13 @@ mod tests {
         assert!(from_file.trajectories(10, 9, 0).is_err());
         assert!(BankSource::parse("nonsense").is_err());
         let neural = BankSource::parse("neural").unwrap();
-        let t = neural.trajectories(200, 22, 5).unwrap();
-        assert_eq!((t.n, t.steps), (200, 22));
-        assert_eq!(t, neural.trajectories(200, 22, 5).unwrap());
+        #[cfg(feature = "neural")]
+        {
+            let t = neural.trajectories(200, 22, 5).unwrap();
+            assert_eq!((t.n, t.steps), (200, 22));
+            assert_eq!(t, neural.trajectories(200, 22, 5).unwrap());
+        }
+        #[cfg(not(feature = "neural"))]
+        assert!(neural.trajectories(200, 22, 5).is_err());
     }
 }
