@@ -1,7 +1,8 @@
 //! # cuniform
 //!
 //! C-Uniform trajectory sampling and the CU-MPPI family of sampling-based model predictive
-//! controllers for car-like robots.
+//! controllers for car-like robots. [`prelude`] imports what running a controller needs; the
+//! most common names are also at the crate root.
 //!
 //! Data flows through the modules in this order:
 //!
@@ -42,6 +43,7 @@ pub mod metrics;
 pub mod neural;
 #[cfg(feature = "plot")]
 pub mod plot;
+pub mod prelude;
 pub mod progress;
 pub mod report;
 pub mod sampler;
@@ -49,4 +51,10 @@ pub mod scenario;
 pub mod sim;
 pub mod world;
 
+pub use config::{resolve, System};
+pub use control::{Command, Controller, ControllerConfig, ControllerKind, Problem};
+pub use cost::PathCost;
+pub use dynamics::State;
 pub use error::{Error, Result};
+pub use sampler::{Sampler, TrajectoryBank};
+pub use world::Costmap;
