@@ -10,6 +10,7 @@
 //! [`metrics`]) → trajectory banks ([`sampler::TrajectoryBank`], [`sampler::BankSource`]) →
 //! controllers ([`control`], fed by [`cost`] and [`world`]) → [`sim`] → `experiment`, with
 //! [`config`] describing a system and [`report`] / `plot` formatting and drawing results.
+//! `tests/architecture.rs` keeps the imports free of cycles.
 //!
 //! The `cuniform` binary wires the library to the command line; its `cli` module lives under
 //! `src/main.rs` and is not part of the library.
