@@ -222,11 +222,15 @@ impl TypedValueParser for ControllerParser {
         value: &OsStr,
     ) -> std::result::Result<ControllerKind, clap::Error> {
         let name = value.to_string_lossy();
-        registry::parse_kind(&name).map_err(|e| {
+        registry::lookup(&name).map(|c| c.kind).ok_or_else(|| {
             let arg = arg.map_or_else(|| "--controller".to_string(), |a| a.to_string());
+            let names: Vec<&str> = registry::names().collect();
             clap::Error::raw(
                 clap::error::ErrorKind::InvalidValue,
-                format!("invalid value '{name}' for '{arg}': {e}\n"),
+                format!(
+                    "invalid value '{name}' for '{arg}' (possible values: {})\n",
+                    names.join(", ")
+                ),
             )
             .with_cmd(cmd)
         })
