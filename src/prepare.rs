@@ -7,11 +7,12 @@
 
 use crate::config::System;
 use crate::error::{Error, Result};
-use crate::experiment::bank::reroll;
 use crate::flow::{write_flow, FlowNetwork, FlowOptions, FlowSampler, SpreadMode};
 use crate::levelset::{write_levelsets, LevelSets};
 use crate::neural::{self, NeuralSampler, TrainConfig};
-use crate::sampler::{write_trajectories, Sampler, Trajectories, TrajectoryFile, UniformSampler};
+use crate::sampler::{
+    reroll, write_trajectories, Sampler, Trajectories, TrajectoryFile, UniformSampler,
+};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;

@@ -42,7 +42,7 @@ fn scenario(world: Option<World>) -> Scenario {
     s.min_travel = 0.0;
     s.time_limit = 12.0;
     if let Some(w) = world {
-        w.apply_to(&mut s);
+        s.set_world(w);
     }
     s
 }

@@ -2,11 +2,11 @@
 //! and the trajectory bank for one vehicle file, into one folder.
 
 use super::common::{print_json, show_progress};
-use crate::config;
-use crate::error::{Error, Result};
-use crate::neural::TrainConfig;
-use crate::prepare::{prepare, PrepareOptions, PrepareSampler, MAX_BANK};
 use clap::Args;
+use cuniform::config;
+use cuniform::error::{Error, Result};
+use cuniform::neural::TrainConfig;
+use cuniform::prepare::{prepare, PrepareOptions, PrepareSampler, MAX_BANK};
 use std::path::PathBuf;
 
 /// Arguments of `cuniform prepare`.

@@ -1,16 +1,16 @@
 //! `cuniform run`: one closed-loop episode with a picture, on a paper scenario or on the user's
 //! own vehicle, goal and world.
 
-use crate::config;
-use crate::control::ControllerConfig;
-use crate::dynamics::State;
-use crate::error::{Error, Result};
-use crate::experiment::bank::BankSource;
-use crate::experiment::single;
-use crate::sampler::{Sampler, TrajectoryBank, UniformSampler};
-use crate::scenario::{self, barn, dynamic, Scenario};
-use crate::world::World;
+use super::common::ControllerParser;
 use clap::Args;
+use cuniform::config;
+use cuniform::control::{ControllerConfig, ControllerKind};
+use cuniform::dynamics::State;
+use cuniform::error::{Error, Result};
+use cuniform::experiment::single;
+use cuniform::sampler::{BankSource, Sampler, TrajectoryBank, UniformSampler};
+use cuniform::scenario::{self, barn, dynamic, Scenario};
+use cuniform::world::World;
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -44,9 +44,9 @@ pub struct RunArgs {
     /// (the paper's car).
     #[arg(long)]
     pub config: Option<String>,
-    /// Controller: mppi, log_mppi, svg_mppi, cu_mppi, cu_log_mppi.
-    #[arg(long, default_value = "cu_mppi")]
-    pub controller: String,
+    /// Controller.
+    #[arg(long, default_value = "cu_mppi", value_parser = ControllerParser)]
+    pub controller: ControllerKind,
     /// Controller config TOML (overrides --controller); see configs/controllers/. Its values
     /// (horizon, cost terms) are used as written, never replaced by a scenario's.
     #[arg(long)]
@@ -146,7 +146,7 @@ fn task(a: &RunArgs) -> Result<Scenario> {
     let mut sc = scenario::goal_task(start, goal, a.goal_tolerance, heading, a.time_limit);
     if let Some(w) = &a.world {
         let extent = sc.extent;
-        World::load(w)?.apply_to(&mut sc);
+        sc.set_world(World::load(w)?);
         // Show the task even where it lies outside the map's bounds.
         sc.extent = [
             sc.extent[0].min(extent[0] + 1.0),
@@ -163,7 +163,7 @@ pub fn run(a: &RunArgs) -> Result<()> {
     let sc = task(a)?;
     let mut config = match &a.controller_config {
         Some(p) => ControllerConfig::load(p)?,
-        None => ControllerConfig::new(super::bench::parse_kind(&a.controller)?),
+        None => ControllerConfig::new(a.controller),
     };
     let system = match &a.config {
         Some(c) => {

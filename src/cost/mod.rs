@@ -12,6 +12,7 @@ mod config;
 mod path;
 mod polyline;
 mod stack;
+mod term;
 pub mod terms;
 #[cfg(test)]
 mod tests;
@@ -19,7 +20,8 @@ mod tests;
 pub use config::{CostConfig, CostPlan, CostTermConfig, MAX_COST_TERMS};
 pub use path::{GoalCost, GoalWeights, PathCost, PathCostParams};
 pub use polyline::{Polyline, MAX_COORDINATE, MAX_POLYLINE_FILE_BYTES, MAX_POLYLINE_POINTS};
-pub use stack::{CostStack, Event, Term};
+pub use stack::CostStack;
+pub use term::{Event, Term};
 
 use crate::world::Costmap;
 

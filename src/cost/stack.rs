@@ -1,92 +1,9 @@
 //! A cost as a list of terms (Nav2's "critics"), with the paper's coupling rules made
 //! explicit (see [`CostStack`]).
 
+use super::term::{resolve, Event, Term};
 use super::terms::PaperTerm;
 use super::{Cost, Eval, PathCost, TrajView};
-
-/// The first event of a trajectory under one term (state indices).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Event {
-    /// State `k` reached the goal: it is scored, later states are not.
-    Stop(usize),
-    /// State `k` collided: later states pay collision costs.
-    Collision(usize),
-}
-
-impl Event {
-    /// The state index of the event.
-    #[inline]
-    pub fn index(&self) -> usize {
-        match *self {
-            Event::Stop(k) | Event::Collision(k) => k,
-        }
-    }
-
-    /// The earlier of two events (a stop wins a tie).
-    #[inline]
-    pub fn earliest(a: Option<Event>, b: Option<Event>) -> Option<Event> {
-        match (a, b) {
-            (None, e) | (e, None) => e,
-            (Some(a), Some(b)) => Some(match a.index().cmp(&b.index()) {
-                std::cmp::Ordering::Less => a,
-                std::cmp::Ordering::Greater => b,
-                std::cmp::Ordering::Equal if matches!(a, Event::Stop(_)) => a,
-                std::cmp::Ordering::Equal => b,
-            }),
-        }
-    }
-}
-
-/// One term of a [`CostStack`]. Implementations must be pure and thread-safe, and must not
-/// allocate per call.
-pub trait Term: Send + Sync {
-    /// Short name, e.g. `"goal"` (the config's `kind`).
-    fn name(&self) -> &'static str;
-
-    /// The first event of this term on `traj`, if any (default: none).
-    fn event(&self, _traj: &TrajView<'_>) -> Option<Event> {
-        None
-    }
-
-    /// The term's (weighted) cost given the stack's outcome: `traj` is already cut after a
-    /// stop state; `collision` is the stack's first colliding state, if any.
-    fn score(&self, traj: &TrajView<'_>, collision: Option<usize>) -> f32;
-
-    /// The term alone, as a one-term stack. Override only for a faster equivalent.
-    fn evaluate_alone(&self, traj: &TrajView<'_>) -> Eval {
-        resolve(self.event(traj), traj, |v, c| self.score(v, c))
-    }
-}
-
-/// Apply the stack rules for outcome `event`: cut at a stop, flag a collision.
-#[inline]
-pub(crate) fn resolve(
-    event: Option<Event>,
-    traj: &TrajView<'_>,
-    score: impl FnOnce(&TrajView<'_>, Option<usize>) -> f32,
-) -> Eval {
-    match event {
-        Some(Event::Stop(k)) => Eval {
-            cost: score(&traj.truncated(k + 1), None),
-            collided: false,
-        },
-        Some(Event::Collision(k)) => Eval {
-            cost: score(traj, Some(k)),
-            collided: true,
-        },
-        None => Eval {
-            cost: score(traj, None),
-            collided: false,
-        },
-    }
-}
-
-/// Number of states after collision state `c` that pay a collision cost, for terms that
-/// score from state `start` on, in a trajectory of `n` states.
-#[inline]
-pub(crate) fn states_after(n: usize, c: usize, start: usize) -> f32 {
-    n.saturating_sub((c + 1).max(start)) as f32
-}
 
 /// A list of terms scored as one [`Cost`].
 ///
@@ -202,6 +119,7 @@ impl Cost for CostStack<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cost::term::states_after;
 
     /// Cost 1 per scored state; an event at a fixed index.
     struct Count(Option<Event>);

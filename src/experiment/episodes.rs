@@ -5,7 +5,7 @@
 //! run on different machines and be merged afterwards (`cuniform report merge`).
 
 use super::single::{scenario_cost, scenario_sim};
-use crate::control::{ControllerConfig, ControllerKind};
+use crate::control::ControllerConfig;
 use crate::cost::{CostConfig, PathCostParams};
 use crate::error::{Error, Result};
 use crate::fileio::fnv1a;
@@ -71,6 +71,17 @@ impl EpisodeRow {
     pub fn success(&self) -> bool {
         self.outcome == Outcome::Success
     }
+}
+
+/// Results of one experiment run (possibly one shard).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Results {
+    /// Experiment name (`c2c`, `dynamic`, `barn`).
+    pub experiment: String,
+    /// Shard `i/n` these rows come from (`1/1` for a full run; `merged` after merging).
+    pub shard: String,
+    /// One row per episode.
+    pub rows: Vec<EpisodeRow>,
 }
 
 /// A shard `index/count` of a job list (1-based index, as in `--shard 3/8`).
@@ -187,22 +198,6 @@ fn run_one(
         None,
     )?;
     Ok((seed, ep))
-}
-
-/// Whether a controller kind needs a C-Uniform bank.
-pub fn needs_bank(kind: ControllerKind) -> bool {
-    matches!(kind, ControllerKind::CuMppi | ControllerKind::CuLogMppi)
-}
-
-/// Short name of a controller kind.
-pub fn kind_name(kind: ControllerKind) -> &'static str {
-    match kind {
-        ControllerKind::Mppi => "mppi",
-        ControllerKind::LogMppi => "log_mppi",
-        ControllerKind::SvgMppi => "svg_mppi",
-        ControllerKind::CuMppi => "cu_mppi",
-        ControllerKind::CuLogMppi => "cu_log_mppi",
-    }
 }
 
 #[cfg(test)]

@@ -11,7 +11,7 @@ pub mod dynamic;
 use crate::dynamics::State;
 use crate::error::{Error, Result};
 use crate::grid::wrap_angle;
-use crate::world::{Circle, GridMap};
+use crate::world::{Circle, GridMap, World};
 use serde::{Deserialize, Serialize};
 
 /// The simulator settings a scenario is meant for (the simulator maps each to its parameters).
@@ -82,6 +82,24 @@ impl Scenario {
         match self.heading_tolerance_deg {
             Some(tol) => wrap_angle(state[2] - self.goal[2]).abs() <= tol.to_radians(),
             None => true,
+        }
+    }
+
+    /// Put `world` into this scenario: its circles, or its grid (clearing the circles), and
+    /// its bounds as the plot extent.
+    pub fn set_world(&mut self, world: World) {
+        if let Some(b) = world.bounds() {
+            self.extent = b;
+        }
+        match world {
+            World::Circles(cs) => {
+                self.circles = cs;
+                self.grid = None;
+            }
+            World::Grid(g) => {
+                self.circles = Vec::new();
+                self.grid = Some(g);
+            }
         }
     }
 
@@ -191,5 +209,33 @@ mod tests {
             !s.reached(&[0.2, 0.0, std::f64::consts::PI], 2.0),
             "too far"
         );
+    }
+
+    /// A 4 m x 3 m grid with a wall at x = 1 (and one occupied corner cell).
+    fn walled() -> GridMap {
+        let mut g = crate::world::OccupancyGrid::free(-1.0, -0.5, 0.1, 40, 30);
+        for j in 0..30 {
+            for i in 20..22 {
+                g.occupied[j * 40 + i] = true;
+            }
+        }
+        g.occupied[0] = true;
+        GridMap::new(g, crate::world::OutsidePolicy::Lethal).unwrap()
+    }
+
+    #[test]
+    fn a_world_goes_into_a_scenario() {
+        let mut s = c2c("u_turn", [0.0, 0.0, 0.0]);
+        s.set_world(World::Grid(walled()));
+        assert!(s.grid.is_some() && s.circles.is_empty());
+        assert_eq!(s.extent, [-1.0, -0.5, 3.0, 2.5]);
+        assert!(s.validate().is_ok());
+        s.set_world(World::Circles(vec![Circle {
+            x: 1.0,
+            y: 1.0,
+            r: 1.0,
+        }]));
+        assert!(s.grid.is_none());
+        assert_eq!(s.extent, [0.0, 0.0, 2.0, 2.0]);
     }
 }

@@ -18,7 +18,6 @@
 
 use super::{Circle, Costmap, InflationParams, OccupancyGrid, OutsidePolicy, RectFootprint};
 use crate::error::{Error, Result};
-use crate::scenario::Scenario;
 use serde::{Deserialize, Serialize};
 use std::io::Read;
 use std::path::Path;
@@ -358,24 +357,6 @@ impl World {
         match self {
             Self::Circles(cs) => cs.iter().any(|c| rect.hits_circle(pose, c)),
             Self::Grid(g) => g.footprint_hits(pose, rect),
-        }
-    }
-
-    /// Put this world into `scenario`: its circles, or its grid (clearing the circles), and
-    /// its bounds as the plot extent.
-    pub fn apply_to(self, scenario: &mut Scenario) {
-        if let Some(b) = self.bounds() {
-            scenario.extent = b;
-        }
-        match self {
-            Self::Circles(cs) => {
-                scenario.circles = cs;
-                scenario.grid = None;
-            }
-            Self::Grid(g) => {
-                scenario.circles = Vec::new();
-                scenario.grid = Some(g);
-            }
         }
     }
 }

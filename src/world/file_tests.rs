@@ -427,20 +427,3 @@ fn window_beyond_the_map_follows_the_outside_policy() {
     assert!(!free.footprint_hits(&[0.7, 1.5, 0.0], &r));
     assert!(GridMap::new(walled().grid, OutsidePolicy::Cost(2.0)).is_err());
 }
-
-#[test]
-fn apply_to_a_scenario() {
-    let mut s = crate::scenario::c2c("u_turn", [0.0, 0.0, 0.0]);
-    World::Grid(walled()).apply_to(&mut s);
-    assert!(s.grid.is_some() && s.circles.is_empty());
-    assert_eq!(s.extent, [-1.0, -0.5, 3.0, 2.5]);
-    assert!(s.validate().is_ok());
-    World::Circles(vec![Circle {
-        x: 1.0,
-        y: 1.0,
-        r: 1.0,
-    }])
-    .apply_to(&mut s);
-    assert!(s.grid.is_none());
-    assert_eq!(s.extent, [0.0, 0.0, 2.0, 2.0]);
-}

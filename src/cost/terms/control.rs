@@ -1,7 +1,7 @@
 //! `effort` and `smoothness`: quadratic costs on the controls carried by the view.
 
 use super::{check_weight, weight_ok};
-use crate::cost::stack::{resolve, Term};
+use crate::cost::term::{resolve, Term};
 use crate::cost::{Cost, Eval, TrajView};
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};

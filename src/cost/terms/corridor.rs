@@ -2,7 +2,7 @@
 //! half-width and optionally lethal beyond a hard limit.
 
 use super::{check_length, check_weight, load_polyline, rebase};
-use crate::cost::stack::{resolve, states_after, Event, Term};
+use crate::cost::term::{resolve, states_after, Event, Term};
 use crate::cost::{Cost, Eval, Polyline, TrajView};
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};

@@ -2,7 +2,7 @@
 //! costmap's signed distance field.
 
 use super::{check_length, check_weight};
-use crate::cost::stack::{resolve, states_after, Event, Term};
+use crate::cost::term::{resolve, states_after, Event, Term};
 use crate::cost::{Cost, Eval, TrajView};
 use crate::error::{Error, Result};
 use crate::world::Costmap;
@@ -56,12 +56,13 @@ impl Default for FootprintTermConfig {
 }
 
 impl FootprintTermConfig {
-    /// The defaults with the rectangle of `footprint` (length, width, centre offset).
-    pub fn for_footprint(footprint: &crate::sim::Footprint) -> Self {
+    /// The defaults with a `length` x `width` rectangle whose centre lies `center_offset`
+    /// ahead of the reference point (the simulator's `Footprint` fields).
+    pub fn for_rectangle(length: f64, width: f64, center_offset: f64) -> Self {
         Self {
-            length: footprint.length,
-            width: footprint.width,
-            center_offset: footprint.center_offset,
+            length,
+            width,
+            center_offset,
             ..Self::default()
         }
     }
@@ -227,9 +228,9 @@ mod tests {
     fn circles_cover_the_rectangle() {
         let cm = map(&[], 0.0);
         let term = FootprintTerm::new(&cm, &FootprintTermConfig::default()).unwrap();
-        let fp = crate::sim::Footprint::default();
+        // The simulator's default footprint: 0.57 x 0.30 m centred on the reference point.
         assert_eq!(
-            FootprintTermConfig::for_footprint(&fp),
+            FootprintTermConfig::for_rectangle(0.57, 0.30, 0.0),
             FootprintTermConfig::default()
         );
         let c: Vec<_> = term.circles().collect();

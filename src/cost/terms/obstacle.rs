@@ -1,7 +1,7 @@
 //! `obstacle`: the costmap cost per state with J's collision rule.
 
 use super::check_weight;
-use crate::cost::stack::{resolve, states_after, Event, Term};
+use crate::cost::term::{resolve, states_after, Event, Term};
 use crate::cost::{Cost, Eval, PathCostParams, TrajView};
 use crate::error::Result;
 use crate::world::Costmap;

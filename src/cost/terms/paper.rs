@@ -1,6 +1,6 @@
 //! `paper`: the paper's J ([`PathCost`]) as one term, bit-identical to it.
 
-use crate::cost::stack::{Event, Term};
+use crate::cost::term::{Event, Term};
 use crate::cost::{Cost, Eval, GoalCost, PathCost, PathCostParams, TrajView};
 use crate::dynamics::State;
 use crate::error::Result;

@@ -2,7 +2,7 @@
 //! progress reward along it.
 
 use super::{check_weight, load_polyline, rebase};
-use crate::cost::stack::{resolve, states_after, Term};
+use crate::cost::term::{resolve, states_after, Term};
 use crate::cost::{Cost, Eval, Polyline, TrajView};
 use crate::error::Result;
 use serde::{Deserialize, Serialize};

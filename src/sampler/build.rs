@@ -1,19 +1,21 @@
-//! Where CU-MPPI's trajectory bank comes from, and `cuniform bank` files.
+//! Building CU-MPPI's trajectory bank from a sampler or a trained model, and `cuniform bank`
+//! files.
 //!
 //! A bank holds robot-frame trajectories from the origin: control sequences and the states they
 //! produce under the true bicycle dynamics. Because the kinematic bicycle is SE(2)-equivariant,
 //! a trajectory sampled from the origin and moved to the current pose has the distribution the
 //! sampler gives from that pose, so the bank is sampled once and only transformed at run time.
 
+use super::{
+    read_trajectories, Sampler, Trajectories, TrajectoryBank, TrajectoryFile, UniformSampler,
+};
 use crate::config::{self, System};
 use crate::dynamics::Dynamics;
 use crate::error::{Error, Result};
 use crate::flow::{FlowNetwork, FlowOptions, FlowSampler, SpreadMode};
 use crate::levelset::LevelSets;
+#[cfg(feature = "neural")]
 use crate::neural::{Model, NeuralSampler};
-use crate::sampler::{
-    read_trajectories, Sampler, Trajectories, TrajectoryBank, TrajectoryFile, UniformSampler,
-};
 use std::path::PathBuf;
 use std::sync::Arc;
 
@@ -29,7 +31,7 @@ pub enum BankSource {
         spread: SpreadMode,
     },
     /// Neural C-Uniform: trajectories sampled from a trained policy (any horizon, extrapolating
-    /// beyond the trained one).
+    /// beyond the trained one). Building it needs the `neural` feature.
     Neural(PathBuf),
     /// A trajectory file written by `cuniform bank` (truncated to the requested horizon).
     File(PathBuf),
@@ -95,12 +97,18 @@ impl BankSource {
                 reroll(&sys, &mut t);
                 Ok((t, sys))
             }
+            #[cfg(feature = "neural")]
             Self::Neural(path) => {
                 let model = Model::load(path)?;
                 let sys = model.system.build()?.with_steps(steps);
                 let sampler = NeuralSampler::new(model)?;
                 Ok((sampler.sample(n, steps, seed)?, sys))
             }
+            #[cfg(not(feature = "neural"))]
+            Self::Neural(path) => Err(Error::Input(format!(
+                "the neural bank {} needs cuniform's `neural` feature",
+                path.display()
+            ))),
             Self::File(path) => {
                 let f = read_trajectories(path)?;
                 let sys = f.config.build()?.with_steps(steps);
@@ -217,8 +225,13 @@ mod tests {
         assert!(from_file.trajectories(10, 9, 0).is_err());
         assert!(BankSource::parse("nonsense").is_err());
         let neural = BankSource::parse("neural").unwrap();
-        let t = neural.trajectories(200, 22, 5).unwrap();
-        assert_eq!((t.n, t.steps), (200, 22));
-        assert_eq!(t, neural.trajectories(200, 22, 5).unwrap());
+        #[cfg(feature = "neural")]
+        {
+            let t = neural.trajectories(200, 22, 5).unwrap();
+            assert_eq!((t.n, t.steps), (200, 22));
+            assert_eq!(t, neural.trajectories(200, 22, 5).unwrap());
+        }
+        #[cfg(not(feature = "neural"))]
+        assert!(neural.trajectories(200, 22, 5).is_err());
     }
 }
