@@ -446,6 +446,40 @@ impl System {
         }
     }
 
+    /// The vehicle and time step in words, for mismatch errors.
+    pub fn describe(&self) -> String {
+        match &self.vehicle {
+            Some(v) => format!("{} at dt {} s", v.describe(), self.dt),
+            None => format!(
+                "{} (speed {} m/s) at dt {} s",
+                self.model.name(),
+                self.model.speed(),
+                self.dt
+            ),
+        }
+    }
+
+    /// Error ([`Error::Mismatch`], naming both) unless `artefact` (the system an artefact
+    /// such as a level-set, flow, model or bank file was made for) has this system's
+    /// dynamics, action set and time step. `what` names the artefact.
+    pub fn check_same_vehicle(&self, artefact: &System, what: &str) -> Result<()> {
+        let dt_ok = (self.dt - artefact.dt).abs() <= 1e-12 * self.dt.max(1.0);
+        let vehicle_ok = match (&self.vehicle, &artefact.vehicle) {
+            (Some(a), Some(b)) => a.same_as(b),
+            (None, None) => true,
+            _ => false,
+        };
+        if dt_ok && vehicle_ok && self.model == artefact.model && self.speeds == artefact.speeds {
+            Ok(())
+        } else {
+            Err(Error::Mismatch(format!(
+                "the {what} was made for a {}, but it is used with a {}",
+                artefact.describe(),
+                self.describe()
+            )))
+        }
+    }
+
     /// The vehicle, or an error for systems without one (the planar random walk).
     pub fn require_vehicle(&self) -> Result<Vehicle> {
         self.vehicle.ok_or_else(|| {

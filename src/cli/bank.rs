@@ -18,6 +18,10 @@ pub struct BankArgs {
     /// Neural C-Uniform model (implies `--sampler neural`; default: the shipped model).
     #[arg(long)]
     pub model: Option<PathBuf>,
+    /// Vehicle file (or built-in name) to build the bank for, at its time step; default the
+    /// paper's car. A `--model` must have been trained for it.
+    #[arg(long)]
+    pub config: Option<String>,
     /// Number of trajectories.
     #[arg(long, default_value_t = 100_000)]
     pub n: usize,
@@ -60,15 +64,29 @@ pub fn run(a: &BankArgs) -> Result<()> {
     ) {
         return Err(Error::Input("--out must end in .cuntraj or .traj".into()));
     }
-    let steps = steps_for(a.horizon, 0.2);
-    if steps == 0 {
-        return Err(Error::Input("--horizon is shorter than one step".into()));
+    let system = a
+        .config
+        .as_deref()
+        .map(cuniform::config::resolve)
+        .transpose()?;
+    let dt = system.as_ref().map_or(0.2, |s| s.dt);
+    let steps = steps_for(a.horizon, dt);
+    if steps == 0 || steps > 1000 {
+        return Err(Error::Input(format!(
+            "--horizon {} s gives {steps} steps of {dt} s (need 1 to 1000)",
+            a.horizon
+        )));
+    }
+    // About 2 GB of f64 states at 15 steps; larger banks are not useful for a controller.
+    const MAX_BANK: usize = 5_000_000;
+    if a.n > MAX_BANK {
+        return Err(Error::Input(format!("--n must be at most {MAX_BANK}")));
     }
     let source = match &a.model {
         Some(m) => BankSource::Neural(m.clone()),
         None => BankSource::parse(&a.sampler)?,
     };
-    let f = bank_file(&source, &a.sampler, a.n, steps, a.seed)?;
+    let f = bank_file(&source, system.as_ref(), &a.sampler, a.n, steps, a.seed)?;
     write_trajectories(&f, &a.out)?;
     let s = Summary {
         sampler: a.sampler.clone(),

@@ -37,9 +37,10 @@ pub struct SamplerArgs {
     #[arg(long, value_enum, default_value = "uniform")]
     pub sampler: SamplerKind,
     /// System config: a built-in name (ks, ks-coarse, dubins, dubins-disjoint, random-walk) or a
-    /// .toml path. Ignored when --levelsets gives a file (its embedded config is used).
-    #[arg(long, default_value = "ks-coarse")]
-    pub config: String,
+    /// .toml path (default ks-coarse). With --levelsets or --flow the file's embedded config is
+    /// used, and a --config for another vehicle or time step is an error.
+    #[arg(long)]
+    pub config: Option<String>,
     /// Level sets computed earlier by `cuniform levelsets`.
     #[arg(long)]
     pub levelsets: Option<PathBuf>,
@@ -117,6 +118,7 @@ impl SamplerArgs {
                 return Err(Error::Input("--flow needs --sampler flow".into()));
             }
             let net = read_flow(path)?;
+            self.check_config(&net.levelsets.system, "flow network")?;
             if let Some(h) = self.horizon {
                 let steps = config::steps_for(h, net.levelsets.system.dt);
                 if steps != net.steps() {
@@ -135,9 +137,13 @@ impl SamplerArgs {
         let (base, stored) = match &self.levelsets {
             Some(p) => {
                 let ls = read_levelsets(p)?;
+                self.check_config(&ls.system, "level-set file")?;
                 (ls.system.clone(), Some(ls))
             }
-            None => (config::resolve(&self.config)?, None),
+            None => (
+                config::resolve(self.config.as_deref().unwrap_or("ks-coarse"))?,
+                None,
+            ),
         };
         let system = system_at(&base, self.horizon)?;
         let levelsets = match stored {
@@ -159,6 +165,14 @@ impl SamplerArgs {
                 )),
             };
         Ok(Prepared { levelsets, source })
+    }
+
+    /// With an explicit --config, error unless the artefact's system is that vehicle.
+    fn check_config(&self, artefact: &System, what: &str) -> Result<()> {
+        match &self.config {
+            Some(c) => config::resolve(c)?.check_same_vehicle(artefact, what),
+            None => Ok(()),
+        }
     }
 
     /// The `--model` policy (default the shipped model) as a sampler for `system`.

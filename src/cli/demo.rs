@@ -52,7 +52,7 @@ pub fn run(a: &DemoArgs) -> Result<()> {
     for (kind, spread, label) in variants {
         let args = SamplerArgs {
             sampler: kind,
-            config: a.config.clone(),
+            config: Some(a.config.clone()),
             levelsets: None,
             flow: None,
             spread: spread.into(),

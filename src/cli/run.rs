@@ -8,7 +8,7 @@ use cuniform::control::{ControllerConfig, ControllerKind};
 use cuniform::dynamics::State;
 use cuniform::error::{Error, Result};
 use cuniform::experiment::single;
-use cuniform::sampler::{BankSource, Sampler, TrajectoryBank, UniformSampler};
+use cuniform::sampler::{BankSource, TrajectoryBank};
 use cuniform::scenario::{self, barn, dynamic, Scenario};
 use cuniform::world::World;
 use std::path::PathBuf;
@@ -173,18 +173,19 @@ pub fn run(a: &RunArgs) -> Result<()> {
         }
         None => None,
     };
-    // The user's own config or vehicle: the scenario must not rewrite their horizon or cost.
-    let user_config = a.controller_config.is_some() || system.is_some();
+    // The user's own controller config: the scenario must not rewrite its horizon or cost
+    // terms. Without one, the planner's goal tolerances follow the task's success rule.
+    let user_config = a.controller_config.is_some();
     let source = BankSource::parse(&a.bank)?;
     let bank = |steps: usize| -> Result<Arc<TrajectoryBank>> {
-        match (&source, &system) {
-            // Uniform actions for the user's vehicle, not the paper's.
-            (BankSource::Uniform, Some(sys)) => {
-                let sys = sys.with_steps(steps);
-                let t = UniformSampler::new(&sys).sample(100_000, steps, 2025)?;
+        match &system {
+            // The user's vehicle: uniform actions and the flow for it, and a model or bank
+            // file checked against it before anything else.
+            Some(sys) => {
+                let (t, sys) = source.sample_for(sys, 100_000, steps, 2025)?;
                 Ok(Arc::new(TrajectoryBank::new(&t, &sys)?))
             }
-            _ => source.build(100_000, steps, 2025),
+            None => source.build(100_000, steps, 2025),
         }
     };
     let anim = a.gif.as_ref().map(|p| single::Animation {

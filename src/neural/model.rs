@@ -201,8 +201,9 @@ impl Model {
     /// Read a model file and check it was trained for `system`'s dynamics and time step.
     pub fn load_for(path: &Path, system: &System) -> Result<Self> {
         let m = Self::load(path)?;
-        m.check_system(system)
-            .map_err(|msg| Error::format(path, msg))?;
+        m.check_system(system).map_err(|msg| {
+            Error::Mismatch(format!("{}: {msg} ({})", path.display(), system.describe()))
+        })?;
         Ok(m)
     }
 

@@ -118,6 +118,46 @@ impl BankSource {
         }
     }
 
+    /// [`BankSource::sample_with_system`] for the user's own `system` (vehicle, actions, dt)
+    /// instead of the paper's car: uniform actions and the flow are built on `system`; a
+    /// model or bank file must have been made for it (else [`Error::Mismatch`]).
+    pub fn sample_for(
+        &self,
+        system: &System,
+        n: usize,
+        steps: usize,
+        seed: u64,
+    ) -> Result<(Trajectories, System)> {
+        let sys = system.with_steps(steps);
+        match self {
+            Self::Uniform => Ok((UniformSampler::new(&sys).sample(n, steps, seed)?, sys)),
+            Self::Flow { spread } => {
+                let ls = LevelSets::compute(&sys, false)?;
+                let net = FlowNetwork::build(&ls, &FlowOptions { spread: *spread }, false)?;
+                let mut t = FlowSampler::new(&net).sample(n, steps, seed)?;
+                reroll(&sys, &mut t);
+                Ok((t, sys))
+            }
+            #[cfg(feature = "neural")]
+            Self::Neural(path) => {
+                let model = Model::load_for(path, system)?;
+                let sampler = NeuralSampler::for_system(model, &sys)?;
+                Ok((sampler.sample(n, steps, seed)?, sys))
+            }
+            #[cfg(not(feature = "neural"))]
+            Self::Neural(path) => Err(Error::Input(format!(
+                "the neural bank {} needs cuniform's `neural` feature",
+                path.display()
+            ))),
+            Self::File(path) => {
+                let f = read_trajectories(path)?;
+                system.check_same_vehicle(&f.config.build()?, "bank file")?;
+                let t = truncate(f.trajectories, steps, n).map_err(|m| Error::format(path, m))?;
+                Ok((t, sys))
+            }
+        }
+    }
+
     /// Build a bank of `n` trajectories of `steps` steps (it records the source's vehicle).
     pub fn build(&self, n: usize, steps: usize, seed: u64) -> Result<Arc<TrajectoryBank>> {
         let (t, sys) = self.sample_with_system(n, steps, seed)?;
@@ -186,12 +226,16 @@ fn truncate(t: Trajectories, steps: usize, n: usize) -> std::result::Result<Traj
 /// What `cuniform bank` writes: the trajectories with their provenance.
 pub fn bank_file(
     source: &BankSource,
+    system: Option<&System>,
     name: &str,
     n: usize,
     steps: usize,
     seed: u64,
 ) -> Result<TrajectoryFile> {
-    let (trajectories, sys) = source.sample_with_system(n, steps, seed)?;
+    let (trajectories, sys) = match system {
+        Some(s) => source.sample_for(s, n, steps, seed)?,
+        None => source.sample_with_system(n, steps, seed)?,
+    };
     Ok(TrajectoryFile {
         config: sys.config,
         sampler: name.to_string(),
@@ -218,7 +262,7 @@ mod tests {
         }
         let dir = tempfile::tempdir().unwrap();
         let p = dir.path().join("b.traj");
-        write_trajectories(&bank_file(&src, "flow", 100, 6, 1).unwrap(), &p).unwrap();
+        write_trajectories(&bank_file(&src, None, "flow", 100, 6, 1).unwrap(), &p).unwrap();
         let from_file = BankSource::parse(p.to_str().unwrap()).unwrap();
         let cut = from_file.trajectories(50, 4, 0).unwrap();
         assert_eq!((cut.n, cut.steps), (50, 4));
