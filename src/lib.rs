@@ -61,3 +61,8 @@ pub use dynamics::State;
 pub use error::{Error, Result};
 pub use sampler::{Sampler, TrajectoryBank};
 pub use world::Costmap;
+
+/// The README's Rust example, compiled and run as a doctest so it cannot go stale.
+#[cfg(doctest)]
+#[doc = include_str!("../README.md")]
+pub struct ReadmeDoctests;

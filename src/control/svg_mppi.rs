@@ -205,20 +205,24 @@ impl SvgMppi {
                     .zip(self.grad_ro.controls.chunks(t_n))
                     .take(k)
                 {
-                    let pull: f64 = if dims == 1 {
-                        v.iter()
+                    // One control: the reference's operation order (bit-identical results).
+                    let c = if dims == 1 {
+                        let pull: f64 = v
+                            .iter()
                             .zip(&self.u_prev)
                             .map(|(&vj, &u)| (u - vj as f64).powi(2))
-                            .sum::<f64>()
-                            * inv_gc
+                            .sum();
+                        e.cost as f64 + self.p.grad_lambda * pull * inv_gc
                     } else {
-                        v.iter()
+                        let pull: f64 = v
+                            .iter()
                             .zip(&self.u_prev)
                             .zip(&self.inv_grad_cov)
                             .map(|((&vj, &u), &ic)| (u - vj as f64).powi(2) * ic)
-                            .sum()
+                            .sum();
+                        e.cost as f64 + self.p.grad_lambda * pull
                     };
-                    self.costs.push(e.cost as f64 + self.p.grad_lambda * pull);
+                    self.costs.push(c);
                 }
                 softmax_costs(&self.costs, self.p.grad_lambda, &mut self.weights);
                 let grad = &mut self.grads[m * t_n..(m + 1) * t_n];
