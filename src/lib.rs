@@ -52,6 +52,7 @@ pub mod report;
 pub mod sampler;
 pub mod scenario;
 pub mod sim;
+pub mod trajectory;
 pub mod world;
 
 pub use config::{resolve, System};

@@ -8,7 +8,7 @@
 //!   children is the module's facade, and those edges do not count;
 //! - the library never refers to the command line (`cli` belongs to the binary).
 //!
-//! Imports against the data-flow order ([`LAYERS`]) are printed, not asserted (yet).
+//! No module imports from a layer above it in the data-flow order ([`LAYERS`]).
 //! `cargo test --test architecture -- --nocapture` (or `tools/module-deps.sh`) lists every edge.
 //!
 //! Paths are found by a small lexer: `use` trees and `crate::` / `super::` / `self::` /
@@ -26,7 +26,7 @@ const LAYERS: &[&[&str]] = &[
     &["error", "progress"],
     &["dynamics"],
     &["grid"],
-    &["config", "fileio"],
+    &["config", "fileio", "trajectory"],
     &["levelset"],
     &["sampler", "metrics", "flow", "neural"],
     &["world", "cost"],
@@ -44,7 +44,7 @@ const GROUPS: &[(&str, &[&str])] = &[("samplers", &["flow", "neural", "sampler",
 
 /// Upward module imports that are being removed elsewhere: left out of the module-cycle rule
 /// until then (printed as pending; drop an entry once its imports are gone).
-const PENDING_UPWARD: &[(&str, &str)] = &[("sampler", "control")];
+const PENDING_UPWARD: &[(&str, &str)] = &[];
 
 /// File cycles that are known and owned elsewhere (listed so that a new one fails; remove an
 /// entry once its cycle is gone). Each entry is the sorted set of files of one cycle.
@@ -716,14 +716,24 @@ fn no_import_cycles() {
     for cyc in cycles(&tops_v, &raw) {
         println!("note: module cycle before grouping layers and pending imports: {cyc:?}");
     }
-    println!("\n# imports against the data-flow order (not asserted yet)");
+    println!("\n# imports against the data-flow order");
+    let mut upward = Vec::new();
     for (a, b) in &raw {
         match (layer(a), layer(b)) {
-            (Some(la), Some(lb)) if la < lb => println!("upward: {a} -> {b}"),
+            (Some(la), Some(lb)) if la < lb => {
+                println!("upward: {a} -> {b}");
+                if !PENDING_UPWARD.contains(&(a.as_str(), b.as_str())) {
+                    upward.push(format!("{a} -> {b}"));
+                }
+            }
             (None, _) | (_, None) => println!("unranked: {a} -> {b} (add it to LAYERS)"),
             _ => {}
         }
     }
+    assert!(
+        upward.is_empty(),
+        "modules importing from a layer above them in the data flow: {upward:?}"
+    );
     for &(a, b) in PENDING_UPWARD {
         if raw.contains(&(a.to_string(), b.to_string())) {
             println!("pending (not in the cycle rule yet): {a} -> {b}");

@@ -144,7 +144,7 @@ fn model_round_trips_and_rejects_mismatches() {
     let rw = resolve("random-walk").unwrap();
     let e = Model::load_for(&path, &rw).unwrap_err();
     assert!(
-        matches!(e, Error::Format { .. }) && e.to_string().contains("dynamics"),
+        matches!(e, Error::Mismatch(_)) && e.to_string().contains("dynamics"),
         "{e}"
     );
     // Same dynamics: fine (grid and horizon may differ).

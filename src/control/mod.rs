@@ -40,7 +40,8 @@ mod cu_log_mppi;
 mod cu_mppi;
 mod log_mppi;
 mod mppi;
-pub mod noise;
+/// The noise distributions (they live with the samplers, which share them).
+pub use crate::sampler::noise;
 pub mod registry;
 pub mod rollout;
 mod svg_mppi;

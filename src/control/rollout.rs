@@ -145,77 +145,7 @@ impl RolloutModel {
     }
 }
 
-/// K trajectories of T + 1 states, SoA per trajectory: `[x; T+1] [y] [th] [cos] [sin]`.
-#[derive(Debug, Clone, Default)]
-pub struct TrajBuffer {
-    n: usize,
-    steps: usize,
-    data: Vec<f32>,
-}
-
-impl TrajBuffer {
-    /// Floats per trajectory.
-    #[inline]
-    pub fn stride(steps: usize) -> usize {
-        5 * (steps + 1)
-    }
-
-    /// A buffer for `n` trajectories of `steps` steps.
-    pub fn new(n: usize, steps: usize) -> Self {
-        let mut b = Self::default();
-        b.resize(n, steps);
-        b
-    }
-
-    /// Make room for `n` trajectories of `steps` steps (allocates only when growing).
-    pub fn resize(&mut self, n: usize, steps: usize) {
-        self.n = n;
-        self.steps = steps;
-        let len = n * Self::stride(steps);
-        if self.data.len() < len {
-            self.data.resize(len, 0.0);
-        }
-    }
-
-    /// Number of trajectories.
-    pub fn len(&self) -> usize {
-        self.n
-    }
-
-    /// Whether it holds no trajectory.
-    pub fn is_empty(&self) -> bool {
-        self.n == 0
-    }
-
-    /// Steps T per trajectory.
-    pub fn steps(&self) -> usize {
-        self.steps
-    }
-
-    /// Trajectory `i` as a cost view.
-    #[inline]
-    pub fn view(&self, i: usize) -> TrajView<'_> {
-        let w = self.steps + 1;
-        let r = &self.data[i * 5 * w..(i + 1) * 5 * w];
-        let (x, r) = r.split_at(w);
-        let (y, r) = r.split_at(w);
-        let (th, r) = r.split_at(w);
-        let (cos, sin) = r.split_at(w);
-        TrajView::states(x, y, th, cos, sin)
-    }
-
-    /// State `t` of trajectory `i` in f64 `(x, y, heading)`.
-    pub fn state(&self, i: usize, t: usize) -> State {
-        let v = self.view(i);
-        [v.x[t] as f64, v.y[t] as f64, v.th[t] as f64]
-    }
-
-    /// Raw storage of the first `len()` trajectories.
-    pub fn data_mut(&mut self) -> &mut [f32] {
-        let len = self.n * Self::stride(self.steps);
-        &mut self.data[..len]
-    }
-}
+pub use crate::trajectory::TrajBuffer;
 
 const MAX_GATHER: usize = 32;
 

@@ -9,9 +9,9 @@
 use super::io::{read_trajectories, TrajectoryFile};
 use super::Trajectories;
 use crate::config::System;
-use crate::control::rollout::TrajBuffer;
 use crate::dynamics::{State, Vehicle};
 use crate::error::{Error, Result};
+use crate::trajectory::TrajBuffer;
 use rand::Rng;
 use std::path::Path;
 

@@ -11,6 +11,7 @@
 mod bank;
 mod build;
 mod io;
+pub mod noise;
 mod perturbed;
 mod uniform;
 

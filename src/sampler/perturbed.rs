@@ -2,9 +2,9 @@
 //! per-step steering noise, Gaussian (MPPI) or normal x log-normal (log-MPPI), clamped to the
 //! steering limit and rolled out with the true dynamics.
 
+use super::noise::Noise;
 use super::{open_loop, Sampler, Trajectories};
 use crate::config::System;
-use crate::control::noise::Noise;
 use crate::error::{Error, Result};
 
 /// Samples `u_t = clamp(0 + noise)` independently at every step.
