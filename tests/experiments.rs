@@ -23,6 +23,41 @@ fn opts(out: &std::path::Path) -> SuiteOptions<'static> {
         kinds: None,
         layouts: None,
         sigmas: None,
+        system: None,
+    }
+}
+
+fn uniform_bank_for(
+    sys: &cuniform::config::System,
+    steps: usize,
+) -> cuniform::Result<Arc<TrajectoryBank>> {
+    let sys = sys.with_steps(steps);
+    let t = UniformSampler::new(&sys).sample(3000, steps, 1)?;
+    Ok(Arc::new(TrajectoryBank::new(&t, &sys)?))
+}
+
+#[test]
+fn barn_quick_runs_on_speed_controlled_vehicles() {
+    use cuniform::control::ControllerKind;
+    for name in ["ks-speed", "diff-drive"] {
+        let sys = resolve(name).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let builder = |steps: usize| uniform_bank_for(&sys, steps);
+        let o = SuiteOptions {
+            quick: true,
+            shard: Shard::ALL,
+            out: dir.path().to_path_buf(),
+            show: false,
+            bank: &builder,
+            trials: Some(1),
+            kinds: Some(vec![ControllerKind::Mppi, ControllerKind::CuMppi]),
+            layouts: None,
+            sigmas: None,
+            system: Some(sys.clone()),
+        };
+        let res = suite::barn(&o).unwrap();
+        assert!(!res.rows.is_empty(), "{name}");
+        assert!(res.rows.iter().all(|r| r.time > 0.0), "{name}");
     }
 }
 

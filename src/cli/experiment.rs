@@ -82,6 +82,10 @@ pub struct SuiteArgs {
     /// Only these controllers (comma-separated).
     #[arg(long, value_delimiter = ',', value_parser = ControllerParser)]
     pub controllers: Option<Vec<ControllerKind>>,
+    /// Run on this vehicle file (or built-in name) instead of the paper's car; CU banks are
+    /// built for it from `--bank` (uniform, flow, or a model / bank file made for it).
+    #[arg(long)]
+    pub config: Option<String>,
 }
 
 /// Run `cuniform experiment uniformity`.
@@ -129,7 +133,21 @@ pub fn run(c: &ExperimentCommand) -> Result<()> {
     let shard = Shard::parse(&a.shard)?;
     let source = BankSource::parse(&a.bank)?;
     let size = a.bank_size;
-    let bank = move |steps: usize| source.build(size, steps, 2025);
+    let system = a
+        .config
+        .as_deref()
+        .map(cuniform::config::resolve)
+        .transpose()?;
+    let for_bank = system.clone();
+    let bank = move |steps: usize| match &for_bank {
+        Some(sys) => {
+            let (t, sys) = source.sample_for(sys, size, steps, 2025)?;
+            Ok(std::sync::Arc::new(cuniform::sampler::TrajectoryBank::new(
+                &t, &sys,
+            )?))
+        }
+        None => source.build(size, steps, 2025),
+    };
     let out = a
         .out
         .clone()
@@ -144,6 +162,7 @@ pub fn run(c: &ExperimentCommand) -> Result<()> {
         kinds: a.controllers.clone(),
         layouts: a.layouts,
         sigmas: a.sigmas.clone(),
+        system,
     };
     let res = match c {
         ExperimentCommand::C2c(_) => suite::c2c(&o)?,

@@ -42,6 +42,9 @@ pub struct SuiteOptions<'a> {
     pub layouts: Option<usize>,
     /// Restrict the Sigma values (`None`: the experiment's).
     pub sigmas: Option<Vec<f64>>,
+    /// Run every method on this vehicle (its dynamics, action bounds and dt) instead of the
+    /// paper's car; the bank builder must then build banks for it.
+    pub system: Option<crate::config::System>,
 }
 
 impl SuiteOptions<'_> {
@@ -62,7 +65,13 @@ fn methods(
     readings: &[bool],
     steps: usize,
     bank: &BankBuilder<'_>,
+    system: Option<&crate::config::System>,
 ) -> Result<Vec<Method>> {
+    // The experiments' horizons are given in the paper's 0.2 s steps.
+    let steps = match system {
+        Some(s) => crate::config::steps_for(steps as f64 * 0.2, s.dt).max(1),
+        None => steps,
+    };
     let mut out = Vec::new();
     let mut shared: Option<Arc<TrajectoryBank>> = None;
     for &kind in kinds {
@@ -70,6 +79,9 @@ fn methods(
             for &sigma in sigmas {
                 for &k in samples {
                     let mut c = ControllerConfig::new(kind);
+                    if let Some(s) = system {
+                        c.use_system(s)?;
+                    }
                     c.model.steps = steps;
                     c.mppi.sigma = sigma;
                     c.mppi.sigma_is_variance = variance;
@@ -145,6 +157,7 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
         readings,
         steps,
         o.bank,
+        o.system.as_ref(),
     )?;
     let trials = o.trials.unwrap_or(if o.quick { 1 } else { 10 });
     let rows = run_all(o, "c2c", &scenarios, &ms, trials)?;
@@ -184,6 +197,7 @@ pub fn dynamic(o: &SuiteOptions<'_>) -> Result<Results> {
         &[false],
         15,
         o.bank,
+        o.system.as_ref(),
     )?;
     let trials = o.trials.unwrap_or(1);
     let rows = run_all(o, "dynamic", &scenarios, &ms, trials)?;
@@ -209,6 +223,7 @@ pub fn barn(o: &SuiteOptions<'_>) -> Result<Results> {
         &[false],
         15,
         o.bank,
+        o.system.as_ref(),
     )?;
     let trials = o.trials.unwrap_or(1);
     let rows = run_all(o, "barn", &scenarios, &ms, trials)?;
