@@ -418,6 +418,36 @@ mod tests {
         assert!(Vehicle::paper().validate(0.2).is_ok());
     }
 
+    proptest::proptest! {
+        /// Any control, in bounds or not, gives a finite next state whose heading moved by at
+        /// most the vehicle's largest per-step change, and whose position moved by at most
+        /// the top speed times dt.
+        #[test]
+        fn steps_respect_the_bounds(
+            x in -50.0f64..50.0, y in -50.0f64..50.0, th in -7.0f64..7.0,
+            u0 in -10.0f64..10.0, u1 in -10.0f64..10.0, which in 0usize..4,
+        ) {
+            let v = [
+                Vehicle::paper(),
+                Vehicle::BicycleSpeed { wheelbase: 0.5, max_steer: 0.45, min_speed: -1.0, max_speed: 2.0 },
+                Vehicle::Unicycle { max_turn_rate: 1.5, min_speed: -0.5, max_speed: 1.0 },
+                Vehicle::Dubins { speed: 1.0, max_turn_rate: 1.0 },
+            ][which];
+            let dt = 0.2;
+            let s = v.step(&[x, y, th], &[u0, u1], dt);
+            proptest::prop_assert!(s.iter().all(|c| c.is_finite()));
+            proptest::prop_assert!((s[2] - th).abs() <= v.max_heading_step(dt) + 1e-12);
+            let moved = (s[0] - x).hypot(s[1] - y);
+            proptest::prop_assert!(moved <= v.max_abs_speed() * dt + 1e-12);
+            let mut c = [u0, u1];
+            v.clamp(&mut c);
+            let (lo, hi) = v.bounds();
+            for d in 0..v.dims() {
+                proptest::prop_assert!(lo[d] <= c[d] && c[d] <= hi[d]);
+            }
+        }
+    }
+
     #[test]
     fn same_as_tolerates_rounding_only() {
         let a = Vehicle::paper();

@@ -109,6 +109,8 @@ pub fn run_with_picture(
     }
     let mut config = configure(config, scenario, user_config);
     config.seed = seed;
+    // Validate (sizes included) before anything is allocated for the bank.
+    config.validate()?;
     let cost = config.cost.clone();
     let bank = if registry::info(config.kind).needs_bank {
         Some(bank(config.model.steps)?)
