@@ -256,6 +256,41 @@ mod tests {
     use crate::sampler::TrajectoryBank;
 
     #[test]
+    fn flow_prepare_writes_level_sets_flow_and_a_rerolled_bank() {
+        let sys = System::from_toml(
+            "[dynamics]\nmodel = \"bicycle\"\nspeed = 2.0\nwheelbase = 0.5\n\
+             [actions]\nmin = -25.0\nmax = 25.0\ncount = 5\n\
+             [time]\ndt = 0.2\nhorizon = 1.0\n\
+             [grid]\ncell_x = 0.2\ncell_y = 0.2\nheading_bins = 20\n",
+        )
+        .unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let opts = PrepareOptions {
+            sampler: PrepareSampler::Flow,
+            bank_size: 400,
+            ..PrepareOptions::default()
+        };
+        let r = prepare(&sys, &opts, dir.path()).unwrap();
+        assert_eq!(r.level_set_sizes.len(), 6);
+        assert!(r.sampler_file.as_ref().unwrap().exists());
+        let bank = TrajectoryBank::load(&r.bank).unwrap();
+        assert_eq!((bank.len(), bank.steps()), (400, 5));
+        // The bank's trajectories are the vehicle's true rollouts of their actions.
+        let v = sys.vehicle.unwrap();
+        let f = crate::sampler::read_trajectories(&r.bank).unwrap();
+        let t = &f.trajectories;
+        for i in [0, 399] {
+            let st = t.states_of(i);
+            for (k, &u) in t.actions_of(i).iter().enumerate() {
+                let e = v.step(&st[k], &[u], sys.dt);
+                for d in 0..3 {
+                    assert!((e[d] - st[k + 1][d]).abs() < 1e-12);
+                }
+            }
+        }
+    }
+
+    #[test]
     fn uniform_prepare_writes_a_bank_for_the_vehicle() {
         let sys = resolve("ks-speed").unwrap();
         let dir = tempfile::tempdir().unwrap();
