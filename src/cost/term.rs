@@ -81,6 +81,28 @@ pub(crate) fn resolve(
     }
 }
 
+/// The collision rule of the per-state terms: `stage(k)` summed over the scored states
+/// `start..` up to and including collision state `collision` (all states without one), then
+/// `collision_cost` for every later state (unweighted; the term applies its weight).
+#[inline]
+pub(crate) fn stage_sum(
+    n: usize,
+    start: usize,
+    collision: Option<usize>,
+    collision_cost: f32,
+    mut stage: impl FnMut(usize) -> f32,
+) -> f32 {
+    let end = collision.map_or(n, |c| c + 1).min(n);
+    let mut sum = 0.0f32;
+    for k in start..end {
+        sum += stage(k);
+    }
+    if let Some(c) = collision {
+        sum += states_after(n, c, start) * collision_cost;
+    }
+    sum
+}
+
 /// Number of states after collision state `c` that pay a collision cost, for terms that
 /// score from state `start` on, in a trajectory of `n` states.
 #[inline]

@@ -1,7 +1,7 @@
 //! `effort` and `smoothness`: quadratic costs on the controls carried by the view.
 
 use super::{check_weight, weight_ok};
-use crate::cost::term::{resolve, Term};
+use crate::cost::term::Term;
 use crate::cost::{Cost, Eval, TrajView};
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -92,7 +92,7 @@ impl Term for EffortTerm {
 
 impl Cost for EffortTerm {
     fn evaluate(&self, t: &TrajView<'_>) -> Eval {
-        resolve(None, t, |v, c| self.score(v, c))
+        self.evaluate_alone(t)
     }
 }
 
@@ -136,7 +136,7 @@ impl Term for SmoothnessTerm {
 
 impl Cost for SmoothnessTerm {
     fn evaluate(&self, t: &TrajView<'_>) -> Eval {
-        resolve(None, t, |v, c| self.score(v, c))
+        self.evaluate_alone(t)
     }
 }
 

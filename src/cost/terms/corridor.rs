@@ -2,7 +2,7 @@
 //! half-width and optionally lethal beyond a hard limit.
 
 use super::{check_length, check_weight, load_polyline, rebase};
-use crate::cost::term::{resolve, states_after, Event, Term};
+use crate::cost::term::{stage_sum, Event, Term};
 use crate::cost::{Cost, Eval, Polyline, TrajView};
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
@@ -196,23 +196,17 @@ impl Term for CorridorTerm {
     }
 
     fn score(&self, t: &TrajView<'_>, collision: Option<usize>) -> f32 {
-        let n = t.len();
-        let end = collision.map_or(n, |c| c + 1).min(n);
-        let mut sum = 0.0f32;
-        for k in self.start..end {
-            let e = (self.centre.distance(t.x[k], t.y[k]) - self.half_width).max(0.0);
-            sum += e * e;
-        }
-        if let Some(c) = collision {
-            sum += states_after(n, c, self.start) * self.collision_cost;
-        }
-        self.weight * sum
+        self.weight
+            * stage_sum(t.len(), self.start, collision, self.collision_cost, |k| {
+                let e = (self.centre.distance(t.x[k], t.y[k]) - self.half_width).max(0.0);
+                e * e
+            })
     }
 }
 
 impl Cost for CorridorTerm {
     fn evaluate(&self, t: &TrajView<'_>) -> Eval {
-        resolve(self.event(t), t, |v, c| self.score(v, c))
+        self.evaluate_alone(t)
     }
 }
 

@@ -2,7 +2,7 @@
 //! costmap's signed distance field.
 
 use super::{check_length, check_weight};
-use crate::cost::term::{resolve, states_after, Event, Term};
+use crate::cost::term::{stage_sum, Event, Term};
 use crate::cost::{Cost, Eval, TrajView};
 use crate::error::{Error, Result};
 use crate::world::Costmap;
@@ -189,22 +189,16 @@ impl Term for FootprintTerm<'_> {
     }
 
     fn score(&self, t: &TrajView<'_>, collision: Option<usize>) -> f32 {
-        let n = t.len();
-        let end = collision.map_or(n, |c| c + 1).min(n);
-        let mut sum = 0.0f32;
-        for k in self.start..end {
-            sum += self.stage_cost(self.clearance(t.x[k], t.y[k], t.cos[k], t.sin[k]));
-        }
-        if let Some(c) = collision {
-            sum += states_after(n, c, self.start) * self.collision_cost;
-        }
-        self.weight * sum
+        self.weight
+            * stage_sum(t.len(), self.start, collision, self.collision_cost, |k| {
+                self.stage_cost(self.clearance(t.x[k], t.y[k], t.cos[k], t.sin[k]))
+            })
     }
 }
 
 impl Cost for FootprintTerm<'_> {
     fn evaluate(&self, t: &TrajView<'_>) -> Eval {
-        resolve(self.event(t), t, |v, c| self.score(v, c))
+        self.evaluate_alone(t)
     }
 }
 

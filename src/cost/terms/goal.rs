@@ -2,7 +2,7 @@
 //! goal-tolerance stop (J's goal part, eqs. 11-13).
 
 use super::{check_length, check_weight};
-use crate::cost::term::{resolve, states_after, Event, Term};
+use crate::cost::term::{states_after, Event, Term};
 use crate::cost::{Cost, Eval, GoalCost, GoalWeights, PathCostParams, TrajView};
 use crate::dynamics::State;
 use crate::error::{Error, Result};
@@ -135,7 +135,7 @@ impl Term for GoalTerm {
 
 impl Cost for GoalTerm {
     fn evaluate(&self, t: &TrajView<'_>) -> Eval {
-        resolve(self.event(t), t, |v, c| self.score(v, c))
+        self.evaluate_alone(t)
     }
 }
 

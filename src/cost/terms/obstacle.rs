@@ -1,7 +1,7 @@
 //! `obstacle`: the costmap cost per state with J's collision rule.
 
 use super::check_weight;
-use crate::cost::term::{resolve, states_after, Event, Term};
+use crate::cost::term::{stage_sum, Event, Term};
 use crate::cost::{Cost, Eval, PathCostParams, TrajView};
 use crate::error::Result;
 use crate::world::Costmap;
@@ -74,22 +74,16 @@ impl Term for ObstacleTerm<'_> {
     }
 
     fn score(&self, t: &TrajView<'_>, collision: Option<usize>) -> f32 {
-        let n = t.len();
-        let end = collision.map_or(n, |c| c + 1).min(n);
-        let mut sum = 0.0f32;
-        for k in self.start..end {
-            sum += self.costmap.cost_at(t.x[k], t.y[k]);
-        }
-        if let Some(c) = collision {
-            sum += states_after(n, c, self.start) * self.collision_cost;
-        }
-        self.weight * sum
+        self.weight
+            * stage_sum(t.len(), self.start, collision, self.collision_cost, |k| {
+                self.costmap.cost_at(t.x[k], t.y[k])
+            })
     }
 }
 
 impl Cost for ObstacleTerm<'_> {
     fn evaluate(&self, t: &TrajView<'_>) -> Eval {
-        resolve(self.event(t), t, |v, c| self.score(v, c))
+        self.evaluate_alone(t)
     }
 }
 

@@ -2,7 +2,7 @@
 //! progress reward along it.
 
 use super::{check_weight, load_polyline, rebase};
-use crate::cost::term::{resolve, states_after, Term};
+use crate::cost::term::{states_after, Term};
 use crate::cost::{Cost, Eval, Polyline, TrajView};
 use crate::error::Result;
 use serde::{Deserialize, Serialize};
@@ -120,7 +120,7 @@ impl Term for PathTerm {
 
 impl Cost for PathTerm {
     fn evaluate(&self, t: &TrajView<'_>) -> Eval {
-        resolve(None, t, |v, c| self.score(v, c))
+        self.evaluate_alone(t)
     }
 }
 
