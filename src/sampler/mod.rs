@@ -121,9 +121,8 @@ pub trait Policy: Sync {
 pub const BLOCK: usize = 1024;
 
 /// Roll `n` open-loop trajectories of `steps` steps from the origin through `system`'s
-/// dynamics, drawing each action with `draw(rng)`; blocks of [`BLOCK`] trajectories run in
-/// parallel, each from its own [`block_rng`] stream, so results do not depend on the thread
-/// count. Shared by the uniform-action and noise samplers.
+/// dynamics, drawing each action with `draw(rng)` (see [`open_loop_with`]). Shared by the
+/// uniform-action and noise samplers.
 pub fn open_loop(
     system: &crate::config::System,
     n: usize,
@@ -132,29 +131,49 @@ pub fn open_loop(
     draw: &(dyn Fn(&mut rand_chacha::ChaCha8Rng) -> f64 + Sync),
 ) -> Result<Trajectories> {
     use crate::dynamics::Dynamics;
-    use rayon::prelude::*;
     system.require_constant_speed("open-loop scalar-action samplers")?;
+    open_loop_with(n, steps, 1, seed, |rng, s, u| {
+        u[0] = draw(rng);
+        system.model.step(s, u[0], system.dt)
+    })
+}
+
+/// The block-parallel core of the open-loop samplers: `n` trajectories of `steps` steps of
+/// `dims` control entries from the origin, where `step(rng, state, u)` writes the drawn
+/// control into `u` and returns the next state. Blocks of [`BLOCK`] trajectories run in
+/// parallel, each from its own [`block_rng`] stream, so results do not depend on the thread
+/// count.
+pub fn open_loop_with<F>(
+    n: usize,
+    steps: usize,
+    dims: usize,
+    seed: u64,
+    step: F,
+) -> Result<Trajectories>
+where
+    F: Fn(&mut rand_chacha::ChaCha8Rng, &State, &mut [f64]) -> State + Sync,
+{
+    use rayon::prelude::*;
     if n == 0 {
         return Err(crate::error::Error::Input(
             "cannot sample zero trajectories".into(),
         ));
     }
-    let mut out = Trajectories::zeros(n, steps);
+    let mut out = Trajectories::zeros_dims(n, steps, dims);
     let w = steps + 1;
+    let row = steps * dims;
     out.states
         .par_chunks_mut(BLOCK * w)
-        .zip(out.actions.par_chunks_mut((BLOCK * steps).max(1)))
+        .zip(out.actions.par_chunks_mut((BLOCK * row).max(1)))
         .enumerate()
         .for_each(|(b, (states, actions))| {
             let mut rng = block_rng(seed, b);
-            for (i, traj) in states.chunks_mut(w).enumerate() {
+            for (traj, u) in states.chunks_mut(w).zip(actions.chunks_mut(row.max(1))) {
                 let mut s: State = [0.0; 3];
                 traj[0] = s;
-                for t in 0..steps {
-                    let u = draw(&mut rng);
-                    s = system.model.step(&s, u, system.dt);
+                for (t, ut) in u.chunks_mut(dims).take(steps).enumerate() {
+                    s = step(&mut rng, &s, ut);
                     traj[t + 1] = s;
-                    actions[i * steps + t] = u;
                 }
             }
         });

@@ -1,9 +1,9 @@
 //! The uniform-random-action baseline: every action with probability 1/A at every step.
 
-use super::{block_rng, open_loop, Policy, Sampler, Trajectories, BLOCK};
+use super::{open_loop, open_loop_with, Policy, Sampler, Trajectories};
 use crate::config::System;
 use crate::dynamics::State;
-use crate::error::{Error, Result};
+use crate::error::Result;
 use rand::Rng;
 
 /// Rolls the true (continuous) dynamics forward with uniformly random actions.
@@ -40,38 +40,17 @@ impl Sampler for UniformSampler {
 impl UniformSampler {
     /// Vehicles with speed as a control: every (angle, speed) pair of the product action set
     /// with probability 1/A, rolled through [`crate::dynamics::Vehicle::step`]. Blocks of
-    /// [`BLOCK`] trajectories have their own seeded stream, as [`open_loop`].
+    /// [`super::BLOCK`] trajectories have their own seeded stream, as [`open_loop`].
     fn sample_controls(&self, n: usize, steps: usize, seed: u64) -> Result<Trajectories> {
-        use rayon::prelude::*;
-        if n == 0 {
-            return Err(Error::Input("cannot sample zero trajectories".into()));
-        }
         let vehicle = self.system.require_vehicle()?;
         let (dims, set) = self.system.control_set();
         let count = set.len() / dims;
         let dt = self.system.dt;
-        let mut out = Trajectories::zeros_dims(n, steps, dims);
-        let w = steps + 1;
-        let row = steps * dims;
-        out.states
-            .par_chunks_mut(BLOCK * w)
-            .zip(out.actions.par_chunks_mut((BLOCK * row).max(1)))
-            .enumerate()
-            .for_each(|(b, (states, actions))| {
-                let mut rng = block_rng(seed, b);
-                for (i, traj) in states.chunks_mut(w).enumerate() {
-                    let mut s: State = [0.0; 3];
-                    traj[0] = s;
-                    for t in 0..steps {
-                        let a = rng.random_range(0..count);
-                        let u = &set[a * dims..(a + 1) * dims];
-                        s = vehicle.step(&s, u, dt);
-                        traj[t + 1] = s;
-                        actions[i * row + t * dims..i * row + (t + 1) * dims].copy_from_slice(u);
-                    }
-                }
-            });
-        Ok(out)
+        open_loop_with(n, steps, dims, seed, |rng, s, u| {
+            let a = rng.random_range(0..count);
+            u.copy_from_slice(&set[a * dims..(a + 1) * dims]);
+            vehicle.step(s, u, dt)
+        })
     }
 }
 
