@@ -139,15 +139,7 @@ pub fn run(c: &ExperimentCommand) -> Result<()> {
         .map(cuniform::config::resolve)
         .transpose()?;
     let for_bank = system.clone();
-    let bank = move |steps: usize| match &for_bank {
-        Some(sys) => {
-            let (t, sys) = source.sample_for(sys, size, steps, 2025)?;
-            Ok(std::sync::Arc::new(cuniform::sampler::TrajectoryBank::new(
-                &t, &sys,
-            )?))
-        }
-        None => source.build(size, steps, 2025),
-    };
+    let bank = move |steps: usize| source.build_for(for_bank.as_ref(), size, steps, 2025);
     let out = a
         .out
         .clone()

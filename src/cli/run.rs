@@ -8,11 +8,10 @@ use cuniform::control::{ControllerConfig, ControllerKind};
 use cuniform::dynamics::State;
 use cuniform::error::{Error, Result};
 use cuniform::experiment::single;
-use cuniform::sampler::{BankSource, TrajectoryBank};
+use cuniform::sampler::BankSource;
 use cuniform::scenario::{self, barn, dynamic, Scenario};
 use cuniform::world::World;
 use std::path::PathBuf;
-use std::sync::Arc;
 
 /// Arguments of `cuniform run`.
 #[derive(Args, Debug)]
@@ -177,17 +176,9 @@ pub fn run(a: &RunArgs) -> Result<()> {
     // terms. Without one, the planner's goal tolerances follow the task's success rule.
     let user_config = a.controller_config.is_some();
     let source = BankSource::parse(&a.bank)?;
-    let bank = |steps: usize| -> Result<Arc<TrajectoryBank>> {
-        match &system {
-            // The user's vehicle: uniform actions and the flow for it, and a model or bank
-            // file checked against it before anything else.
-            Some(sys) => {
-                let (t, sys) = source.sample_for(sys, 100_000, steps, 2025)?;
-                Ok(Arc::new(TrajectoryBank::new(&t, &sys)?))
-            }
-            None => source.build(100_000, steps, 2025),
-        }
-    };
+    // The user's vehicle: uniform actions and the flow for it, and a model or bank file
+    // checked against it before anything else.
+    let bank = |steps: usize| source.build_for(system.as_ref(), 100_000, steps, 2025);
     let anim = a.gif.as_ref().map(|p| single::Animation {
         path: p.clone(),
         every: a.gif_every,

@@ -84,54 +84,33 @@ impl BankSource {
         steps: usize,
         seed: u64,
     ) -> Result<(Trajectories, System)> {
-        match self {
-            Self::Uniform => {
-                let sys = config::resolve("ks")?.with_steps(steps);
-                Ok((UniformSampler::new(&sys).sample(n, steps, seed)?, sys))
-            }
-            Self::Flow { spread } => {
-                let sys = config::resolve("ks-coarse")?.with_steps(steps);
-                let ls = LevelSets::compute(&sys, false)?;
-                let net = FlowNetwork::build(&ls, &FlowOptions { spread: *spread }, false)?;
-                let mut t = FlowSampler::new(&net).sample(n, steps, seed)?;
-                reroll(&sys, &mut t);
-                Ok((t, sys))
-            }
-            #[cfg(feature = "neural")]
-            Self::Neural(path) => {
-                let model = Model::load(path)?;
-                let sys = model.system.build()?.with_steps(steps);
-                let sampler = NeuralSampler::new(model)?;
-                Ok((sampler.sample(n, steps, seed)?, sys))
-            }
-            #[cfg(not(feature = "neural"))]
-            Self::Neural(path) => Err(Error::Input(format!(
-                "the neural bank {} needs cuniform's `neural` feature",
-                path.display()
-            ))),
-            Self::File(path) => {
-                let f = read_trajectories(path)?;
-                let sys = f.config.build()?.with_steps(steps);
-                let t = truncate(f.trajectories, steps, n).map_err(|m| Error::format(path, m))?;
-                Ok((t, sys))
-            }
-        }
+        self.sample_for(None, n, steps, seed)
     }
 
-    /// [`BankSource::sample_with_system`] for the user's own `system` (vehicle, actions, dt)
-    /// instead of the paper's car: uniform actions and the flow are built on `system`; a
-    /// model or bank file must have been made for it (else [`Error::Mismatch`]).
+    /// Sample for the user's own `system` (vehicle, actions, dt): uniform actions and the flow
+    /// are built on it, and a model or bank file must have been made for it (else
+    /// [`Error::Mismatch`]). With `None`, the source's own system: the paper's car for uniform
+    /// actions (`ks`) and the flow (`ks-coarse`), the model's or the file's embedded one.
     pub fn sample_for(
         &self,
-        system: &System,
+        system: Option<&System>,
         n: usize,
         steps: usize,
         seed: u64,
     ) -> Result<(Trajectories, System)> {
-        let sys = system.with_steps(steps);
+        let own = |name: &str| -> Result<System> {
+            Ok(match system {
+                Some(s) => s.with_steps(steps),
+                None => config::resolve(name)?.with_steps(steps),
+            })
+        };
         match self {
-            Self::Uniform => Ok((UniformSampler::new(&sys).sample(n, steps, seed)?, sys)),
+            Self::Uniform => {
+                let sys = own("ks")?;
+                Ok((UniformSampler::new(&sys).sample(n, steps, seed)?, sys))
+            }
             Self::Flow { spread } => {
+                let sys = own("ks-coarse")?;
                 let ls = LevelSets::compute(&sys, false)?;
                 let net = FlowNetwork::build(&ls, &FlowOptions { spread: *spread }, false)?;
                 let mut t = FlowSampler::new(&net).sample(n, steps, seed)?;
@@ -139,11 +118,19 @@ impl BankSource {
                 Ok((t, sys))
             }
             #[cfg(feature = "neural")]
-            Self::Neural(path) => {
-                let model = Model::load_for(path, system)?;
-                let sampler = NeuralSampler::for_system(model, &sys)?;
-                Ok((sampler.sample(n, steps, seed)?, sys))
-            }
+            Self::Neural(path) => match system {
+                Some(s) => {
+                    let sys = s.with_steps(steps);
+                    let sampler = NeuralSampler::for_system(Model::load_for(path, s)?, &sys)?;
+                    Ok((sampler.sample(n, steps, seed)?, sys))
+                }
+                None => {
+                    let model = Model::load(path)?;
+                    let sys = model.system.build()?.with_steps(steps);
+                    let sampler = NeuralSampler::new(model)?;
+                    Ok((sampler.sample(n, steps, seed)?, sys))
+                }
+            },
             #[cfg(not(feature = "neural"))]
             Self::Neural(path) => Err(Error::Input(format!(
                 "the neural bank {} needs cuniform's `neural` feature",
@@ -151,16 +138,30 @@ impl BankSource {
             ))),
             Self::File(path) => {
                 let f = read_trajectories(path)?;
-                system.check_same_vehicle(&f.config.build()?, "bank file")?;
+                let made_for = f.config.build()?;
+                if let Some(s) = system {
+                    s.check_same_vehicle(&made_for, "bank file")?;
+                }
                 let t = truncate(f.trajectories, steps, n).map_err(|m| Error::format(path, m))?;
-                Ok((t, sys))
+                Ok((t, system.unwrap_or(&made_for).with_steps(steps)))
             }
         }
     }
 
     /// Build a bank of `n` trajectories of `steps` steps (it records the source's vehicle).
     pub fn build(&self, n: usize, steps: usize, seed: u64) -> Result<Arc<TrajectoryBank>> {
-        let (t, sys) = self.sample_with_system(n, steps, seed)?;
+        self.build_for(None, n, steps, seed)
+    }
+
+    /// [`BankSource::build`] for `system`'s vehicle when given (see [`BankSource::sample_for`]).
+    pub fn build_for(
+        &self,
+        system: Option<&System>,
+        n: usize,
+        steps: usize,
+        seed: u64,
+    ) -> Result<Arc<TrajectoryBank>> {
+        let (t, sys) = self.sample_for(system, n, steps, seed)?;
         Ok(Arc::new(TrajectoryBank::new(&t, &sys)?))
     }
 }
@@ -232,10 +233,7 @@ pub fn bank_file(
     steps: usize,
     seed: u64,
 ) -> Result<TrajectoryFile> {
-    let (trajectories, sys) = match system {
-        Some(s) => source.sample_for(s, n, steps, seed)?,
-        None => source.sample_with_system(n, steps, seed)?,
-    };
+    let (trajectories, sys) = source.sample_for(system, n, steps, seed)?;
     Ok(TrajectoryFile {
         config: sys.config,
         sampler: name.to_string(),
