@@ -1,23 +1,11 @@
 //! End-to-end tests of the `cuniform` binary: JSON outputs, files, and bad-input handling.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn cuniform(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cuniform"))
-        .args(args)
-        .output()
-        .expect("binary runs")
-}
+mod common;
 
-fn json(out: &Output) -> serde_json::Value {
-    assert!(
-        out.status.success(),
-        "failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("stdout is one JSON object")
-}
+use common::{cuniform, json};
 
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()

@@ -3,23 +3,11 @@
 //! every artefact kind (level sets, flow, model, bank), each exit code 2 naming both vehicles.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn cuniform(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_cuniform"))
-        .args(args)
-        .output()
-        .expect("binary runs")
-}
+mod common;
 
-fn json(out: &Output) -> serde_json::Value {
-    assert!(
-        out.status.success(),
-        "failed: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("stdout is one JSON object")
-}
+use common::{cuniform, json};
 
 /// Exit code 2 with a mismatch message naming the artefact's vehicle and the requested one.
 fn mismatch(out: &Output, made_for: &str, used_with: &str) {

@@ -93,9 +93,9 @@ fn deterministic_per_seed_and_thread_count() {
     }
 }
 
-#[test]
-fn all_colliding_scene_gives_finite_command() {
-    let cm = Costmap::from_circles(
+/// A 10 m costmap entirely inside one obstacle: every sample collides.
+fn inside_an_obstacle() -> Costmap {
+    Costmap::from_circles(
         &[Circle {
             x: 0.0,
             y: 0.0,
@@ -108,7 +108,12 @@ fn all_colliding_scene_gives_finite_command() {
         100,
         &InflationParams::default(),
     )
-    .unwrap();
+    .unwrap()
+}
+
+#[test]
+fn all_colliding_scene_gives_finite_command() {
+    let cm = inside_an_obstacle();
     let cost = PathCost::new(&cm, &[3.0, 0.0, 0.0], &PathCostParams::default()).unwrap();
     for kind in KINDS {
         let mut c = build(&small(kind, 1));
@@ -382,20 +387,7 @@ fn fallback_commands() {
 
 #[test]
 fn all_colliding_samples_give_the_configured_fallback() {
-    let cm = Costmap::from_circles(
-        &[Circle {
-            x: 0.0,
-            y: 0.0,
-            r: 50.0,
-        }],
-        -5.0,
-        -5.0,
-        0.1,
-        100,
-        100,
-        &InflationParams::default(),
-    )
-    .unwrap();
+    let cm = inside_an_obstacle();
     let cost = PathCost::new(&cm, &[3.0, 0.0, 0.0], &PathCostParams::default()).unwrap();
     let sys = resolve("ks-speed").unwrap();
     let mut cfg = ControllerConfig::for_system(ControllerKind::Mppi, &sys).unwrap();
