@@ -251,48 +251,31 @@ pub fn shift_left(u: &mut [f64]) {
     shift_by(u, 1.0);
 }
 
-/// [`shift_by`] for a flattened sequence of `dims` control entries per step (`u[t * dims + d]`):
-/// each entry's sequence is shifted on its own. `dims == 1` is exactly [`shift_by`].
-pub fn shift_by_dims(u: &mut [f64], dims: usize, s: f64) {
-    if dims <= 1 {
-        return shift_by(u, s);
-    }
-    let n = u.len() / dims;
-    let mut col = [0.0f64; 64];
-    let mut heap = Vec::new();
-    let buf: &mut [f64] = if n <= col.len() {
-        &mut col[..n]
-    } else {
-        heap.resize(n, 0.0);
-        &mut heap
-    };
-    for d in 0..dims {
-        for t in 0..n {
-            buf[t] = u[t * dims + d];
-        }
-        shift_by(buf, s);
-        for t in 0..n {
-            u[t * dims + d] = buf[t];
-        }
-    }
-}
-
 /// Shift a control sequence left by `s` steps (fractional: linear interpolation), holding the
 /// last element. `s` = control period / model dt keeps the warm start in step with real time
 /// (0.5 for a 10 Hz loop on 0.2 s steps; the released code shifts by 1).
 pub fn shift_by(u: &mut [f64], s: f64) {
-    let n = u.len();
+    shift_by_dims(u, 1, s);
+}
+
+/// [`shift_by`] for a flattened sequence of `dims` control entries per step (`u[t * dims + d]`):
+/// each entry's sequence is shifted on its own.
+pub fn shift_by_dims(u: &mut [f64], dims: usize, s: f64) {
+    let dims = dims.max(1);
+    let n = u.len() / dims;
     if n < 2 || s.is_nan() || s <= 0.0 {
         return;
     }
     let last = (n - 1) as f64;
-    for t in 0..n {
-        let x = (t as f64 + s).min(last);
-        let i = x.floor() as usize;
-        let f = x - i as f64;
-        let j = (i + 1).min(n - 1);
-        // Reads at indices >= t only, so the in-place forward sweep is safe.
-        u[t] = u[i] * (1.0 - f) + u[j] * f;
+    for d in 0..dims {
+        for t in 0..n {
+            let x = (t as f64 + s).min(last);
+            let i = x.floor() as usize;
+            let f = x - i as f64;
+            let j = (i + 1).min(n - 1);
+            // Reads at steps >= t only, so the in-place forward sweep is safe.
+            u[t * dims + d] = u[i * dims + d] * (1.0 - f) + u[j * dims + d] * f;
+        }
     }
 }
 

@@ -48,6 +48,8 @@ pub struct RolloutModel {
     pub lo: [f32; MAX_CONTROLS],
     /// Upper bound of each control entry, f32.
     pub hi: [f32; MAX_CONTROLS],
+    lo64: [f64; MAX_CONTROLS],
+    hi64: [f64; MAX_CONTROLS],
     dims: usize,
     v_dt: f32,
     k: f32,
@@ -96,6 +98,8 @@ impl RolloutModel {
             vehicle: *vehicle,
             lo: [lo[0] as f32, lo[1] as f32],
             hi: [hi[0] as f32, hi[1] as f32],
+            lo64: lo,
+            hi64: hi,
             dims: vehicle.dims(),
             v_dt: v_dt as f32,
             k: k as f32,
@@ -119,9 +123,8 @@ impl RolloutModel {
     /// Clamp control entry `j` of a flattened sequence (f64).
     #[inline(always)]
     pub fn clamp_f64(&self, j: usize, v: f64) -> f64 {
-        let (lo, hi) = self.vehicle.bounds();
         let d = if self.dims == 1 { 0 } else { j % self.dims };
-        v.clamp(lo[d], hi[d])
+        v.clamp(self.lo64[d], self.hi64[d])
     }
 
     /// One f64 step under control `u` (`dims` entries), for predicted states and tests.
