@@ -291,8 +291,8 @@ impl SystemConfig {
                 finite_positive("dynamics.wheelbase", l)?;
                 Model::Bicycle(KinematicBicycle::new(speed, l))
             }
-            // With a speed control the level-set model is not used (guarded by
-            // `System::require_constant_speed`); Dubins at the top speed keeps the field valid.
+            // With a speed control the actions step through the vehicle
+            // (`System::propagator`); the unicycle's model only supplies the state dimensions.
             "dubins" | "unicycle" => Model::Dubins(Dubins::new(speed)),
             "random_walk" => Model::RandomWalk(RandomWalk::new(speed)),
             other => {
@@ -431,8 +431,8 @@ impl System {
         SystemConfig::from_toml(text, Path::new("<string>"))?.build()
     }
 
-    /// Error unless the system has constant speed (no `actions.speeds`): level sets, the flow
-    /// and Neural C-Uniform are built on the constant-speed action set only, for now. `what`
+    /// Error unless the system has constant speed (no `actions.speeds`): for the samplers that
+    /// draw one scalar action per step (the Gaussian-noise and perturbed samplers). `what`
     /// names the refused operation.
     pub fn require_constant_speed(&self, what: &str) -> Result<()> {
         if self.speeds.is_empty() && self.config.dynamics.model != "unicycle" {
@@ -440,7 +440,7 @@ impl System {
         } else {
             Err(Error::Input(format!(
                 "{what} need a constant-speed system; this {} has speed as a control \
-                 (actions.speeds); use a uniform-action bank (`cuniform bank --sampler uniform`)",
+                 (actions.speeds); use the uniform, flow or neural sampler",
                 self.config.dynamics.model
             )))
         }
@@ -506,9 +506,46 @@ impl System {
         }
     }
 
-    /// A [`Propagator`] for this system's model, actions and time step.
+    /// Number of discrete actions: the angles, times the speeds when speed is a control.
+    pub fn action_count(&self) -> usize {
+        self.actions.len() * self.speeds.len().max(1)
+    }
+
+    /// Entries per control vector of one action (1 at constant speed, 2 with speeds).
+    pub fn control_dims(&self) -> usize {
+        if self.speeds.is_empty() {
+            1
+        } else {
+            2
+        }
+    }
+
+    /// A [`Propagator`] for this system's discrete action set (the product of angles and
+    /// speeds when speed is a control) and time step.
     pub fn propagator(&self) -> Propagator {
-        Propagator::new(&self.model, &self.actions, self.dt)
+        self.propagator_with(&self.actions)
+    }
+
+    /// A [`Propagator`] for the angles `angles` in place of the system's own (a policy trained
+    /// on another angle set), times the system's speeds when speed is a control.
+    pub fn propagator_with(&self, angles: &[f64]) -> Propagator {
+        match &self.vehicle {
+            Some(v) if !self.speeds.is_empty() => {
+                Propagator::with_speeds(v, angles, &self.speeds, self.dt)
+                    .expect("a validated system with speeds has a speed-controlled vehicle")
+            }
+            _ => Propagator::new(&self.model, angles, self.dt),
+        }
+    }
+
+    /// [`System::propagator_with`] with the rounding of [`Propagator::batched`] for
+    /// constant-speed models (the flow graph's and the training's).
+    pub fn batched_propagator_with(&self, angles: &[f64]) -> Propagator {
+        if self.speeds.is_empty() {
+            Propagator::batched(&self.model, angles, self.dt)
+        } else {
+            self.propagator_with(angles)
+        }
     }
 
     /// The same system with a different number of steps (used for horizon extrapolation).

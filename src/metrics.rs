@@ -79,7 +79,7 @@ pub fn policy_mass(ls: &LevelSets, policy: &dyn Policy, k: usize) -> (Vec<f64>, 
     let sys = &ls.system;
     let n_next = ls.levels[k + 1].len();
     let prop = match policy.actions() {
-        Some(actions) => crate::dynamics::Propagator::new(&sys.model, actions, sys.dt),
+        Some(actions) => sys.propagator_with(actions),
         None => sys.propagator(),
     };
     let na = prop.len();

@@ -24,8 +24,8 @@
 //!     heading_bins = 40
 //! "#)?;
 //!
-//! // Candidate trajectories for this vehicle (uniform actions here; `cuniform prepare`
-//! // writes a Neural C-Uniform bank file for constant-speed vehicles).
+//! // Candidate trajectories for this vehicle (uniform actions here, to keep the example
+//! // quick; `cuniform prepare` writes its Neural C-Uniform bank file).
 //! let bank = TrajectoryBank::new(&UniformSampler::new(&car).sample(2000, car.steps, 1)?, &car)?;
 //!
 //! // CU-MPPI on this vehicle, with the paper's cost J plus a steering-effort term.

@@ -152,9 +152,6 @@ pub fn prepare(system: &System, opts: &PrepareOptions, dir: &Path) -> Result<Pre
             format!("must be 1 to 1000, got {bank_steps}"),
         ));
     }
-    if opts.sampler != PrepareSampler::Uniform {
-        system.require_constant_speed("Neural C-Uniform and flow banks")?;
-    }
     if opts.sampler == PrepareSampler::Neural {
         opts.train.validate()?;
     }
@@ -304,19 +301,31 @@ mod tests {
         assert_eq!((bank.len(), bank.steps(), bank.dims()), (500, 15, 2));
         assert!(bank.vehicle().same_as(&sys.vehicle.unwrap()));
         assert!(dir.path().join("prepare.json").exists());
-        // Speed-controlled vehicles have no level sets yet: a clear error, nothing written.
-        let other = tempfile::tempdir().unwrap();
-        let e = prepare(
-            &sys,
+        // A flow bank for the same vehicle: level sets over the product of steering angles
+        // and speeds, and control vectors rolled through the vehicle.
+        let short = sys.with_steps(4);
+        let flow = tempfile::tempdir().unwrap();
+        let r = prepare(
+            &short,
             &PrepareOptions {
-                bank_size: 10,
+                sampler: PrepareSampler::Flow,
+                bank_size: 300,
                 ..PrepareOptions::default()
             },
-            other.path(),
+            flow.path(),
         )
-        .unwrap_err();
-        assert!(e.to_string().contains("constant-speed"), "{e}");
-        assert!(std::fs::read_dir(other.path()).unwrap().next().is_none());
+        .unwrap();
+        assert_eq!(r.level_set_sizes.len(), 5);
+        let f = crate::sampler::read_trajectories(&r.bank).unwrap();
+        let t = &f.trajectories;
+        assert_eq!((t.n, t.steps, t.dims), (300, 4, 2));
+        let v = sys.vehicle.unwrap();
+        for i in [0, 150, 299] {
+            let st = t.states_of(i);
+            for (k, u) in t.actions_of(i).chunks(2).enumerate() {
+                assert_eq!(v.step(&st[k], u, sys.dt), st[k + 1]);
+            }
+        }
         assert!(prepare(
             &sys,
             &PrepareOptions {

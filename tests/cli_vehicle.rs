@@ -45,6 +45,85 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// A car with speed as a control (reverse included) on a coarse grid, so training is quick.
+const SPEED_CAR: &str = r#"
+[dynamics]
+model = "bicycle"
+wheelbase = 0.324
+[actions]
+min = -30.0
+max = 30.0
+count = 7
+speeds = [-1.0, 1.0]
+[time]
+dt = 0.2
+horizon = 2.0
+[grid]
+cell_x = 0.2
+cell_y = 0.2
+heading_bins = 20
+"#;
+
+#[test]
+fn prepare_a_speed_controlled_car_and_reverse_to_a_goal_with_its_neural_bank() {
+    let dir = tempfile::tempdir().unwrap();
+    let car = write(dir.path(), "speed-car.toml", SPEED_CAR);
+    let out = dir.path().join("prep");
+    let v = json(&cuniform(&[
+        "prepare",
+        "--config",
+        &car,
+        "--out",
+        s(&out),
+        "--epochs",
+        "1",
+        "--bank-size",
+        "3000",
+        "--json",
+    ]));
+    assert_eq!(v["sampler"], "neural", "{v}");
+    assert_eq!(v["level_set_sizes"].as_array().unwrap().len(), 11);
+    let bank = out.join("bank.cuntraj");
+    let v = json(&cuniform(&[
+        "run",
+        "--config",
+        &car,
+        "--bank",
+        s(&bank),
+        "--controller",
+        "cu_mppi",
+        "--goal=-1.5,0,0",
+        "--goal-tolerance",
+        "0.3",
+        "--heading-tolerance",
+        "20",
+        "--out",
+        s(&dir.path().join("rev.png")),
+        "--json",
+    ]));
+    assert_eq!(v["outcome"], "success", "{v}");
+    // The model refuses the same car with another speed set.
+    let slow = write(
+        dir.path(),
+        "slow.toml",
+        &SPEED_CAR.replace("[-1.0, 1.0]", "[-0.5, 1.0]"),
+    );
+    let o = cuniform(&[
+        "bank",
+        "--config",
+        &slow,
+        "--model",
+        s(&out.join("model.safetensors")),
+        "--n",
+        "10",
+        "--out",
+        s(&dir.path().join("b.cuntraj")),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("speeds"), "{err}");
+}
+
 #[test]
 fn prepare_then_run_to_a_goal_behind_and_refuse_other_vehicles() {
     let dir = tempfile::tempdir().unwrap();
@@ -280,16 +359,6 @@ fn uniform_bank_for_a_speed_vehicle_and_world_files() {
                 "0",
             ],
             "--bank-size",
-        ),
-        (
-            vec![
-                "prepare",
-                "--config",
-                "ks-speed",
-                "--out",
-                s(&dir.path().join("p")),
-            ],
-            "constant-speed",
         ),
         (vec!["bank", "--n", "99999999", "--out", "b.cuntraj"], "--n"),
         (

@@ -379,3 +379,69 @@ fn padding_target_sets_the_samples_per_level() {
     let total = |v: &[(usize, usize)]| v.iter().map(|x| x.1).sum::<usize>();
     assert!(total(&small) * 2 < total(&full));
 }
+
+/// A small car with speed as a control, reverse included (7 steering angles x 3 speeds).
+const SPEED_CAR: &str = "[dynamics]\nmodel = \"bicycle\"\nwheelbase = 0.324\n\
+     [actions]\nmin = -30.0\nmax = 30.0\ncount = 7\nspeeds = [-1.0, 0.5, 1.0]\n\
+     [time]\ndt = 0.2\nhorizon = 0.8\n\
+     [grid]\ncell_x = 0.1\ncell_y = 0.1\nheading_bins = 40\n";
+
+#[test]
+fn speed_controlled_policy_covers_the_product_set_and_beats_uniform_actions() {
+    let sys = System::from_toml(SPEED_CAR).unwrap();
+    let ls = LevelSets::compute(&sys, false).unwrap();
+    let cfg = TrainConfig {
+        actions: PolicyActions {
+            count: 7,
+            min: None,
+            max: None,
+        },
+        ..quick(4)
+    };
+    let (model, report) = neural::train(&cfg, &ls, false).unwrap();
+    assert_eq!(model.action_count(), 21);
+    assert_eq!(model.meta.speeds, sys.speeds);
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (m, b) = (
+        mean(&report.final_one_step),
+        mean(&report.baseline_one_step),
+    );
+    eprintln!(
+        "final {:?}\nbaseline {:?}",
+        report.final_one_step, report.baseline_one_step
+    );
+    assert!(m > b, "mean one-step uniformity: model {m} vs uniform {b}");
+
+    // The file round-trips with its speeds; the sampler draws control vectors of the product
+    // set and its states are the vehicle's own steps.
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("speed.safetensors");
+    model.save(&path).unwrap();
+    let back = Model::load_for(&path, &sys).unwrap();
+    assert_eq!(back, model);
+    let s = NeuralSampler::for_system(back, &sys).unwrap();
+    let t = s.sample(600, 4, 1).unwrap();
+    assert_eq!(t.dims, 2);
+    let (_, set) = sys.control_set();
+    let vehicle = sys.vehicle.unwrap();
+    let mut reversed = 0;
+    for i in 0..t.n {
+        let st = t.states_of(i);
+        for (k, u) in t.actions_of(i).chunks(2).enumerate() {
+            assert!(set.chunks(2).any(|c| c == u), "{u:?} is not an action");
+            assert_eq!(vehicle.step(&st[k], u, sys.dt), st[k + 1]);
+            reversed += (u[1] < 0.0) as usize;
+        }
+    }
+    assert!(reversed > 0, "the policy never reverses");
+
+    // Another speed set, or the constant-speed car, is a mismatch naming both.
+    let other = System::from_toml(&SPEED_CAR.replace("-1.0, 0.5, 1.0", "-1.0, 1.0")).unwrap();
+    let e = Model::load_for(&path, &other).unwrap_err();
+    assert!(
+        matches!(e, Error::Mismatch(_)) && e.to_string().contains("speeds"),
+        "{e}"
+    );
+    let e = Model::load_for(&path, &resolve("ks").unwrap()).unwrap_err();
+    assert!(matches!(e, Error::Mismatch(_)), "{e}");
+}

@@ -17,7 +17,8 @@ pub use vehicle::{Vehicle, MAX_CONTROLS};
 /// A state: `(x, y, heading)` for cars, `(x, y, 0)` for the planar random walk.
 pub type State = [f64; 3];
 
-/// A discrete-time, constant-speed system with a scalar action.
+/// A discrete-time, constant-speed system with a scalar action (the level-set models; vehicles
+/// with speed as a control step through [`Vehicle`] and [`Propagator::with_speeds`]).
 pub trait Dynamics: Send + Sync {
     /// Number of meaningful state dimensions (2 or 3). Dimension 2, when present, is a heading.
     fn dims(&self) -> usize;
@@ -47,32 +48,126 @@ pub trait Dynamics: Send + Sync {
     }
 }
 
-/// A model bound to an action set and a time step, with the per-action constants precomputed
-/// (the bicycle's `v / L * tan(delta) * dt`), for the hot loops that propagate many states by
-/// every action. Results are bit-identical to [`Dynamics::step`].
+/// A model bound to a discrete action set and a time step, with the per-action constants
+/// precomputed (the bicycle's `v / L * tan(delta) * dt`), for the hot loops that propagate many
+/// states by every action (level sets, the flow graph, training, the samplers). Action `k` is
+/// one control vector ([`Propagator::control`]): the angle alone for constant-speed models,
+/// `(angle, speed)` for vehicles with speed as a control (the product set in angle-major
+/// order). Results are bit-identical to [`Dynamics::step`] and [`Vehicle::step`].
 #[derive(Debug, Clone)]
 pub struct Propagator {
-    model: Model,
+    law: Law,
     dt: f64,
     /// Per-action heading (or y) increment.
     incs: Vec<f64>,
+    /// Per-action forward speed, for [`Law::SpeedControl`] only.
+    speeds: Vec<f64>,
+    /// Control vectors, `dims` entries per action.
+    controls: Vec<f64>,
+    dims: usize,
+}
+
+/// How a propagator advances a state (the step of each model, with its constants).
+#[derive(Debug, Clone, Copy)]
+enum Law {
+    /// The paper's bicycle at constant speed: position along the old heading.
+    Bicycle { speed: f64 },
+    /// Dubins: heading first, then the position along the new heading.
+    Dubins { speed: f64 },
+    /// The planar random walk.
+    RandomWalk { speed: f64 },
+    /// The bicycle with speed control and the unicycle: position along the old heading at the
+    /// action's own speed, then the heading increment.
+    SpeedControl,
 }
 
 impl Propagator {
-    /// Bind `model` to `actions` and `dt`.
+    /// Bind a constant-speed `model` to `actions` and `dt`.
     pub fn new(model: &Model, actions: &[f64], dt: f64) -> Self {
-        let incs = actions
-            .iter()
-            .map(|&u| match model {
-                Model::Bicycle(m) => m.speed / m.wheelbase * u.tan() * dt,
-                Model::Dubins(_) | Model::RandomWalk(_) => u * dt,
-            })
-            .collect();
+        let (law, incs) = match model {
+            Model::Bicycle(m) => (
+                Law::Bicycle { speed: m.speed },
+                actions
+                    .iter()
+                    .map(|&u| m.speed / m.wheelbase * u.tan() * dt)
+                    .collect(),
+            ),
+            Model::Dubins(m) => (
+                Law::Dubins { speed: m.speed },
+                actions.iter().map(|&u| u * dt).collect(),
+            ),
+            Model::RandomWalk(m) => (
+                Law::RandomWalk { speed: m.speed },
+                actions.iter().map(|&u| u * dt).collect(),
+            ),
+        };
         Self {
-            model: model.clone(),
+            law,
             dt,
             incs,
+            speeds: Vec::new(),
+            controls: actions.to_vec(),
+            dims: 1,
         }
+    }
+
+    /// [`Propagator::new`] with the rounding of [`Dynamics::step_all`] instead of
+    /// [`Dynamics::step`]: the bicycle's heading increment is `(v / L * dt) * tan(delta)`.
+    /// The flow graph and the training propagate this way and the level sets the other way;
+    /// both are kept so the committed artefacts reproduce bit for bit.
+    pub fn batched(model: &Model, actions: &[f64], dt: f64) -> Self {
+        let mut p = Self::new(model, actions, dt);
+        if let Model::Bicycle(m) = model {
+            let k = m.speed / m.wheelbase * dt;
+            p.incs = actions.iter().map(|&u| k * u.tan()).collect();
+        }
+        p
+    }
+
+    /// Bind a speed-controlled `vehicle` ([`Vehicle::BicycleSpeed`] or [`Vehicle::Unicycle`])
+    /// to the product of `angles` (steering angles or turn rates, rad) and `speeds` (m/s) at
+    /// `dt`; action `k` is `(angles[k / speeds.len()], speeds[k % speeds.len()])`. Constant-speed
+    /// vehicles take [`Propagator::new`] and are refused here.
+    pub fn with_speeds(
+        vehicle: &Vehicle,
+        angles: &[f64],
+        speeds: &[f64],
+        dt: f64,
+    ) -> crate::error::Result<Self> {
+        let wheelbase = match *vehicle {
+            Vehicle::BicycleSpeed { wheelbase, .. } => Some(wheelbase),
+            Vehicle::Unicycle { .. } => None,
+            _ => {
+                return Err(crate::error::Error::Input(format!(
+                    "{} has no speed control",
+                    vehicle.describe()
+                )))
+            }
+        };
+        let n = angles.len() * speeds.len();
+        let (mut incs, mut vs, mut controls) = (
+            Vec::with_capacity(n),
+            Vec::with_capacity(n),
+            Vec::with_capacity(2 * n),
+        );
+        for &a in angles {
+            for &v in speeds {
+                incs.push(match wheelbase {
+                    Some(l) => v / l * a.tan() * dt,
+                    None => a * dt,
+                });
+                vs.push(v);
+                controls.extend_from_slice(&[a, v]);
+            }
+        }
+        Ok(Self {
+            law: Law::SpeedControl,
+            dt,
+            incs,
+            speeds: vs,
+            controls,
+            dims: 2,
+        })
     }
 
     /// Number of actions.
@@ -85,31 +180,72 @@ impl Propagator {
         self.incs.is_empty()
     }
 
+    /// Entries per control vector (1 for constant-speed models, 2 with a speed control).
+    pub fn dims(&self) -> usize {
+        self.dims
+    }
+
+    /// The control vector of action `k` ([`Propagator::dims`] entries).
+    #[inline]
+    pub fn control(&self, k: usize) -> &[f64] {
+        &self.controls[k * self.dims..(k + 1) * self.dims]
+    }
+
     /// Next state under every action (`out.len()` must equal [`Propagator::len`]).
     #[inline]
     pub fn step_all(&self, s: &State, out: &mut [State]) {
         let dt = self.dt;
-        match &self.model {
-            Model::Bicycle(m) => {
+        match self.law {
+            Law::Bicycle { speed } => {
                 let (sin, cos) = s[2].sin_cos();
-                let x = s[0] + m.speed * cos * dt;
-                let y = s[1] + m.speed * sin * dt;
+                let x = s[0] + speed * cos * dt;
+                let y = s[1] + speed * sin * dt;
                 for (o, &inc) in out.iter_mut().zip(&self.incs) {
                     *o = [x, y, s[2] + inc];
                 }
             }
-            Model::Dubins(m) => {
+            Law::Dubins { speed } => {
                 for (o, &inc) in out.iter_mut().zip(&self.incs) {
                     let th = s[2] + inc;
                     let (sin, cos) = th.sin_cos();
-                    *o = [s[0] + m.speed * cos * dt, s[1] + m.speed * sin * dt, th];
+                    *o = [s[0] + speed * cos * dt, s[1] + speed * sin * dt, th];
                 }
             }
-            Model::RandomWalk(m) => {
-                let x = s[0] + m.speed * dt;
+            Law::RandomWalk { speed } => {
+                let x = s[0] + speed * dt;
                 for (o, &inc) in out.iter_mut().zip(&self.incs) {
                     *o = [x, s[1] + inc, 0.0];
                 }
+            }
+            Law::SpeedControl => {
+                let (sin, cos) = s[2].sin_cos();
+                for ((o, &inc), &v) in out.iter_mut().zip(&self.incs).zip(&self.speeds) {
+                    *o = [s[0] + v * cos * dt, s[1] + v * sin * dt, s[2] + inc];
+                }
+            }
+        }
+    }
+
+    /// Next state under action `k` alone.
+    #[inline]
+    pub fn step(&self, s: &State, k: usize) -> State {
+        let dt = self.dt;
+        let inc = self.incs[k];
+        match self.law {
+            Law::Bicycle { speed } => {
+                let (sin, cos) = s[2].sin_cos();
+                [s[0] + speed * cos * dt, s[1] + speed * sin * dt, s[2] + inc]
+            }
+            Law::Dubins { speed } => {
+                let th = s[2] + inc;
+                let (sin, cos) = th.sin_cos();
+                [s[0] + speed * cos * dt, s[1] + speed * sin * dt, th]
+            }
+            Law::RandomWalk { speed } => [s[0] + speed * dt, s[1] + inc, 0.0],
+            Law::SpeedControl => {
+                let v = self.speeds[k];
+                let (sin, cos) = s[2].sin_cos();
+                [s[0] + v * cos * dt, s[1] + v * sin * dt, s[2] + inc]
             }
         }
     }
@@ -250,6 +386,65 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn batched_propagator_is_bit_identical_to_step_all() {
+        let actions = [-0.5, -0.123, 0.0, 0.3, 0.52];
+        for model in [
+            Model::Bicycle(KinematicBicycle::new(1.0, 0.324)),
+            Model::Dubins(Dubins::new(1.0)),
+            Model::RandomWalk(RandomWalk::new(1.0)),
+        ] {
+            let p = Propagator::batched(&model, &actions, 0.2);
+            let (mut a, mut b) = ([[0.0; 3]; 5], [[0.0; 3]; 5]);
+            for s0 in [[0.3, -0.2, 1.1], [0.0; 3], [-4.0, 2.0, -3.0]] {
+                p.step_all(&s0, &mut a);
+                model.step_all(&s0, &actions, 0.2, &mut b);
+                if model.dims() == 2 {
+                    b.iter_mut().for_each(|s| s[2] = 0.0);
+                }
+                assert_eq!(a, b, "{}", model.name());
+            }
+        }
+    }
+
+    #[test]
+    fn speed_propagator_is_the_vehicles_step_over_the_product_set() {
+        let angles = [-0.4, -0.1, 0.0, 0.25];
+        let speeds = [-1.0, 0.0, 0.5, 2.0];
+        for v in [
+            Vehicle::BicycleSpeed {
+                wheelbase: 0.324,
+                max_steer: 0.5,
+                min_speed: -1.0,
+                max_speed: 2.0,
+            },
+            Vehicle::Unicycle {
+                max_turn_rate: 0.5,
+                min_speed: -1.0,
+                max_speed: 2.0,
+            },
+        ] {
+            let p = Propagator::with_speeds(&v, &angles, &speeds, 0.2).unwrap();
+            assert_eq!((p.len(), p.dims()), (16, 2));
+            let mut out = [[0.0; 3]; 16];
+            for s0 in [[0.3, -0.2, 1.1], [0.0; 3], [-4.0, 2.0, -3.0]] {
+                p.step_all(&s0, &mut out);
+                for (k, o) in out.iter().enumerate() {
+                    let u = [angles[k / 4], speeds[k % 4]];
+                    assert_eq!(p.control(k), &u[..]);
+                    let e = v.step(&s0, &u, 0.2);
+                    assert_eq!(*o, e, "{} action {k}", v.name());
+                    assert_eq!(p.step(&s0, k), e);
+                }
+            }
+        }
+        let constant = Vehicle::Dubins {
+            speed: 1.0,
+            max_turn_rate: 1.0,
+        };
+        assert!(Propagator::with_speeds(&constant, &angles, &speeds, 0.2).is_err());
     }
 
     #[test]

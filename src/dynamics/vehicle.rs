@@ -154,11 +154,14 @@ impl Vehicle {
                 speed, wheelbase, ..
             } => bicycle_step(s, c[0], speed, wheelbase, dt),
             Vehicle::BicycleSpeed { wheelbase, .. } => bicycle_step(s, c[0], c[1], wheelbase, dt),
-            Vehicle::Unicycle { .. } => [
-                s[0] + c[1] * s[2].cos() * dt,
-                s[1] + c[1] * s[2].sin() * dt,
-                s[2] + c[0] * dt,
-            ],
+            Vehicle::Unicycle { .. } => {
+                let (sin, cos) = s[2].sin_cos();
+                [
+                    s[0] + c[1] * cos * dt,
+                    s[1] + c[1] * sin * dt,
+                    s[2] + c[0] * dt,
+                ]
+            }
             Vehicle::Dubins { speed, .. } => {
                 let th = s[2] + c[0] * dt;
                 [

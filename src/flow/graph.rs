@@ -1,7 +1,7 @@
 //! Graph building: the arcs of each transition L_t -> L_{t+1} (every sub-cell sample stepped by
 //! every action, counted per target cell and action) and the pruning of dead ends.
 
-use crate::dynamics::{Dynamics, State};
+use crate::dynamics::State;
 use crate::error::{Error, Result};
 use crate::grid::CellKey;
 use crate::levelset::LevelSets;
@@ -121,8 +121,8 @@ pub(super) fn build_arcs(
     policy: Option<&dyn Policy>,
 ) -> Result<Transition> {
     let sys = &ls.system;
-    let actions = &sys.actions;
-    let na = actions.len();
+    let prop = sys.batched_propagator_with(&sys.actions);
+    let na = prop.len();
     let from = &ls.levels[t];
     let to = &ls.levels[t + 1];
     // Hash lookup of L_{t+1} positions: one probe instead of a cache-missing binary search
@@ -172,7 +172,7 @@ pub(super) fn build_arcs(
             for &cell in cells {
                 counter.clear();
                 for s in ls.samples_of(cell) {
-                    sys.model.step_all(&s, actions, sys.dt, &mut next);
+                    prop.step_all(&s, &mut next);
                     for (a, y) in next.iter().enumerate() {
                         let w = probs.get(row * na + a).copied().unwrap_or(0.0);
                         counter.add(sys.grid.key(y), a, w);

@@ -100,7 +100,7 @@ pub fn read_flow(path: &Path) -> Result<FlowNetwork> {
             levelsets.levels.len()
         )));
     }
-    let na = levelsets.system.actions.len();
+    let na = levelsets.system.action_count();
     let mut transitions = Vec::with_capacity(nt);
     for t in 0..nt {
         let n = r.count(4)?;

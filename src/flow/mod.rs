@@ -169,7 +169,7 @@ mod tests {
             }
             assert!(inflow.iter().all(|&f| f <= tr.live_from as f64));
             assert_eq!(inflow.iter().sum::<f64>(), tr.value);
-            let na = net.levelsets.system.actions.len();
+            let na = net.levelsets.system.action_count();
             for u in [0, tr.cells() / 2, tr.cells() - 1] {
                 let p = net.action_probs(t, u);
                 assert_eq!(p.len(), na);

@@ -109,7 +109,7 @@ impl FlowNetwork {
         let mut times = BuildTimes::default();
         let clock = std::time::Instant::now();
         let steps = ls.steps();
-        if ls.system.actions.len() > u16::MAX as usize {
+        if ls.system.action_count() > u16::MAX as usize {
             return Err(Error::Input("more than 65535 actions".into()));
         }
         if ls.levels.iter().any(|l| l.len() >= u32::MAX as usize) {
@@ -162,10 +162,10 @@ impl FlowNetwork {
         let steps = ls.steps();
         let mut ls = ls.clone();
         if let Some(a) = policy.actions() {
-            if a.len() > u16::MAX as usize {
+            ls.system.actions = a.to_vec();
+            if ls.system.action_count() > u16::MAX as usize {
                 return Err(Error::Input("more than 65535 actions".into()));
             }
-            ls.system.actions = a.to_vec();
         }
         let bar = progress::bar(steps as u64, "policy graph", show);
         let mut transitions = Vec::with_capacity(steps);
@@ -210,7 +210,7 @@ impl FlowNetwork {
     /// `sum_v f(u,v)/F_u * count_a(u,v)/count(u,v)`, with the arc probabilities of
     /// [`Transition::arc_probs`]. A dead cell, or any cell of the last level, gets uniform actions.
     pub fn action_probs(&self, t: usize, cell: usize) -> Vec<f64> {
-        let na = self.levelsets.system.actions.len();
+        let na = self.levelsets.system.action_count();
         let mut out = vec![0.0; na];
         self.action_probs_into(t, cell, &mut out);
         out

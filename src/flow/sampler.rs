@@ -12,7 +12,7 @@ use rayon::prelude::*;
 /// Every trajectory starts at the root cell. At a cell u of L_t the next cell is drawn with
 /// probability proportional to the arc's flow (uniform over the arcs when u carries no flow), then
 /// the action proportional to that arc's action counts. States are cell centres, actions are the
-/// system's action values. Trajectories are seeded per block of [`BLOCK`] with [`block_rng`], so
+/// system's control vectors (the angle, and the speed when speed is a control). Trajectories are seeded per block of [`BLOCK`] with [`block_rng`], so
 /// results are deterministic and independent of the thread count.
 #[derive(Debug, Clone, Copy)]
 pub struct FlowSampler<'a> {
@@ -56,13 +56,14 @@ impl Sampler for FlowSampler<'_> {
         }
         let ls = &net.levelsets;
         let grid = &ls.system.grid;
-        let actions = &ls.system.actions;
-        let mut out = Trajectories::zeros(n, steps);
+        let prop = ls.system.propagator();
+        let d = prop.dims();
+        let mut out = Trajectories::zeros_dims(n, steps, d);
         let w = steps + 1;
         let root: State = grid.center(ls.levels[0][0]);
         out.states
             .par_chunks_mut(BLOCK * w)
-            .zip(out.actions.par_chunks_mut((BLOCK * steps).max(1)))
+            .zip(out.actions.par_chunks_mut((BLOCK * steps * d).max(1)))
             .enumerate()
             .for_each(|(b, (states, acts))| {
                 let mut rng = block_rng(seed, b);
@@ -105,7 +106,8 @@ impl Sampler for FlowSampler<'_> {
                         }
                         u = tr.targets[e] as usize;
                         traj[t + 1] = grid.center(ls.levels[t + 1][u]);
-                        acts[i * steps + t] = actions[a as usize];
+                        let row = (i * steps + t) * d;
+                        acts[row..row + d].copy_from_slice(prop.control(a as usize));
                     }
                 }
             });
@@ -171,9 +173,39 @@ mod tests {
             );
         }
         // The policy view agrees with action_probs.
-        let mut p = vec![0.0; sys.actions.len()];
+        let mut p = vec![0.0; sys.action_count()];
         s.probs(1, &a.state(0, 1), &mut p);
         let cell = net.locate(1, &a.state(0, 1)).unwrap();
         assert_eq!(p, net.action_probs(1, cell));
+    }
+
+    #[test]
+    fn speed_controlled_flow_draws_control_vectors_along_its_arcs() {
+        let sys = resolve("diff-drive").unwrap().with_steps(4);
+        let ls = LevelSets::compute(&sys, false).unwrap();
+        let net = FlowNetwork::build(&ls, &FlowOptions::default(), false).unwrap();
+        assert!(net.flow_ratios().iter().all(|&r| r > 0.0 && r <= 1.0));
+        let t = FlowSampler::new(&net).sample(800, 4, 5).unwrap();
+        assert_eq!(t.dims, 2);
+        let prop = sys.propagator();
+        let mut speeds = std::collections::BTreeSet::new();
+        for i in 0..t.n {
+            let st = t.states_of(i);
+            for (k, u) in t.actions_of(i).chunks(2).enumerate() {
+                let a = (0..prop.len())
+                    .find(|&a| prop.control(a) == u)
+                    .expect("an action");
+                let from = net.locate(k, &st[k]).unwrap();
+                let to = net.locate(k + 1, &st[k + 1]).unwrap() as u32;
+                let tr = &net.transitions[k];
+                let e = tr
+                    .arcs_of(from)
+                    .find(|&e| tr.targets[e] == to)
+                    .expect("an arc");
+                assert!(tr.actions_of(e).any(|j| tr.action_ids[j] as usize == a));
+                speeds.insert((u[1] * 10.0) as i64);
+            }
+        }
+        assert_eq!(speeds.len(), 4, "every speed is drawn: {speeds:?}");
     }
 }

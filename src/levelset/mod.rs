@@ -40,7 +40,6 @@ impl LevelSets {
 
     /// Compute the level sets of `system` on another grid (the metrics' analysis grid).
     pub fn compute_on(system: &System, grid: &Grid, show: bool) -> Result<Self> {
-        system.require_constant_speed("level sets")?;
         let origin: State = [0.0; 3];
         let mut levels = vec![vec![grid.key(&origin)]];
         let mut visited: FxHashSet<CellKey> = levels[0].iter().copied().collect();
@@ -190,6 +189,43 @@ mod tests {
         let sizes = ls.sizes();
         assert_eq!(sizes[0], 1);
         assert!(sizes.windows(2).all(|w| w[1] > w[0]), "{sizes:?}");
+    }
+
+    /// L_1 of a speed-controlled vehicle is exactly the cells its true steps reach from the
+    /// origin's sub-cell samples over the product of angles and speeds.
+    fn first_level_is_the_vehicles_reach(name: &str) -> LevelSets {
+        let sys = resolve(name).unwrap().with_steps(3);
+        let ls = LevelSets::compute(&sys, false).unwrap();
+        let v = sys.vehicle.unwrap();
+        let (d, set) = sys.control_set();
+        let mut want: Vec<CellKey> = sys
+            .grid
+            .subcell_samples(&[0.0; 3], sys.subcell_divisor)
+            .iter()
+            .flat_map(|s| set.chunks(d).map(|u| sys.grid.key(&v.step(s, u, sys.dt))))
+            .filter(|&k| k != ls.levels[0][0])
+            .collect();
+        want.sort_unstable();
+        want.dedup();
+        assert_eq!(ls.levels[1], want, "{name}");
+        ls
+    }
+
+    #[test]
+    fn speed_controlled_level_sets_reverse_and_turn_on_the_spot() {
+        // The bicycle with reverse speeds reaches cells behind the start as well as ahead.
+        let ls = first_level_is_the_vehicles_reach("ks-speed");
+        let xs: Vec<f64> = ls.centers(1).iter().map(|c| c[0]).collect();
+        assert!(xs.iter().any(|&x| x < -0.15) && xs.iter().any(|&x| x > 0.15));
+        // The differential drive turns on the spot: L_1 holds the origin's position under
+        // other headings.
+        let ls = first_level_is_the_vehicles_reach("diff-drive");
+        let spot = ls
+            .centers(1)
+            .iter()
+            .filter(|c| c[0].abs() < 0.05 && c[1].abs() < 0.05)
+            .count();
+        assert!(spot >= 2, "{spot} on-the-spot cells");
     }
 
     #[test]

@@ -32,8 +32,12 @@ const FORMAT: &str = "cuniform-neural-policy";
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelMeta {
-    /// The policy's actions in internal units (radians for steering), `A` of them.
+    /// The policy's angles in internal units (radians for steering).
     pub actions: Vec<f64>,
+    /// The speeds (m/s) when speed is a control: the policy's `A` actions are then
+    /// `actions x speeds`, angle-major. Empty (and absent from the file) at constant speed.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub speeds: Vec<f64>,
     /// Step length the policy was trained for (s).
     pub dt: f64,
     /// Number of level-set transitions the training data covered (T of L_0..L_T).
@@ -68,14 +72,14 @@ impl Model {
         NetSpec {
             inputs: self.meta.inputs,
             hidden: self.meta.hidden,
-            outputs: self.meta.actions.len(),
+            outputs: self.action_count(),
             norm: self.meta.norm,
         }
     }
 
-    /// Number of actions A.
+    /// Number of actions A (angles times speeds when speed is a control).
     pub fn action_count(&self) -> usize {
-        self.meta.actions.len()
+        self.meta.actions.len() * self.meta.speeds.len().max(1)
     }
 
     /// The weights as `(name, shape, row-major values)`.
@@ -215,6 +219,21 @@ impl Model {
                 "model trained for dynamics {:?}, requested {:?}",
                 own.model, system.model
             ));
+        }
+        if self.meta.speeds != system.speeds || own.speeds != system.speeds {
+            return Err(format!(
+                "model trained for speeds {:?} m/s, requested {:?}",
+                self.meta.speeds, system.speeds
+            ));
+        }
+        if let (Some(a), Some(b)) = (&own.vehicle, &system.vehicle) {
+            if !system.speeds.is_empty() && !a.same_as(b) {
+                return Err(format!(
+                    "model trained for a {}, requested a {}",
+                    a.describe(),
+                    b.describe()
+                ));
+            }
         }
         if (self.meta.dt - system.dt).abs() > 1e-12 {
             return Err(format!(

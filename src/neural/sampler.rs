@@ -5,7 +5,7 @@ use super::model::Model;
 use super::net::Infer;
 use super::train::features;
 use crate::config::System;
-use crate::dynamics::{Dynamics, State};
+use crate::dynamics::{Dynamics, Propagator, State};
 use crate::error::{Error, Result};
 use crate::sampler::{block_rng, Policy, Sampler, Trajectories, BLOCK};
 use rand::Rng;
@@ -25,6 +25,8 @@ const CHUNK: usize = 16_384;
 pub struct NeuralSampler {
     model: Model,
     system: System,
+    /// The policy's actions (its angles, times the speeds when speed is a control).
+    prop: Propagator,
     infer: Mutex<Infer>,
 }
 
@@ -44,9 +46,11 @@ impl NeuralSampler {
 
     fn build(model: Model, system: System) -> Self {
         let infer = Mutex::new(Infer::new(&model.spec(), &model.weights));
+        let prop = system.propagator_with(&model.meta.actions);
         Self {
             model,
             system,
+            prop,
             infer,
         }
     }
@@ -56,7 +60,8 @@ impl NeuralSampler {
         &self.model
     }
 
-    /// The policy's actions (internal units); [`Policy::probs`] writes one value per action.
+    /// The policy's angles (internal units); [`Policy::probs`] writes one value per action,
+    /// and with speed as a control the actions are these angles times the system's speeds.
     pub fn actions(&self) -> &[f64] {
         &self.model.meta.actions
     }
@@ -99,11 +104,10 @@ impl Sampler for NeuralSampler {
             feature_count(self.system.model.dims()),
             self.model.meta.inputs
         );
-        let sys = &self.system;
-        let actions = self.actions();
-        let na = actions.len();
+        let prop = &self.prop;
+        let (na, d) = (prop.len(), prop.dims());
         let mut rngs: Vec<_> = (0..n.div_ceil(BLOCK)).map(|b| block_rng(seed, b)).collect();
-        let mut out = Trajectories::zeros(n, steps);
+        let mut out = Trajectories::zeros_dims(n, steps, d);
         let mut cur: Vec<State> = vec![[0.0; 3]; n];
         let w = steps + 1;
         for t in 0..steps {
@@ -120,9 +124,9 @@ impl Sampler for NeuralSampler {
                 } else {
                     categorical(&probs[i * na..(i + 1) * na], rng.random::<f64>())
                 };
-                let u = actions[a];
-                *s = sys.model.step(s, u, sys.dt);
-                out.actions[i * steps + t] = u;
+                *s = prop.step(s, a);
+                let row = (i * steps + t) * d;
+                out.actions[row..row + d].copy_from_slice(prop.control(a));
                 out.states[i * w + t + 1] = *s;
             }
         }

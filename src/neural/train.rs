@@ -87,7 +87,7 @@ pub struct TrainReport {
 }
 
 /// One-step uniformity of L_{k+1}: every cell centre of L_k has weight 1, its actions are
-/// weighted by `probs` (one row of `actions.len()` values per state), next states are
+/// weighted by `probs` (one row per state: `actions` times the system's speeds), next states are
 /// hard-assigned to the cells of L_{k+1}, mass landing elsewhere is dropped, and the result is
 /// `H(p) / ln |L_{k+1}|` (1 when |L_{k+1}| = 1, 0 when nothing lands).
 pub fn one_step_uniformity(
@@ -178,7 +178,9 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
     let sys = &ls.system;
     let dims = sys.model.dims();
     let actions = cfg.actions.values(sys)?;
-    let na = actions.len();
+    // The policy's actions: its angles, times the system's speeds when speed is a control.
+    let prop = sys.batched_propagator_with(&actions);
+    let na = prop.len();
     let big_t = ls.steps();
     let spec = NetSpec {
         inputs: feature_count(dims),
@@ -350,7 +352,7 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
                 for &i in &order[a..b] {
                     let s = &tr.sources[i];
                     push_features(s, dims, &mut x);
-                    sys.model.step_all(s, &actions, sys.dt, &mut next_states);
+                    prop.step_all(s, &mut next_states);
                     match &grid {
                         Some(g) => {
                             stencils.extend(next_states.iter().map(|y| g.lattice().stencil(y)))
@@ -460,6 +462,7 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
         system: sys.config.clone(),
         meta: ModelMeta {
             actions,
+            speeds: sys.speeds.clone(),
             dt: sys.dt,
             trained_steps: big_t,
             hidden: cfg.hidden,

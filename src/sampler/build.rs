@@ -191,14 +191,21 @@ impl<S: Sampler> Sampler for Rerolled<'_, S> {
     }
 }
 
-/// Replace the states of `t` by the true rollout of its actions from the origin.
+/// Replace the states of `t` by the true rollout of its actions from the origin: through the
+/// system's model for scalar actions, through its vehicle for control vectors (speed as a
+/// control).
 pub fn reroll(system: &System, t: &mut Trajectories) {
     let w = t.steps + 1;
+    let d = t.dims;
     for i in 0..t.n {
         let mut s = [0.0; 3];
         t.states[i * w] = s;
         for k in 0..t.steps {
-            s = system.model.step(&s, t.actions[i * t.steps + k], system.dt);
+            let u = &t.actions[(i * t.steps + k) * d..(i * t.steps + k + 1) * d];
+            s = match &system.vehicle {
+                Some(v) if d > 1 => v.step(&s, u, system.dt),
+                _ => system.model.step(&s, u[0], system.dt),
+            };
             t.states[i * w + k + 1] = s;
         }
     }

@@ -96,8 +96,9 @@ impl<S: Sampler + ?Sized> Sampler for &S {
 
 /// A state-feedback action distribution p(u|x) over a discrete action set.
 pub trait Policy: Sync {
-    /// The policy's own action set (internal units), if it differs from the system's (the
-    /// neural policy uses 45 steering values where the level sets use 13).
+    /// The policy's own angles (internal units), if they differ from the system's (the
+    /// neural policy uses 45 steering values where the level sets use 13). With speed as a
+    /// control the policy's actions are these angles times the system's speeds, angle-major.
     fn actions(&self) -> Option<&[f64]> {
         None
     }
