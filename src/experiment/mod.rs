@@ -3,6 +3,7 @@
 
 pub mod episodes;
 pub mod single;
+pub mod stats;
 pub mod suite;
 mod suite_tables;
 pub mod uniformity;

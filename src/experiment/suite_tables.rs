@@ -2,6 +2,7 @@
 //! paper's Table I / Table II layouts.
 
 use super::episodes::{EpisodeRow, Results};
+use super::stats::{differ, rate_with_interval, wilson, Z95};
 use crate::scenario::barn;
 use std::collections::BTreeMap;
 use std::fmt::Write;
@@ -26,14 +27,7 @@ pub fn paper_layout(res: &Results) -> Option<String> {
         by.entry(r.method.clone()).or_default().push(r);
     }
     let rate = |rows: &[&EpisodeRow]| -> String {
-        if rows.is_empty() {
-            "-".into()
-        } else {
-            format!(
-                "{:.2}",
-                rows.iter().filter(|r| r.success()).count() as f64 / rows.len() as f64
-            )
-        }
+        rate_with_interval(rows.iter().filter(|r| r.success()).count(), rows.len())
     };
     let mut s = String::new();
     match res.experiment.as_str() {
@@ -205,12 +199,12 @@ fn detail_table(res: &Results) -> String {
         res.shard
     );
     let score_col = barn_data.is_some();
-    let _ = write!(s, "| group | method | success | rate | collisions | mean time of successes (s) | mean path length (m) | median control step (ms) |");
+    let _ = write!(s, "| group | method | success | rate | 95 % interval | collisions | mean time of successes (s) | mean path length (m) | median control step (ms) |");
     if score_col {
         s.push_str(" BARN score |");
     }
     s.push('\n');
-    s.push_str("|---|---|---|---|---|---|---|---|");
+    s.push_str("|---|---|---|---|---|---|---|---|---|");
     if score_col {
         s.push_str("---|");
     }
@@ -223,9 +217,10 @@ fn detail_table(res: &Results) -> String {
                 "-".into()
             }
         };
+        let (lo, hi) = wilson(a.ok, a.n, Z95);
         let _ = write!(
             s,
-            "| {g} | {m} | {}/{} | {:.2} | {} | {} | {} | {:.2} |",
+            "| {g} | {m} | {}/{} | {:.2} | {lo:.2}-{hi:.2} | {} | {} | {} | {:.2} |",
             a.ok,
             a.n,
             a.ok as f64 / a.n as f64,
@@ -238,6 +233,50 @@ fn detail_table(res: &Results) -> String {
             let _ = write!(s, " {:.3} |", a.score / a.n as f64);
         }
         s.push('\n');
+    }
+    s.push_str(&significance(&agg));
+    s
+}
+
+/// Per group, the best success rate, the methods that reach it, and the methods significantly
+/// below it at the 95 % level (Newcombe's interval for the difference excludes 0); the others
+/// cannot be ranked below the best with this many episodes.
+fn significance(agg: &BTreeMap<(u8, String, String), Agg>) -> String {
+    /// A method's name, successes and episodes in one group.
+    type Tally<'a> = (&'a str, usize, usize);
+    let mut groups: BTreeMap<(u8, &str), Vec<Tally<'_>>> = BTreeMap::new();
+    for ((rank, g, m), a) in agg {
+        groups
+            .entry((*rank, g.as_str()))
+            .or_default()
+            .push((m.as_str(), a.ok, a.n));
+    }
+    let mut s = String::from(
+        "\nIntervals are 95 % Wilson score intervals. Per group: the best success rate, and the \
+         methods significantly below it (Newcombe's 95 % interval for the difference excludes \
+         0); every other method is within the noise of the best.\n\n",
+    );
+    for ((_, g), ms) in &groups {
+        let rate = |&(_, ok, n): &Tally<'_>| ok as f64 / n.max(1) as f64;
+        let best = ms.iter().map(rate).fold(f64::NEG_INFINITY, f64::max);
+        let top: Vec<&Tally<'_>> = ms.iter().filter(|m| rate(m) == best).collect();
+        let (_, bo, bn) = *top[0];
+        let below: Vec<String> = ms
+            .iter()
+            .filter(|m| rate(m) < best && differ(bo, bn, m.1, m.2))
+            .map(|m| format!("{} ({}/{})", m.0, m.1, m.2))
+            .collect();
+        let label = if g.is_empty() { "all" } else { g };
+        let _ = writeln!(
+            s,
+            "- {label}: best {bo}/{bn} ({}); significantly below: {}",
+            top.iter().map(|m| m.0).collect::<Vec<_>>().join(", "),
+            if below.is_empty() {
+                "none".to_string()
+            } else {
+                below.join(", ")
+            }
+        );
     }
     s
 }
