@@ -529,6 +529,11 @@ impl Costmap {
         self.resolution
     }
 
+    /// World coordinates of the lower-left corner of cell (0, 0) (m).
+    pub fn origin(&self) -> (f64, f64) {
+        (self.origin_x as f64, self.origin_y as f64)
+    }
+
     /// Per-cell costs, row-major (row = y index), for plotting.
     pub fn costs(&self) -> &[f32] {
         &self.cost
