@@ -23,7 +23,6 @@ fi
 venv="${CUNIFORM_VENV:-$CARGO_TARGET_DIR/py-venv}"
 python3 -m venv "$venv"
 py="$venv/bin/python"
-"$py" -m pip install --quiet --upgrade pip
 "$py" -m pip install --quiet numpy pytest
 t0=$(date +%s)
 "$py" -m pip install --quiet --force-reinstall --no-deps ./python

@@ -160,13 +160,15 @@ class CuniformPy:
         return self.c.command(state)
 
 
-def closed_loop(ctl, state, steps, wall, cpu):
-    """Run `steps` timed steps from `state` (restarting at the goal or a collision)."""
-    for _ in range(steps):
+def closed_loop(ctl, state, steps, wall, cpu, warmup=0):
+    """Run `warmup` untimed and `steps` timed steps from `state` (restarting at the goal or a
+    collision), as the Rust bench loop does within each of its calls."""
+    for k in range(warmup + steps):
         w0, c0 = time.perf_counter(), time.process_time()
         u = ctl.command(state)
-        cpu.append(time.process_time() - c0)
-        wall.append(time.perf_counter() - w0)
+        if k >= warmup:
+            cpu.append(time.process_time() - c0)
+            wall.append(time.perf_counter() - w0)
         state = bicycle(state, u[0], PERIOD)
         if np.hypot(state[0] - GOAL[0], state[1] - GOAL[1]) < 0.4 or COSTMAP.cost_at(state[0], state[1]) >= 1.0:
             state = START.copy()
@@ -178,6 +180,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--rounds", type=int, default=8)
     ap.add_argument("--steps-per-round", type=int, default=25)
+    ap.add_argument("--warmup", type=int, default=5, help="untimed steps at the start of each round")
     ap.add_argument("--json", help="also write the figures to this file")
     a = ap.parse_args()
     bank = cuniform.Bank.uniform(cuniform.Vehicle.builtin("ks-coarse"), 5000, steps=T, seed=0)
@@ -202,11 +205,14 @@ def main():
         for m in order:
             if m in rust:
                 kind, k = rust[m]
-                rep = cuniform.bench(kind, samples=k, cu_samples=2500, steps=T, iters=a.steps_per_round, warmup=5)
+                rep = cuniform.bench(kind, samples=k, cu_samples=2500, steps=T, iters=a.steps_per_round,
+                                     warmup=a.warmup)
+                # The bench reports one median per call: the row's median is over the calls.
+                # Its CPU time comes from /proc ticks (10 ms) over the call: a mean over calls.
                 wall[m].append(rep["median_ms"] / 1e3)
                 cpu[m].append(rep["cpu_mean_ms"] / 1e3 if rep["cpu_mean_ms"] is not None else float("nan"))
             else:
-                states[m] = closed_loop(methods[m], states[m], a.steps_per_round, wall[m], cpu[m])
+                states[m] = closed_loop(methods[m], states[m], a.steps_per_round, wall[m], cpu[m], a.warmup)
     load = os.getloadavg()
     ref = "pytorch_mppi (5000 x 15)" if pt is not None else "NumPy MPPI (5000 x 15)"
     rows = []
@@ -215,8 +221,9 @@ def main():
                      "cpu_ms": 1e3 * statistics.fmean(cpu[m])})
     cpu_ref = next(x["cpu_ms"] for x in rows if x["method"] == ref)
     cpu_np = next(x["cpu_ms"] for x in rows if x["method"] == "NumPy MPPI (5000 x 15)")
-    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; {a.rounds} rounds x "
-          f"{a.steps_per_round} steps, interleaved; one thread each; Python {sys.version.split()[0]}")
+    print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} at the end; {a.rounds} rounds x "
+          f"({a.warmup} untimed + {a.steps_per_round} timed) steps per method, interleaved; "
+          f"one thread each; Python {sys.version.split()[0]}, {os.cpu_count()} cores")
     print()
     refname = "pytorch_mppi" if pt is not None else "NumPy"
     print(f"| method | median step (ms) | mean CPU per step (ms) | CPU / {refname} | CPU / NumPy |")

@@ -32,7 +32,7 @@ def test_vehicle_file_errors_match_the_cli(tmp_path, text):
     r = subprocess.run([exe, "prepare", "--config", str(f), "--out", str(tmp_path / "o")],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode != 0
-    assert r.stderr.strip() == f"error: {msg}"
+    assert r.stderr.strip() == f"error: {msg}".strip()
 
 
 def test_missing_files(tmp_path):
