@@ -52,6 +52,7 @@ pub mod report;
 pub mod sampler;
 pub mod scenario;
 pub mod sim;
+pub mod simd;
 pub mod trajectory;
 pub mod world;
 

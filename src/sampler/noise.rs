@@ -75,6 +75,197 @@ impl RngCore for FastRng {
     }
 }
 
+/// Which generator the MPPI family draws its noise with (`mppi.noise_rng`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum NoiseRng {
+    /// [`FastRng`] (xoshiro256++ seeded per block from ChaCha8) with `rand_distr`'s ziggurat
+    /// normals, one draw at a time. The default: the committed experiment results were made
+    /// with it and reproduce bit for bit.
+    #[default]
+    Xoshiro,
+    /// Philox4x32-10 counters and a vectorised Box-Muller transform ([`philox_normals`]),
+    /// about 5x cheaper per sample; a different (equally valid) random stream.
+    Philox,
+}
+
+/// Philox4x32-10 (Salmon et al., "Parallel random numbers: as easy as 1, 2, 3", SC 2011):
+/// four 32-bit outputs from a 128-bit counter and a 64-bit key.
+///
+/// Written by hand rather than taken from a crate because the point is a counter-based
+/// generator whose lanes are independent pure functions of (key, counter): the block fill
+/// below evaluates sixteen counters in lock-step, which LLVM turns into `vpmuludq` vectors
+/// under each [`crate::simd`] level, and any sample can be regenerated from its index alone
+/// (so the stream does not depend on the thread count or on the order blocks run in). The
+/// crates that provide Philox generate one word at a time behind `RngCore`, which does not
+/// vectorise.
+#[inline(always)]
+pub fn philox4x32(ctr: [u32; 4], key: [u32; 2]) -> [u32; 4] {
+    let (mut c, mut k) = (ctr, key);
+    for r in 0..10 {
+        if r > 0 {
+            k[0] = k[0].wrapping_add(PHILOX_W0);
+            k[1] = k[1].wrapping_add(PHILOX_W1);
+        }
+        c = philox_round(c, k);
+    }
+    c
+}
+
+const PHILOX_M0: u32 = 0xD251_1F53;
+const PHILOX_M1: u32 = 0xCD9E_8D57;
+const PHILOX_W0: u32 = 0x9E37_79B9;
+const PHILOX_W1: u32 = 0xBB67_AE85;
+
+#[inline(always)]
+fn philox_round(c: [u32; 4], k: [u32; 2]) -> [u32; 4] {
+    let p0 = PHILOX_M0 as u64 * c[0] as u64;
+    let p1 = PHILOX_M1 as u64 * c[2] as u64;
+    [
+        (p1 >> 32) as u32 ^ c[1] ^ k[0],
+        p1 as u32,
+        (p0 >> 32) as u32 ^ c[3] ^ k[1],
+        p0 as u32,
+    ]
+}
+
+/// Natural log of a positive normal f32 (Cephes `logf`: exponent split and a degree-9
+/// polynomial; max error about 1 ulp over the range the transform uses). No libm call, so it
+/// vectorises.
+#[inline(always)]
+pub fn ln_f32(x: f32) -> f32 {
+    let bits = x.to_bits();
+    let mut e = ((bits >> 23) & 0xff) as i32 - 126;
+    let mut m = f32::from_bits((bits & 0x007f_ffff) | 0x3f00_0000); // [0.5, 1)
+    let small = m < std::f32::consts::FRAC_1_SQRT_2;
+    e -= i32::from(small);
+    m = if small { m + m - 1.0 } else { m - 1.0 };
+    let z = m * m;
+    let mut y = 7.037_683_6e-2;
+    y = y * m - 1.151_461e-1;
+    y = y * m + 1.167_699_9e-1;
+    y = y * m - 1.242_014_1e-1;
+    y = y * m + 1.424_932_3e-1;
+    y = y * m - 1.666_805_8e-1;
+    y = y * m + 2.000_071_4e-1;
+    y = y * m - 2.499_999_4e-1;
+    y = y * m + 3.333_333_1e-1;
+    y = y * m * z;
+    let ef = e as f32;
+    y += -2.121_944_4e-4 * ef;
+    y += -0.5 * z;
+    m + y + 0.693_359_4 * ef
+}
+
+/// sin and cos of `x` for |x| <= pi/2 (Taylor series; as `control::rollout::sincos_small`).
+#[inline(always)]
+fn sincos_half_pi(x: f32) -> (f32, f32) {
+    let x2 = x * x;
+    let s = x
+        * (1.0
+            + x2 * (-1.0 / 6.0
+                + x2 * (1.0 / 120.0
+                    + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362_880.0 + x2 * (-1.0 / 39_916_800.0))))));
+    let c = 1.0
+        + x2 * (-0.5
+            + x2 * (1.0 / 24.0
+                + x2 * (-1.0 / 720.0
+                    + x2 * (1.0 / 40_320.0
+                        + x2 * (-1.0 / 3_628_800.0 + x2 * (1.0 / 479_001_600.0))))));
+    (s, c)
+}
+
+/// Two standard normals from two Philox words (Box-Muller). `a` gives the radius (its top
+/// 31 bits, `u1` in (0, 1], so the largest |z| is sqrt(-2 ln 2^-32) = 6.66) and, in its lowest
+/// bit, the sign of the cosine; `b` gives the angle (top 24 bits, uniform on [-pi/2, pi/2)).
+/// A uniform half-circle angle with an independent random mirror is a uniform angle.
+#[inline(always)]
+pub fn box_muller(a: u32, b: u32) -> (f32, f32) {
+    let u1 = ((a >> 1) as i32 as f32 + 0.5) * (1.0 / 2_147_483_648.0);
+    let r = (-2.0 * ln_f32(u1)).sqrt();
+    let phi = ((b >> 8) as i32 as f32 * (1.0 / 16_777_216.0) - 0.5) * std::f32::consts::PI;
+    let (s, c) = sincos_half_pi(phi);
+    let c = if a & 1 == 1 { -c } else { c };
+    (r * c, r * s)
+}
+
+/// Counters per lane group of [`philox_normals`] (each gives four normals).
+const PHILOX_GROUP: usize = crate::simd::LANES;
+
+#[inline(always)]
+fn philox_normals_body(key: [u32; 2], block: u64, stream: u32, out: &mut [f32]) {
+    let (b0, b1) = (block as u32, (block >> 32) as u32);
+    let per_group = 4 * PHILOX_GROUP;
+    let mut chunks = out.chunks_exact_mut(per_group);
+    let mut g = 0u32;
+    for chunk in &mut chunks {
+        let mut w = [[0u32; PHILOX_GROUP]; 4];
+        for l in 0..PHILOX_GROUP {
+            let ctr = [g * PHILOX_GROUP as u32 + l as u32, b0, b1, stream];
+            let r = philox4x32(ctr, key);
+            w[0][l] = r[0];
+            w[1][l] = r[1];
+            w[2][l] = r[2];
+            w[3][l] = r[3];
+        }
+        let mut z = [[0f32; PHILOX_GROUP]; 4];
+        for l in 0..PHILOX_GROUP {
+            let (z0, z1) = box_muller(w[0][l], w[1][l]);
+            let (z2, z3) = box_muller(w[2][l], w[3][l]);
+            z[0][l] = z0;
+            z[1][l] = z1;
+            z[2][l] = z2;
+            z[3][l] = z3;
+        }
+        // Counter i's four normals are samples 4i..4i+4 of the block.
+        for l in 0..PHILOX_GROUP {
+            for (q, zq) in z.iter().enumerate() {
+                chunk[4 * l + q] = zq[l];
+            }
+        }
+        g += 1;
+    }
+    let rest = chunks.into_remainder();
+    let base = g * PHILOX_GROUP as u32;
+    for (i, quad) in rest.chunks_mut(4).enumerate() {
+        let r = philox4x32([base + i as u32, b0, b1, stream], key);
+        let (z0, z1) = box_muller(r[0], r[1]);
+        let (z2, z3) = box_muller(r[2], r[3]);
+        for (o, z) in quad.iter_mut().zip([z0, z1, z2, z3]) {
+            *o = z;
+        }
+    }
+}
+
+crate::simd_dispatch!(
+    fn philox_dispatch(key: [u32; 2], block: u64, stream: u32, out: &mut [f32]) => philox_normals_body
+);
+
+/// Fill `out` with standard normals: entry `i` is a pure function of `(seed, block, stream,
+/// i)` (Philox counter `[i / 4, block, stream]`, key `seed`), so a block's samples do not
+/// depend on thread counts, on the SIMD level (every level performs the same f32 operations)
+/// or on which other blocks were drawn. `stream` separates independent draws of one block
+/// (e.g. the two factors of normal x log-normal noise).
+pub fn philox_normals(
+    level: crate::simd::SimdLevel,
+    seed: u64,
+    block: u64,
+    stream: u32,
+    out: &mut [f32],
+) {
+    assert!(
+        out.len() <= 4 * u32::MAX as usize,
+        "philox_normals: block too large"
+    );
+    philox_dispatch(
+        level,
+        [seed as u32, (seed >> 32) as u32],
+        block,
+        stream,
+        out,
+    );
+}
+
 /// Which log-normal parameterisation log-MPPI noise uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -140,6 +331,21 @@ impl Noise {
         }
     }
 
+    /// The perturbation from standard normals `x` and `z` (`z` unused by Gaussian noise):
+    /// what [`Noise::sample`] computes from its two draws.
+    #[inline(always)]
+    pub fn from_normals(&self, x: f32, z: f32) -> f32 {
+        match *self {
+            Noise::Gaussian { sigma } => sigma * x,
+            Noise::NormalLogNormal { sigma, mu, s } => sigma * x * (mu + s * z).exp(),
+        }
+    }
+
+    /// Whether a draw needs the second normal `z` of [`Noise::from_normals`].
+    pub fn needs_two_normals(&self) -> bool {
+        matches!(self, Noise::NormalLogNormal { .. })
+    }
+
     /// One draw.
     #[inline]
     pub fn sample<R: Rng + ?Sized>(&self, rng: &mut R) -> f32 {
@@ -161,6 +367,7 @@ impl Noise {
 mod tests {
     use super::*;
     use crate::sampler::block_rng;
+    use crate::simd::SimdLevel;
 
     #[test]
     fn effective_std_matches_samples() {
@@ -186,5 +393,122 @@ mod tests {
         // The documented ROS figure: about 0.32 rad at sigma = 0.1.
         let e = Noise::log_normal(0.1, LogNormalKind::Ros).effective_std();
         assert!((e - 0.321).abs() < 0.002, "{e}");
+    }
+
+    #[test]
+    fn philox_known_answers() {
+        // Random123 kat_vectors, philox4x32 with 10 rounds.
+        assert_eq!(
+            philox4x32([0; 4], [0; 2]),
+            [0x6627_e8d5, 0xe169_c58d, 0xbc57_ac4c, 0x9b00_dbd8]
+        );
+        assert_eq!(
+            philox4x32([u32::MAX; 4], [u32::MAX; 2]),
+            [0x408f_276d, 0x41c8_3b0e, 0xa20b_c7c6, 0x6d54_51fd]
+        );
+        assert_eq!(
+            philox4x32(
+                [0x243f_6a88, 0x85a3_08d3, 0x1319_8a2e, 0x0370_7344],
+                [0xa409_3822, 0x299f_31d0]
+            ),
+            [0xd16c_fe09, 0x94fd_cceb, 0x5001_e420, 0x2412_6ea1]
+        );
+    }
+
+    #[test]
+    fn ln_is_accurate() {
+        let mut worst = 0.0f64;
+        for i in 0..200_000u32 {
+            let x = ((i.wrapping_mul(2_654_435_761) >> 1) as f32 + 0.5) / 2_147_483_648.0;
+            let e = (ln_f32(x) as f64 - (x as f64).ln()).abs();
+            worst = worst.max(e / (x as f64).ln().abs().max(1e-3));
+        }
+        assert!(worst < 1e-6, "{worst}");
+        assert!(ln_f32(1.0).abs() < 1e-7);
+    }
+
+    fn normals(level: SimdLevel, seed: u64, block: u64, stream: u32, n: usize) -> Vec<f32> {
+        let mut v = vec![0.0; n];
+        philox_normals(level, seed, block, stream, &mut v);
+        v
+    }
+
+    #[test]
+    fn philox_normals_are_standard_normal() {
+        let n = 1 << 21;
+        let z = normals(SimdLevel::current(), 7, 3, 0, n);
+        let mean = z.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
+        let var = z.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n as f64;
+        let kurt = z.iter().map(|&v| (v as f64 - mean).powi(4)).sum::<f64>() / n as f64;
+        // Standard errors: mean 1/sqrt(n) = 7e-4, variance sqrt(2/n) = 1e-3, 4th moment 0.007.
+        assert!(mean.abs() < 4e-3, "mean {mean}");
+        assert!((var - 1.0).abs() < 5e-3, "var {var}");
+        assert!((kurt - 3.0).abs() < 0.05, "kurtosis {kurt}");
+        // Tail mass beyond 2 and 3 sigma.
+        let p2 = z.iter().filter(|v| v.abs() > 2.0).count() as f64 / n as f64;
+        let p3 = z.iter().filter(|v| v.abs() > 3.0).count() as f64 / n as f64;
+        assert!((p2 - 0.0455).abs() < 1.5e-3, "{p2}");
+        assert!((p3 - 0.0027).abs() < 3e-4, "{p3}");
+        assert!(z.iter().all(|v| v.is_finite() && v.abs() < 6.7));
+    }
+
+    /// Sample correlation of two equally long sequences.
+    fn corr(a: &[f32], b: &[f32]) -> f64 {
+        let n = a.len() as f64;
+        let (ma, mb) = (
+            a.iter().map(|&v| v as f64).sum::<f64>() / n,
+            b.iter().map(|&v| v as f64).sum::<f64>() / n,
+        );
+        let mut sab = 0.0;
+        let mut saa = 0.0;
+        let mut sbb = 0.0;
+        for (&x, &y) in a.iter().zip(b) {
+            let (x, y) = (x as f64 - ma, y as f64 - mb);
+            sab += x * y;
+            saa += x * x;
+            sbb += y * y;
+        }
+        sab / (saa * sbb).sqrt()
+    }
+
+    #[test]
+    fn philox_normals_are_independent_across_lanes_blocks_streams_and_seeds() {
+        let n = 1 << 18;
+        // 5 standard errors of a correlation estimate from n pairs.
+        let tol = 5.0 / (n as f64).sqrt();
+        let a = normals(SimdLevel::current(), 1, 0, 0, n);
+        for (what, b) in [
+            ("block", normals(SimdLevel::current(), 1, 1, 0, n)),
+            ("stream", normals(SimdLevel::current(), 1, 0, 1, n)),
+            ("seed", normals(SimdLevel::current(), 2, 0, 0, n)),
+        ] {
+            let r = corr(&a, &b);
+            assert!(r.abs() < tol, "{what}: {r}");
+        }
+        // Within one block: neighbours (the two outputs of one Box-Muller pair, the four of
+        // one counter, adjacent counters = adjacent SIMD lanes) and one group apart.
+        for lag in [1, 2, 3, 4, 5, 63, 64, 65] {
+            let r = corr(&a[..n - lag], &a[lag..]);
+            assert!(r.abs() < tol, "lag {lag}: {r}");
+            // Squares too: Box-Muller pairs share a radius, which would show here.
+            let sq = |v: &[f32]| v.iter().map(|x| x * x).collect::<Vec<_>>();
+            let r2 = corr(&sq(&a[..n - lag]), &sq(&a[lag..]));
+            assert!(r2.abs() < tol, "lag {lag} squares: {r2}");
+        }
+        assert_eq!(a, normals(SimdLevel::current(), 1, 0, 0, n));
+    }
+
+    #[test]
+    fn philox_normals_agree_on_every_level_and_any_split() {
+        let n = 1000; // not a multiple of the 64-sample group
+        let reference = normals(SimdLevel::Scalar, 11, 5, 0, n);
+        for level in SimdLevel::ALL {
+            assert_eq!(normals(level, 11, 5, 0, n), reference, "{level:?}");
+        }
+        // A prefix is the same samples (entry i depends on i only).
+        assert_eq!(
+            normals(SimdLevel::current(), 11, 5, 0, 77)[..],
+            reference[..77]
+        );
     }
 }

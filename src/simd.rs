@@ -1,0 +1,179 @@
+//! Which SIMD instruction set the hot kernels (noise, fused rollout + cost) run with, chosen at
+//! run time.
+//!
+//! # Why `#[target_feature]` over plain lane loops
+//!
+//! The released binary is built for the x86-64 baseline (SSE2), so anything fixed at compile
+//! time (`-C target-cpu`, the `wide` crate, whose types are picked by the build's target
+//! features) would run SSE2 code on an AVX-512 machine. Instead each kernel is written once as
+//! plain fixed-width lane loops (`[f32; 16]` arrays, no libm calls, branch-free selects,
+//! unchecked but clamped costmap indices) and instantiated three times: inside a function
+//! compiled with `#[target_feature(enable = "avx512f,...")]`, one with `"avx2,fma"`, and one at
+//! the baseline. LLVM vectorises each with that instruction set (16-wide `zmm`, two 8-wide
+//! `ymm`, or four 4-wide `xmm`, with hardware gathers for the costmap on AVX2 / AVX-512), and
+//! [`SimdLevel::current`] picks one with `is_x86_feature_detected!`. This needs no dependency
+//! and no hand-written intrinsics per instruction set.
+//!
+//! Rust never contracts `a * b + c` into a fused multiply-add by itself, and the kernels use
+//! no `mul_add`, so every instantiation performs the same IEEE operations in the same order:
+//! the three paths give bit-identical results (tests still compare them within a tolerance, so
+//! that a later kernel may use FMA).
+//!
+//! `CUNIFORM_SIMD=avx512|avx2|scalar|reference` forces a path (read once per process); a level
+//! the CPU lacks falls back to the best one it has. `reference` selects the unfused per-trajectory
+//! path of the engine (the pre-SIMD code, kept as the reference).
+
+use std::sync::OnceLock;
+
+/// Lanes of every SIMD kernel (one AVX-512 vector of f32).
+pub const LANES: usize = 16;
+
+/// An instruction set for the hot kernels.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, serde::Serialize, serde::Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum SimdLevel {
+    /// The engine's per-trajectory reference path (rollout, then `Cost::evaluate` per
+    /// trajectory); noise as [`SimdLevel::Scalar`].
+    Reference,
+    /// The lane kernels at the build's baseline target (SSE2 on x86-64).
+    Scalar,
+    /// The lane kernels compiled for AVX2 + FMA.
+    Avx2,
+    /// The lane kernels compiled for AVX-512 (F, BW, DQ, VL).
+    Avx512,
+}
+
+impl Default for SimdLevel {
+    /// [`SimdLevel::current`].
+    fn default() -> Self {
+        Self::current()
+    }
+}
+
+impl SimdLevel {
+    /// Every level, slowest first.
+    pub const ALL: [SimdLevel; 4] = [
+        SimdLevel::Reference,
+        SimdLevel::Scalar,
+        SimdLevel::Avx2,
+        SimdLevel::Avx512,
+    ];
+
+    /// The best level this CPU supports.
+    pub fn detect() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if is_x86_feature_detected!("avx512f")
+                && is_x86_feature_detected!("avx512bw")
+                && is_x86_feature_detected!("avx512dq")
+                && is_x86_feature_detected!("avx512vl")
+                && is_x86_feature_detected!("avx2")
+                && is_x86_feature_detected!("fma")
+            {
+                return SimdLevel::Avx512;
+            }
+            if is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma") {
+                return SimdLevel::Avx2;
+            }
+        }
+        SimdLevel::Scalar
+    }
+
+    /// Whether this CPU can run `self`.
+    pub fn supported(self) -> bool {
+        self <= Self::detect()
+    }
+
+    /// `self` if supported, else the best supported level below it.
+    pub fn or_supported(self) -> Self {
+        self.min(Self::detect())
+    }
+
+    /// The level in use: `CUNIFORM_SIMD` if set (and supported), else [`SimdLevel::detect`].
+    /// Read once per process.
+    pub fn current() -> Self {
+        static LEVEL: OnceLock<SimdLevel> = OnceLock::new();
+        *LEVEL.get_or_init(|| {
+            std::env::var("CUNIFORM_SIMD")
+                .ok()
+                .and_then(|v| Self::parse(&v))
+                .unwrap_or_else(Self::detect)
+                .or_supported()
+        })
+    }
+
+    /// Parse `avx512`, `avx2`, `scalar` or `reference` (`auto` gives `None`).
+    pub fn parse(s: &str) -> Option<Self> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "avx512" | "avx-512" => Some(SimdLevel::Avx512),
+            "avx2" => Some(SimdLevel::Avx2),
+            "scalar" => Some(SimdLevel::Scalar),
+            "reference" | "off" => Some(SimdLevel::Reference),
+            _ => None,
+        }
+    }
+
+    /// Short name (as [`SimdLevel::parse`] reads it).
+    pub fn name(self) -> &'static str {
+        match self {
+            SimdLevel::Reference => "reference",
+            SimdLevel::Scalar => "scalar",
+            SimdLevel::Avx2 => "avx2",
+            SimdLevel::Avx512 => "avx512",
+        }
+    }
+}
+
+/// Define `$name(level, args...)` that runs the `#[inline(always)]` body `$body(args...)`
+/// compiled for `level`'s instruction set (see the module docs). Unsupported levels must not
+/// be passed; [`SimdLevel::or_supported`] is applied inside, so they fall back safely.
+#[macro_export]
+#[doc(hidden)]
+macro_rules! simd_dispatch {
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident : $ty:ty),* $(,)?) => $body:path) => {
+        $(#[$m])*
+        #[allow(clippy::too_many_arguments)]
+        $vis fn $name(level: $crate::simd::SimdLevel, $($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn avx512($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
+                #[target_feature(enable = "avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn avx2($($arg: $ty),*) {
+                    $body($($arg),*)
+                }
+                match level.or_supported() {
+                    // SAFETY: `or_supported` returned a level whose features this CPU has.
+                    $crate::simd::SimdLevel::Avx512 => return unsafe { avx512($($arg),*) },
+                    // SAFETY: as above.
+                    $crate::simd::SimdLevel::Avx2 => return unsafe { avx2($($arg),*) },
+                    _ => {}
+                }
+            }
+            let _ = level;
+            $body($($arg),*)
+        }
+    };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parse_names_and_fallback() {
+        for l in SimdLevel::ALL {
+            assert_eq!(SimdLevel::parse(l.name()), Some(l));
+            assert!(l.or_supported().supported());
+        }
+        assert_eq!(SimdLevel::parse("auto"), None);
+        assert!(SimdLevel::current().supported());
+        assert!(SimdLevel::Scalar.supported());
+    }
+}
