@@ -179,6 +179,19 @@ pub struct MppiParams {
     /// added to each sample's cost (Williams et al.; `var` is the effective noise variance).
     /// 0 = off, as in the released CU-MPPI code; 1 = the full importance-sampling term.
     pub control_cost: f64,
+    /// The noise generator: `xoshiro` (default; the committed results were made with it) or
+    /// `philox` (counter-based, vectorised; a different random stream).
+    #[serde(skip_serializing_if = "is_default_rng")]
+    pub noise_rng: super::noise::NoiseRng,
+    /// Force the SIMD level of the rollout engine (`avx512`, `avx2`, `scalar`, `reference`);
+    /// unset = [`crate::simd::SimdLevel::current`] (the best the CPU has, or
+    /// `CUNIFORM_SIMD`). Every level gives the same results.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub simd: Option<crate::simd::SimdLevel>,
+}
+
+fn is_default_rng(r: &super::noise::NoiseRng) -> bool {
+    *r == super::noise::NoiseRng::default()
 }
 
 impl Default for MppiParams {
@@ -196,6 +209,8 @@ impl Default for MppiParams {
             update: UpdateRule::Clipped,
             warm_start: true,
             control_cost: 0.0,
+            noise_rng: super::noise::NoiseRng::Xoshiro,
+            simd: None,
         }
     }
 }

@@ -10,7 +10,9 @@
 
 use super::mppi::MppiCore;
 use super::noise::{FastRng, Noise};
-use super::rollout::{cost_block, run_inline, RolloutModel, Rollouts, TrajBuffer, SAMPLE_BLOCK};
+use super::rollout::{
+    cost_block, cost_lanes_block, run_inline, RolloutModel, Rollouts, TrajBuffer, SAMPLE_BLOCK,
+};
 use super::{
     check_state, mix_seed, shift_by_dims, Command, Controller, ControllerConfig, CuParams,
     Diagnostics, Problem,
@@ -149,8 +151,13 @@ impl Controller for CuMppi {
         let placed = self.placed.data_mut();
         let evals = &mut self.evals[..n];
         let row = SAMPLE_BLOCK * steps * dims;
-        let work =
-            |((s, u), e): ((&[f32], &[f32]), &mut [Eval])| cost_block(cost, steps, s, u, dims, e);
+        let level = self.core.rollouts.simd;
+        let lanes = cost.lanes();
+        let work = |((s, u), e): ((&[f32], &[f32]), &mut [Eval])| match &lanes {
+            // J in SIMD lanes (bit-identical to the per-trajectory path).
+            Some(j) => cost_lanes_block(level, j, steps, s, e),
+            None => cost_block(cost, steps, s, u, dims, e),
+        };
         if run_inline(n) {
             placed
                 .chunks(SAMPLE_BLOCK * stride)
@@ -231,7 +238,8 @@ impl Controller for CuMppi {
         shift_by_dims(&mut self.prev, dims, self.shift);
         self.has_prev = true;
         self.tick += 1;
-        self.diag.rollouts = n_cand + self.core.samples * self.core.iterations;
+        self.diag.rollouts = (n_cand - n) + self.core.samples * self.core.iterations;
+        self.diag.placed = n;
         self.diag.timing.select_ns = t_sel;
         self.diag.timing.total_ns = t0.elapsed().as_nanos() as u64;
         Ok(cmd)

@@ -168,6 +168,8 @@ pub struct StageTiming {
     pub select_ns: u64,
     /// Noise, rollout and cost of the main sample batch (all iterations).
     pub rollout_ns: u64,
+    /// The noise (and clamped controls) part of `rollout_ns`, summed over sample blocks.
+    pub noise_ns: u64,
     /// Weights and the control update (all iterations).
     pub update_ns: u64,
     /// The whole tick.
@@ -195,8 +197,12 @@ pub struct Diagnostics {
     pub selected: Option<usize>,
     /// CU variants: cost of the selected candidate.
     pub selected_cost: f64,
-    /// Rollouts evaluated this tick (all stages).
+    /// Trajectories rolled out through the dynamics this tick (all stages; CU variants: the
+    /// MPPI samples and the previous optimum, not the placed bank candidates).
     pub rollouts: usize,
+    /// CU variants: bank trajectories placed at the state and scored this tick (not rolled
+    /// out); 0 for the others.
+    pub placed: usize,
     /// Per-stage timing.
     pub timing: StageTiming,
 }

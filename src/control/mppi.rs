@@ -2,7 +2,7 @@
 //! temperature lambda, weighted-average update, clamping to the steering limit, warm start by
 //! shifting. [`MppiCore`] is the MPPI stage that log-MPPI and the CU variants reuse.
 
-use super::noise::{FastRng, Noise};
+use super::noise::{philox_normals, FastRng, Noise, NoiseRng};
 use super::rollout::{softmax_weights, RolloutModel, Rollouts, TrajBuffer};
 use super::{
     check_state, mix_seed, shift_by_dims, Command, Controller, ControllerConfig, Diagnostics,
@@ -26,6 +26,8 @@ pub struct SolveInfo {
     pub rollout_ns: u64,
     /// Time in weights + update (ns).
     pub update_ns: u64,
+    /// The noise part of `rollout_ns` (summed over sample blocks), ns.
+    pub noise_ns: u64,
 }
 
 /// The MPPI stage: sample around `u`, roll out, weight, update `u` in place.
@@ -54,8 +56,10 @@ pub struct MppiCore {
     pub dims: usize,
     /// What to command when every sample collides or the solution is not finite.
     pub fallback: Fallback,
-    /// The sample workspace.
+    /// The sample workspace (its `simd` field picks the SIMD level).
     pub rollouts: Rollouts,
+    /// The noise generator.
+    pub noise_rng: NoiseRng,
     weights: Vec<f64>,
     acc: Vec<f64>,
     uf: Vec<f32>,
@@ -85,7 +89,14 @@ impl MppiCore {
             u,
             dims,
             fallback: cfg.mppi.fallback,
-            rollouts: Rollouts::new(k, t, dims),
+            rollouts: {
+                let mut r = Rollouts::new(k, t, dims);
+                if let Some(level) = cfg.mppi.simd {
+                    r.simd = level.or_supported();
+                }
+                r
+            },
+            noise_rng: cfg.mppi.noise_rng,
             weights: Vec::with_capacity(k),
             acc: vec![0.0; n],
             uf: vec![0.0; n],
@@ -114,6 +125,7 @@ impl MppiCore {
             collision_fraction: 0.0,
             rollout_ns: 0,
             update_ns: 0,
+            noise_ns: 0,
         };
         self.rollouts.resize(self.samples, t_n, dims);
         for it in 0..self.iterations {
@@ -126,16 +138,45 @@ impl MppiCore {
             let zero = self.zero_noise_sample;
             let model = &self.model;
             let s = mix_seed(seed, it as u64, 1);
+            let level = self.rollouts.simd;
+            let two = noise[..dims].iter().any(|n| n.needs_two_normals());
+            let rng_kind = self.noise_rng;
             self.rollouts
-                .run(&self.model, x0, cost, |b, first, eps, ctl| {
-                    let mut rng = FastRng::for_block(s, b);
-                    for (i, (e, c)) in eps.chunks_mut(row).zip(ctl.chunks_mut(row)).enumerate() {
-                        let z = zero && first + i == 0;
-                        for j in 0..row {
-                            let d = if dims == 1 { 0 } else { j % dims };
-                            let n = if z { 0.0 } else { noise[d].sample(&mut rng) };
-                            e[j] = n;
-                            c[j] = model.clamp_f32(j, uf[j] + n);
+                .run(&self.model, x0, cost, |b, first, eps, ctl| match rng_kind {
+                    NoiseRng::Xoshiro => {
+                        let mut rng = FastRng::for_block(s, b);
+                        for (i, (e, c)) in eps.chunks_mut(row).zip(ctl.chunks_mut(row)).enumerate()
+                        {
+                            let z = zero && first + i == 0;
+                            for j in 0..row {
+                                let d = if dims == 1 { 0 } else { j % dims };
+                                let n = if z { 0.0 } else { noise[d].sample(&mut rng) };
+                                e[j] = n;
+                                c[j] = model.clamp_f32(j, uf[j] + n);
+                            }
+                        }
+                    }
+                    NoiseRng::Philox => {
+                        // Block b's normals (stream 0), and for log-normal noise the
+                        // multipliers' normals (stream 1) parked in `ctl` until combined.
+                        philox_normals(level, s, b as u64, 0, eps);
+                        if two {
+                            philox_normals(level, s, b as u64, 1, ctl);
+                        }
+                        for (i, (e, c)) in eps.chunks_mut(row).zip(ctl.chunks_mut(row)).enumerate()
+                        {
+                            let z = zero && first + i == 0;
+                            for j in 0..row {
+                                let d = if dims == 1 { 0 } else { j % dims };
+                                let zz = if two { c[j] } else { 0.0 };
+                                let n = if z {
+                                    0.0
+                                } else {
+                                    noise[d].from_normals(e[j], zz)
+                                };
+                                e[j] = n;
+                                c[j] = model.clamp_f32(j, uf[j] + n);
+                            }
                         }
                     }
                 });
@@ -190,6 +231,7 @@ impl MppiCore {
             info.effective_samples = ess;
             info.collision_fraction = collided as f64 / k as f64;
             info.rollout_ns += (t1 - t0).as_nanos() as u64;
+            info.noise_ns += self.rollouts.timing.fill_ns;
             info.update_ns += t1.elapsed().as_nanos() as u64;
         }
         info
@@ -212,6 +254,7 @@ impl MppiCore {
         diag.all_collided = info.collision_fraction >= 1.0;
         diag.timing.rollout_ns = info.rollout_ns;
         diag.timing.update_ns = info.update_ns;
+        diag.timing.noise_ns = info.noise_ns;
     }
 
     /// The command for the current solution: its first control, or the configured

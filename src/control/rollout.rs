@@ -1,22 +1,29 @@
 //! The rollout and cost engine: K steering sequences x T steps of the kinematic bicycle, in
-//! f32, structure-of-arrays, eight samples in lock-step (auto-vectorised), rayon over fixed
-//! blocks of [`SAMPLE_BLOCK`] samples, all buffers preallocated in a reusable [`Rollouts`]
-//! workspace.
+//! f32, structure-of-arrays, sixteen samples in lock-step, rayon over fixed blocks of
+//! [`SAMPLE_BLOCK`] samples, all buffers preallocated in a reusable [`Rollouts`] workspace.
+//!
+//! When the cost is the paper's J ([`Cost::lanes`]), the rollout and the cost run fused in one
+//! lane kernel ([`rollout_cost_block`]) compiled for AVX-512, AVX2 + FMA and the baseline and
+//! chosen at run time ([`crate::simd`]); it is bit-identical to the reference path (rollout,
+//! then one `Cost::evaluate` per trajectory), which every other cost uses.
 //!
 //! The heading is carried as a unit vector `(cos, sin)` and rotated by the per-step heading
 //! increment, so no libm call happens in the hot loop: `tan(delta)` and the rotation use a
 //! Taylor `sin_cos` that is exact to f32 precision for |angle| <= pi/2 (enforced when the model
 //! is built). Positions use the *old* heading, exactly like [`crate::dynamics::KinematicBicycle`].
 
-use crate::cost::{Cost, Eval, TrajView};
+use crate::cost::{Cost, Eval, PathCost, PathLanes, TrajView};
 use crate::dynamics::{State, Vehicle, MAX_CONTROLS};
 use crate::error::{Error, Result};
+use crate::simd::SimdLevel;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
 
 /// Samples per parallel block. Fixed, so RNG streams (one per block) and results do not depend
 /// on the number of threads.
 pub const SAMPLE_BLOCK: usize = 256;
-const LANES: usize = 8;
+const LANES: usize = crate::simd::LANES;
 
 /// sin and cos for |x| <= pi/2 (Taylor to x^12; error < 6e-8 at the ends, ~1e-12 at 0.6).
 #[inline(always)]
@@ -360,6 +367,20 @@ fn rollout_lanes<M: LaneModel>(
     controls: &[f32],
     states: &mut [f32],
 ) {
+    lanes_kernel(m, x0, steps, controls, states, None)
+}
+
+/// The lane rollout; with `cost`, each state is also scored by J in the same pass
+/// ([`PathCost::lanes_state`]) and the results written to `evals`.
+#[inline(always)]
+fn lanes_kernel<M: LaneModel>(
+    m: &M,
+    x0: &State,
+    steps: usize,
+    controls: &[f32],
+    states: &mut [f32],
+    mut cost: Option<(&PathCost<'_>, &mut [Eval])>,
+) {
     let t_n = steps;
     let dims = M::DIMS;
     let row_len = t_n * dims;
@@ -386,6 +407,12 @@ fn rollout_lanes<M: LaneModel>(
             states[b + 3 * w] = c0;
             states[b + 4 * w] = s0;
         }
+        let mut acc = PathLanes::default();
+        if let Some((j, _)) = &cost {
+            if j.start() == 0 {
+                j.lanes_state(&mut acc, t_n as f32, &x, &y, &c, &s);
+            }
+        }
         let mut d0 = [[0.0f32; LANES]; MAX_GATHER];
         let mut d1 = [[0.0f32; LANES]; MAX_GATHER];
         let mut out = [[[0.0f32; LANES]; MAX_GATHER]; 5];
@@ -408,6 +435,10 @@ fn rollout_lanes<M: LaneModel>(
             }
             for ti in 0..tc {
                 m.step(&d0[ti], &d1[ti], &mut x, &mut y, &mut th, &mut c, &mut s);
+                if let Some((j, _)) = &cost {
+                    let later = (t_n - (t_base + ti + 1)) as f32;
+                    j.lanes_state(&mut acc, later, &x, &y, &c, &s);
+                }
                 out[0][ti] = x;
                 out[1][ti] = y;
                 out[2][ti] = th;
@@ -426,6 +457,155 @@ fn rollout_lanes<M: LaneModel>(
             }
             t_base += tc;
         }
+        if let Some((j, evals)) = &mut cost {
+            j.lanes_finish(&acc, &mut evals[g..g + lanes]);
+        }
+        g += lanes;
+    }
+}
+
+/// [`rollout_block`] and [`cost_block`] fused for the paper's J (`cost`), on the given SIMD
+/// level: each group of 16 samples is rolled out and scored while its states are in
+/// registers. Bit-identical to the two separate calls.
+#[allow(clippy::too_many_arguments)]
+pub fn rollout_cost_block(
+    level: SimdLevel,
+    model: &RolloutModel,
+    x0: &State,
+    steps: usize,
+    controls: &[f32],
+    states: &mut [f32],
+    cost: &PathCost<'_>,
+    evals: &mut [Eval],
+) {
+    if level == SimdLevel::Reference {
+        rollout_block(model, x0, steps, controls, states);
+        cost_block(cost, steps, states, controls, model.dims(), evals);
+        return;
+    }
+    fused_dispatch(level, model, x0, steps, controls, states, cost, evals);
+}
+
+crate::simd_dispatch!(
+    fn fused_dispatch(
+        model: &RolloutModel,
+        x0: &State,
+        steps: usize,
+        controls: &[f32],
+        states: &mut [f32],
+        cost: &PathCost<'_>,
+        evals: &mut [Eval],
+    ) => fused_body
+);
+
+#[inline(always)]
+fn fused_body(
+    model: &RolloutModel,
+    x0: &State,
+    steps: usize,
+    controls: &[f32],
+    states: &mut [f32],
+    cost: &PathCost<'_>,
+    evals: &mut [Eval],
+) {
+    let c = Some((cost, evals));
+    match model.vehicle {
+        Vehicle::Bicycle { .. } => lanes_kernel(
+            &BicycleLanes {
+                vdt: model.v_dt,
+                k: model.k,
+            },
+            x0,
+            steps,
+            controls,
+            states,
+            c,
+        ),
+        Vehicle::BicycleSpeed { .. } => lanes_kernel(
+            &BicycleSpeedLanes {
+                dt: model.dt32,
+                dt_over_l: model.k,
+            },
+            x0,
+            steps,
+            controls,
+            states,
+            c,
+        ),
+        Vehicle::Unicycle { .. } => lanes_kernel(
+            &UnicycleLanes { dt: model.dt32 },
+            x0,
+            steps,
+            controls,
+            states,
+            c,
+        ),
+        Vehicle::Dubins { .. } => lanes_kernel(
+            &DubinsLanes {
+                vdt: model.v_dt,
+                dt: model.dt32,
+            },
+            x0,
+            steps,
+            controls,
+            states,
+            c,
+        ),
+    }
+}
+
+/// [`cost_block`] for the paper's J on the given SIMD level: the stored trajectories are
+/// scored sixteen at a time ([`PathCost::lanes_state`]); bit-identical to `cost_block`.
+pub fn cost_lanes_block(
+    level: SimdLevel,
+    cost: &PathCost<'_>,
+    steps: usize,
+    states: &[f32],
+    evals: &mut [Eval],
+) {
+    if level == SimdLevel::Reference {
+        cost_block(cost, steps, states, &[], 1, evals);
+        return;
+    }
+    cost_lanes_dispatch(level, cost, steps, states, evals);
+}
+
+crate::simd_dispatch!(
+    fn cost_lanes_dispatch(
+        cost: &PathCost<'_>,
+        steps: usize,
+        states: &[f32],
+        evals: &mut [Eval],
+    ) => cost_lanes_body
+);
+
+#[inline(always)]
+fn cost_lanes_body(cost: &PathCost<'_>, steps: usize, states: &[f32], evals: &mut [Eval]) {
+    let w = steps + 1;
+    let stride = 5 * w;
+    let nb = evals.len();
+    let mut g = 0;
+    while g < nb {
+        let lanes = LANES.min(nb - g);
+        let mut acc = PathLanes::default();
+        let mut x = [0.0f32; LANES];
+        let mut y = [0.0f32; LANES];
+        let mut c = [1.0f32; LANES];
+        let mut s = [0.0f32; LANES];
+        for k in cost.start().min(w)..w {
+            for l in 0..lanes {
+                let b = (g + l) * stride + k;
+                x[l] = states[b];
+                y[l] = states[b + w];
+                c[l] = states[b + 3 * w];
+                s[l] = states[b + 4 * w];
+            }
+            cost.lanes_state(&mut acc, (steps - k) as f32, &x, &y, &c, &s);
+            if acc.all_done() {
+                break;
+            }
+        }
+        cost.lanes_finish(&acc, &mut evals[g..g + lanes]);
         g += lanes;
     }
 }
@@ -482,6 +662,22 @@ pub struct Rollouts {
     pub states: TrajBuffer,
     /// Per-sample cost and collision flag.
     pub evals: Vec<Eval>,
+    /// The SIMD level of the rollout + cost (and of noise fills that ask for it).
+    pub simd: SimdLevel,
+    /// Where the last [`Rollouts::run`] spent its time.
+    pub timing: RunTiming,
+}
+
+/// Time of one [`Rollouts::run`], summed over its blocks (so CPU time when blocks run in
+/// parallel).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct RunTiming {
+    /// In the fill callback (noise and clamped controls), ns.
+    pub fill_ns: u64,
+    /// In the rollout and the cost, ns.
+    pub rollout_cost_ns: u64,
+    /// Whether the fused SIMD kernel ran (the cost is J and the level is not `Reference`).
+    pub fused: bool,
 }
 
 impl Rollouts {
@@ -553,10 +749,27 @@ impl Rollouts {
         let controls = &mut self.controls[..k * t_n * dims];
         let evals = &mut self.evals[..k];
         let states = self.states.data_mut();
+        let level = self.simd;
+        let lanes = if level == SimdLevel::Reference {
+            None
+        } else {
+            cost.lanes()
+        };
+        let fill_ns = AtomicU64::new(0);
+        let roll_ns = AtomicU64::new(0);
         let work = |(b, (((n, u), s), e)): BlockItem<'_>| {
+            let t0 = Instant::now();
             fill(b, b * SAMPLE_BLOCK, n, u);
-            rollout_block(model, x0, t_n, u, s);
-            cost_block(cost, t_n, s, u, dims, e);
+            let t1 = Instant::now();
+            match &lanes {
+                Some(j) => rollout_cost_block(level, model, x0, t_n, u, s, j, e),
+                None => {
+                    rollout_block(model, x0, t_n, u, s);
+                    cost_block(cost, t_n, s, u, dims, e);
+                }
+            }
+            fill_ns.fetch_add((t1 - t0).as_nanos() as u64, Ordering::Relaxed);
+            roll_ns.fetch_add(t1.elapsed().as_nanos() as u64, Ordering::Relaxed);
         };
         if run_inline(k) {
             // One block, or one thread: skip the pool's wake-up latency (same results).
@@ -576,6 +789,11 @@ impl Rollouts {
                 .enumerate()
                 .for_each(work);
         }
+        self.timing = RunTiming {
+            fill_ns: fill_ns.into_inner(),
+            rollout_cost_ns: roll_ns.into_inner(),
+            fused: lanes.is_some(),
+        };
     }
 }
 
@@ -723,6 +941,118 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// Every SIMD level's fused rollout + J against the reference path (rollout, then
+    /// `PathCost::evaluate` per trajectory), for every vehicle model, on a costmap with
+    /// obstacles (collisions), a goal inside the reach (stops) and `include_initial` both ways.
+    #[test]
+    fn fused_levels_match_the_reference_for_every_model() {
+        use crate::cost::{PathCost, PathCostParams};
+        use crate::world::{Circle, Costmap, InflationParams};
+        let cm = Costmap::from_circles(
+            &[
+                Circle {
+                    x: 1.2,
+                    y: 0.2,
+                    r: 0.3,
+                },
+                Circle {
+                    x: 0.5,
+                    y: -0.8,
+                    r: 0.25,
+                },
+            ],
+            -2.0,
+            -3.0,
+            0.05,
+            100,
+            120,
+            &InflationParams::default(),
+        )
+        .unwrap();
+        let vehicles = [
+            Vehicle::paper(),
+            Vehicle::BicycleSpeed {
+                wheelbase: 0.5,
+                max_steer: 0.45,
+                min_speed: -1.0,
+                max_speed: 2.0,
+            },
+            Vehicle::Unicycle {
+                max_turn_rate: 1.5,
+                min_speed: -0.5,
+                max_speed: 1.0,
+            },
+            Vehicle::Dubins {
+                speed: 1.0,
+                max_turn_rate: 1.0,
+            },
+        ];
+        let mut checked = 0;
+        for include_initial in [false, true] {
+            let params = PathCostParams {
+                include_initial,
+                ..PathCostParams::default()
+            };
+            let cost = PathCost::new(&cm, &[1.5, -0.5, 0.3], &params).unwrap();
+            for v in vehicles {
+                let m = RolloutModel::for_vehicle(&v, 0.2).unwrap();
+                let d = m.dims();
+                // 37 samples: two full lane groups and a partial one; T = 40 > MAX_GATHER.
+                let (t_n, k) = (40, 37);
+                let controls: Vec<f32> = (0..k * t_n * d)
+                    .map(|i| {
+                        let raw = ((i * 7919 % 101) as f32 / 50.0 - 1.0) * 1.5;
+                        m.clamp_f32(i % (t_n * d), raw)
+                    })
+                    .collect();
+                let x0 = [0.0, 0.0, 0.1];
+                let mut ref_states = TrajBuffer::new(k, t_n);
+                let mut ref_evals = vec![Eval::default(); k];
+                rollout_block(&m, &x0, t_n, &controls, ref_states.data_mut());
+                cost_block(
+                    &cost,
+                    t_n,
+                    ref_states.data_mut(),
+                    &controls,
+                    d,
+                    &mut ref_evals,
+                );
+                assert!(ref_evals.iter().any(|e| e.collided), "{}", v.name());
+                for level in SimdLevel::ALL.into_iter().filter(|l| l.supported()) {
+                    let mut states = TrajBuffer::new(k, t_n);
+                    let mut evals = vec![Eval::default(); k];
+                    rollout_cost_block(
+                        level,
+                        &m,
+                        &x0,
+                        t_n,
+                        &controls,
+                        states.data_mut(),
+                        &cost,
+                        &mut evals,
+                    );
+                    // Tolerance: 1e-6 relative on costs, 1e-6 on states (the paths are in
+                    // fact bit-identical; see crate::simd).
+                    for (a, b) in states.data_mut().iter().zip(ref_states.data_mut().iter()) {
+                        assert!((a - b).abs() <= 1e-6 * b.abs().max(1.0), "{level:?}");
+                    }
+                    for (i, (a, b)) in evals.iter().zip(&ref_evals).enumerate() {
+                        assert_eq!(a.collided, b.collided, "{level:?} {} {i}", v.name());
+                        assert!(
+                            (a.cost - b.cost).abs() <= 1e-6 * b.cost.abs().max(1.0),
+                            "{level:?} {} {i}: {} vs {}",
+                            v.name(),
+                            a.cost,
+                            b.cost
+                        );
+                    }
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked >= 2 * 4 * 2);
     }
 
     #[test]

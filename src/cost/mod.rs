@@ -18,7 +18,7 @@ pub mod terms;
 mod tests;
 
 pub use config::{CostConfig, CostPlan, CostTermConfig, MAX_COST_TERMS};
-pub use path::{GoalCost, GoalWeights, PathCost, PathCostParams};
+pub use path::{GoalCost, GoalWeights, PathCost, PathCostParams, PathLanes, PATH_LANES};
 pub use polyline::{Polyline, MAX_COORDINATE, MAX_POLYLINE_FILE_BYTES, MAX_POLYLINE_POINTS};
 pub use stack::CostStack;
 pub use term::{Event, Term};
@@ -41,17 +41,33 @@ pub struct Eval {
 pub trait Cost: Send + Sync {
     /// Score one trajectory.
     fn evaluate(&self, traj: &TrajView<'_>) -> Eval;
+
+    /// The paper's J this cost is exactly, if it is one: the rollout engine then scores its
+    /// samples in SIMD lanes fused with the rollout ([`PathCost::lanes_state`]) instead of one
+    /// [`Cost::evaluate`] per trajectory. Default `None` (every other cost keeps the scalar
+    /// path). An implementation returning `Some(j)` must evaluate exactly as `j` does.
+    fn lanes(&self) -> Option<PathCost<'_>> {
+        None
+    }
 }
 
 impl<C: Cost + ?Sized> Cost for &C {
     fn evaluate(&self, traj: &TrajView<'_>) -> Eval {
         (**self).evaluate(traj)
     }
+
+    fn lanes(&self) -> Option<PathCost<'_>> {
+        (**self).lanes()
+    }
 }
 
 impl<C: Cost + ?Sized> Cost for Box<C> {
     fn evaluate(&self, traj: &TrajView<'_>) -> Eval {
         (**self).evaluate(traj)
+    }
+
+    fn lanes(&self) -> Option<PathCost<'_>> {
+        (**self).lanes()
     }
 }
 

@@ -204,11 +204,111 @@ impl<'a> PathCost<'a> {
     }
 }
 
+/// Lanes of [`PathLanes`].
+pub const PATH_LANES: usize = crate::simd::LANES;
+
+/// The running state of J over [`PATH_LANES`] trajectories scored in lock-step, one state at a
+/// time ([`PathCost::lanes_state`]); each lane follows exactly the operations of
+/// [`PathCost::evaluate`], so results are bit-identical to it.
+#[derive(Debug, Clone, Copy)]
+pub struct PathLanes {
+    j: [f32; PATH_LANES],
+    min_goal: [f32; PATH_LANES],
+    cost: [f32; PATH_LANES],
+    active: [bool; PATH_LANES],
+    collided: [bool; PATH_LANES],
+}
+
+impl Default for PathLanes {
+    fn default() -> Self {
+        Self {
+            j: [0.0; PATH_LANES],
+            min_goal: [f32::INFINITY; PATH_LANES],
+            cost: [0.0; PATH_LANES],
+            active: [true; PATH_LANES],
+            collided: [false; PATH_LANES],
+        }
+    }
+}
+
+impl PathLanes {
+    /// Whether every lane has stopped (reached the goal or collided).
+    #[inline(always)]
+    pub fn all_done(&self) -> bool {
+        !self.active.iter().any(|&a| a)
+    }
+}
+
+impl PathCost<'_> {
+    /// First scored state index (0 with `include_initial`, else 1).
+    #[inline]
+    pub fn start(&self) -> usize {
+        self.start
+    }
+
+    /// Score one state of each lane: `later` is the number of states after it in the
+    /// trajectory (`T - k` for state k of T + 1). Call for states `start()..=T` in order.
+    #[inline(always)]
+    pub fn lanes_state(
+        &self,
+        acc: &mut PathLanes,
+        later: f32,
+        x: &[f32; PATH_LANES],
+        y: &[f32; PATH_LANES],
+        c: &[f32; PATH_LANES],
+        s: &[f32; PATH_LANES],
+    ) {
+        for l in 0..PATH_LANES {
+            let (g, reached) = self.goal.eval(x[l], y[l], c[l], s[l]);
+            let obs = self.costmap.cost_of_lane(self.costmap.index_of(x[l], y[l]));
+            let a = acc.active[l];
+            let jn = acc.j[l] + (self.w_obs * obs + self.w_goal * g);
+            let mg = acc.min_goal[l].min(g);
+            let coll = !reached && obs >= 1.0;
+            // As evaluate: j += later * (w_obs * c_coll + w_goal * g).
+            let jc = jn + later * (self.w_obs * self.c_coll + self.w_goal * g);
+            let jf = if coll { jc } else { jn };
+            let fin = a && (reached || coll);
+            acc.cost[l] = if fin {
+                jf + self.w_term * mg
+            } else {
+                acc.cost[l]
+            };
+            acc.j[l] = if a { jf } else { acc.j[l] };
+            acc.min_goal[l] = if a { mg } else { acc.min_goal[l] };
+            acc.collided[l] |= a && coll;
+            acc.active[l] = a && !(reached || coll);
+        }
+    }
+
+    /// The costs of the first `out.len()` lanes after their last state.
+    #[inline(always)]
+    pub fn lanes_finish(&self, acc: &PathLanes, out: &mut [Eval]) {
+        for (l, e) in out.iter_mut().enumerate().take(PATH_LANES) {
+            let cost = if acc.active[l] {
+                let mg = acc.min_goal[l];
+                let term = if mg.is_finite() { mg } else { 0.0 };
+                acc.j[l] + self.w_term * term
+            } else {
+                acc.cost[l]
+            };
+            *e = Eval {
+                cost,
+                collided: acc.collided[l],
+            };
+        }
+    }
+}
+
 /// States per chunk: the goal terms of a chunk are computed in one vectorisable pass, then
 /// scanned for the collision / goal rules.
 const CHUNK: usize = 16;
 
 impl Cost for PathCost<'_> {
+    fn lanes(&self) -> Option<PathCost<'_>> {
+        Some(*self)
+    }
+
     #[inline]
     fn evaluate(&self, t: &TrajView<'_>) -> Eval {
         let n = t.len();

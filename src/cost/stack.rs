@@ -97,6 +97,10 @@ impl<'a> CostStack<'a> {
 }
 
 impl Cost for CostStack<'_> {
+    fn lanes(&self) -> Option<PathCost<'_>> {
+        self.paper
+    }
+
     #[inline]
     fn evaluate(&self, traj: &TrajView<'_>) -> Eval {
         if let Some(j) = &self.paper {

@@ -477,6 +477,25 @@ impl Costmap {
         self.cost.get(idx as usize).copied().unwrap_or(self.outside)
     }
 
+    /// [`Costmap::cost_of`] written for SIMD lanes: an unconditional (clamped) load and a
+    /// select, which LLVM turns into a gather. Same result as `cost_of`.
+    #[inline(always)]
+    pub fn cost_of_lane(&self, idx: u32) -> f32 {
+        let n = self.cost.len();
+        if n == 0 {
+            return self.outside;
+        }
+        let ok = (idx as usize) < n;
+        let i = if ok { idx as usize } else { 0 };
+        // SAFETY: i < n (i is idx when idx < n, else 0, and n > 0).
+        let v = unsafe { *self.cost.get_unchecked(i) };
+        if ok {
+            v
+        } else {
+            self.outside
+        }
+    }
+
     /// Cost at world point `(x, y)`: the cell's cost, or the outside cost off the map.
     #[inline(always)]
     pub fn cost_at(&self, x: f32, y: f32) -> f32 {

@@ -66,4 +66,8 @@ impl Cost for PaperTerm<'_> {
     fn evaluate(&self, t: &TrajView<'_>) -> Eval {
         self.cost.evaluate(t)
     }
+
+    fn lanes(&self) -> Option<PathCost<'_>> {
+        Some(self.cost)
+    }
 }
