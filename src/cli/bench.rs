@@ -2,8 +2,11 @@
 
 use super::common::ControllerParser;
 use cuniform::control::bench::{run as run_bench, BenchSpec};
+use cuniform::control::noise::NoiseRng;
 use cuniform::control::ControllerKind;
-use cuniform::error::Result;
+use cuniform::error::{Error, Result};
+use cuniform::sampler::BankSource;
+use cuniform::simd::SimdLevel;
 
 /// Arguments of `cuniform bench`.
 #[derive(clap::Args, Debug)]
@@ -26,6 +29,21 @@ pub struct BenchArgs {
     /// Timed control steps.
     #[arg(long, default_value_t = 200)]
     pub iters: usize,
+    /// CU variants' bank: `neural` (the shipped model), `uniform`, `flow`, a `.safetensors`
+    /// model or a `.traj` file.
+    #[arg(long, default_value = "neural")]
+    pub bank: String,
+    /// Trajectories in the CU bank.
+    #[arg(long = "bank-size", default_value_t = 5000)]
+    pub bank_size: usize,
+    /// Draw the MPPI noise with the counter-based Philox generator and the vectorised
+    /// Box-Muller transform (`mppi.noise_rng = "philox"`) instead of the default xoshiro.
+    #[arg(long = "fast-noise")]
+    pub fast_noise: bool,
+    /// SIMD level of the rollout engine: avx512, avx2, scalar, reference (default: the best
+    /// the CPU has, or `CUNIFORM_SIMD`).
+    #[arg(long)]
+    pub simd: Option<String>,
 }
 
 /// Run the benchmark and print the report (JSON with `--json`, else one line per figure).
@@ -36,6 +54,21 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         cu_samples: args.cu_samples,
         steps: args.steps,
         iters: args.iters,
+        bank: BankSource::parse(&args.bank)?,
+        bank_size: args.bank_size,
+        noise_rng: if args.fast_noise {
+            NoiseRng::Philox
+        } else {
+            NoiseRng::Xoshiro
+        },
+        simd: match &args.simd {
+            None => None,
+            Some(s) => Some(SimdLevel::parse(s).ok_or_else(|| {
+                Error::Input(format!(
+                    "--simd {s}: expected avx512, avx2, scalar or reference"
+                ))
+            })?),
+        },
         ..BenchSpec::default()
     };
     let r = run_bench(&spec)?;
@@ -45,18 +78,36 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             serde_json::to_string_pretty(&r).expect("report serialises")
         );
     } else {
+        let p = &r.parts;
         println!(
             "{}: median {:.3} ms, p99 {:.3} ms, max {:.3} ms, {:.2} ns/sample-step \
-             (rollout {:.2}), {} rollouts x {} steps, {} threads",
+             (noise {:.2}, rollout + cost {:.2}, update {:.2}, select {:.2}, other {:.2}), \
+             {} rollouts x {} steps (all stages){}, simd {}{}, noise {:?}, {} threads{}",
             r.controller,
             r.median_ms,
             r.p99_ms,
             r.max_ms,
             r.ns_per_sample_step,
-            r.rollout_ns_per_sample_step,
+            p.noise,
+            p.rollout_cost,
+            p.update,
+            p.select,
+            p.other,
             r.rollouts_per_step,
             r.steps,
-            r.threads
+            if r.placed_per_step > 0 {
+                format!(" + {} placed bank candidates", r.placed_per_step)
+            } else {
+                String::new()
+            },
+            r.simd,
+            if r.fused { " (fused)" } else { "" },
+            r.noise_rng,
+            r.threads,
+            r.bank
+                .as_ref()
+                .map(|b| format!(", bank {b}"))
+                .unwrap_or_default(),
         );
     }
     Ok(())
@@ -88,6 +139,13 @@ mod tests {
             "--json",
             "--iters",
             "3",
+            "--bank",
+            "uniform",
+            "--bank-size",
+            "100",
+            "--fast-noise",
+            "--simd",
+            "scalar",
         ])
         .unwrap();
         assert!(cli.args.json);

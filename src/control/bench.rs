@@ -6,28 +6,25 @@
 //! restarts from the start pose when it reaches the goal or collides, so warm starts and bank
 //! placements are realistic. Only [`Controller::step`] is timed.
 //!
-//! Figures measured on the project's shared 2-core AMD EPYC VM, `RAYON_NUM_THREADS=1`, load
-//! average 1.6 (other jobs running), 2026-12-14:
+//! Every per-sample-step figure divides by the same count, `rollouts_per_step x T`, where
+//! `rollouts_per_step` counts trajectories rolled out through the dynamics: for the CU
+//! variants the MPPI samples and the previous optimum, not the placed bank candidates (those
+//! are `placed_per_step`); for SVG-MPPI every stage (guides, their gradient samples and the
+//! final batch). The parts (noise, rollout + cost, weights + update, candidate placement /
+//! guide transport, and the rest) add up to the full step.
 //!
-//! | what | median | p99 |
-//! |---|---|---|
-//! | CU-MPPI, 2500 C-Uniform + 2500 MPPI x 15 | 0.89 ms | 1.11 ms |
-//! | CU-LogMPPI, same sizes | 1.04 ms | 1.24 ms |
-//! | MPPI, 2500 x 15 | 0.60 ms | 0.74 ms |
-//! | log-MPPI, 2500 x 15 | 0.74 ms | 0.95 ms |
-//! | SVG-MPPI, reference size (9010 rollouts x 15) | 2.5 ms | 4-6.6 ms |
-//!
-//! criterion (`benches/rollout.rs`, same machine): rollout 4.9 ns and cost 3.8 ns per
-//! sample-step (rollout + cost 8.9 ns), bank placement of 2500 x 16 states 65 us.
-
+//! The CU variants use a real C-Uniform bank by default: the shipped Neural C-Uniform model
+//! (`models/neural-ks-coarse.safetensors`) when the `neural` feature is on, a uniform-action
+//! bank otherwise; `bank` in the report names it.
+use super::noise::NoiseRng;
 use super::{Controller, ControllerConfig, ControllerKind, Problem};
-use crate::config::resolve;
+use crate::cost::Cost;
 use crate::dynamics::State;
 use crate::error::{Error, Result};
-use crate::sampler::{Sampler, TrajectoryBank, UniformSampler};
+use crate::sampler::BankSource;
+use crate::simd::SimdLevel;
 use crate::world::{Circle, Costmap, InflationParams};
 use serde::Serialize;
-use std::sync::Arc;
 use std::time::Instant;
 
 /// What to time.
@@ -45,10 +42,36 @@ pub struct BenchSpec {
     pub iters: usize,
     /// Untimed warm-up steps.
     pub warmup: usize,
-    /// Trajectories in the (uniform-action) bank.
+    /// Trajectories in the bank (CU variants).
     pub bank_size: usize,
+    /// Where the CU variants' bank comes from.
+    pub bank: BankSource,
     /// Seed.
     pub seed: u64,
+    /// Noise generator of the MPPI stage.
+    pub noise_rng: NoiseRng,
+    /// SIMD level (`None` = [`SimdLevel::current`]).
+    pub simd: Option<SimdLevel>,
+}
+
+/// The default bank of the benchmark: the shipped Neural C-Uniform model with the `neural`
+/// feature, else uniform actions.
+pub fn default_bank() -> BankSource {
+    if cfg!(feature = "neural") {
+        BankSource::Neural(crate::sampler::shipped_model())
+    } else {
+        BankSource::Uniform
+    }
+}
+
+/// A short name of a bank source for reports.
+pub fn bank_name(b: &BankSource) -> String {
+    match b {
+        BankSource::Uniform => "uniform".into(),
+        BankSource::Flow { spread } => format!("flow ({spread:?})"),
+        BankSource::Neural(p) => format!("neural ({})", p.display()),
+        BankSource::File(p) => format!("file ({})", p.display()),
+    }
 }
 
 impl Default for BenchSpec {
@@ -62,7 +85,10 @@ impl Default for BenchSpec {
             iters: 200,
             warmup: 10,
             bank_size: 5000,
+            bank: default_bank(),
             seed: 0,
+            noise_rng: NoiseRng::default(),
+            simd: None,
         }
     }
 }
@@ -82,12 +108,19 @@ pub struct BenchReport {
     pub mean_ms: f64,
     /// Median step time divided by (rollouts per step x T), ns: the whole controller.
     pub ns_per_sample_step: f64,
-    /// Median of the main batch's noise + rollout + cost time per sample-step, ns.
+    /// Median of the main batch's noise + rollout + cost time per sample-step, ns (per main
+    /// batch sample).
     pub rollout_ns_per_sample_step: f64,
+    /// Parts of the median step, ns per (rollouts per step x T): they add up to
+    /// `ns_per_sample_step` (each is the median over steps, so the sum is close, not exact).
+    pub parts: BenchParts,
     /// Median nominal-selection time (CU bank stage / SVG guides), ms.
     pub select_median_ms: f64,
-    /// Rollouts evaluated per step (all stages).
+    /// Trajectories rolled out through the dynamics per step (all stages; CU: MPPI samples
+    /// and the previous optimum; SVG: guides, gradient samples and the final batch).
     pub rollouts_per_step: usize,
+    /// CU variants: bank trajectories placed and scored per step (not rolled out).
+    pub placed_per_step: usize,
     /// Horizon T.
     pub steps: usize,
     /// Timed steps.
@@ -100,6 +133,30 @@ pub struct BenchReport {
     pub load_avg: Option<f64>,
     /// rayon threads used.
     pub threads: usize,
+    /// SIMD level of the rollout engine.
+    pub simd: String,
+    /// Whether the main batch ran the fused SIMD rollout + cost (the cost is the paper's J
+    /// and the level is not `reference`).
+    pub fused: bool,
+    /// Noise generator.
+    pub noise_rng: NoiseRng,
+    /// The CU bank's source (`None` for the other controllers).
+    pub bank: Option<String>,
+}
+
+/// The parts of a step, ns per sample-step (see [`BenchReport::parts`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct BenchParts {
+    /// Noise and clamped controls of the main batch.
+    pub noise: f64,
+    /// Rollout and cost of the main batch.
+    pub rollout_cost: f64,
+    /// Softmax weights and the control update.
+    pub update: f64,
+    /// CU: bank draw, candidate placement and scoring, argmin; SVG: guide transport.
+    pub select: f64,
+    /// Everything else in the step (recording the solution, warm start).
+    pub other: f64,
 }
 
 /// Process CPU time (user + system) in seconds from `/proc/self/stat`.
@@ -170,18 +227,18 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
     cfg.mppi.samples = spec.samples;
     cfg.svg.samples = spec.samples;
     cfg.cu.samples = spec.cu_samples;
+    cfg.mppi.noise_rng = spec.noise_rng;
+    cfg.mppi.simd = spec.simd;
     let cu = matches!(
         spec.controller,
         ControllerKind::CuMppi | ControllerKind::CuLogMppi
     );
     let bank = if cu {
-        let sys = resolve("ks-coarse")?;
-        let tr = UniformSampler::new(&sys).sample(
+        Some(spec.bank.build(
             spec.bank_size.max(spec.cu_samples).max(1),
             spec.steps,
             spec.seed,
-        )?;
-        Some(Arc::new(TrajectoryBank::new(&tr, &sys)?))
+        )?)
     } else {
         None
     };
@@ -195,7 +252,9 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
     let mut times = Vec::with_capacity(spec.iters);
     let mut rollout = Vec::with_capacity(spec.iters);
     let mut select = Vec::with_capacity(spec.iters);
+    let mut part = vec![Vec::with_capacity(spec.iters); 5];
     let mut rollouts = 0;
+    let mut placed = 0;
     let mut cpu0 = None;
     for i in 0..spec.warmup + spec.iters {
         if i == spec.warmup {
@@ -211,6 +270,17 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
             rollout.push(d.timing.rollout_ns as f64 / (k * spec.steps) as f64);
             select.push(d.timing.select_ns as f64 * 1e-6);
             rollouts = d.rollouts;
+            placed = d.placed;
+            let per = 1.0 / (d.rollouts.max(1) * spec.steps) as f64;
+            let tm = &d.timing;
+            let noise = tm.noise_ns as f64;
+            let roll = tm.rollout_ns.saturating_sub(tm.noise_ns) as f64;
+            let upd = tm.update_ns as f64;
+            let sel = tm.select_ns as f64;
+            let other = (dt * 1e6 - noise - roll - upd - sel).max(0.0);
+            for (v, x) in part.iter_mut().zip([noise, roll, upd, sel, other]) {
+                v.push(x * per);
+            }
         }
         state = plant.step(&state, &cmd.controls, 0.1);
         let done = (state[0] - goal[0]).hypot(state[1] - goal[1]) < 0.4;
@@ -228,6 +298,12 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
     sort(&mut rollout);
     sort(&mut select);
     let median = quantile(&times, 0.5);
+    let mut pm = [0.0; 5];
+    for (m, v) in pm.iter_mut().zip(part.iter_mut()) {
+        sort(v);
+        *m = quantile(v, 0.5);
+    }
+    let level = spec.simd.unwrap_or_else(SimdLevel::current).or_supported();
     Ok(BenchReport {
         controller: ctl.name().to_string(),
         median_ms: median,
@@ -236,13 +312,25 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
         mean_ms: times.iter().sum::<f64>() / times.len() as f64,
         ns_per_sample_step: median * 1e6 / (rollouts.max(1) * spec.steps) as f64,
         rollout_ns_per_sample_step: quantile(&rollout, 0.5),
+        parts: BenchParts {
+            noise: pm[0],
+            rollout_cost: pm[1],
+            update: pm[2],
+            select: pm[3],
+            other: pm[4],
+        },
         select_median_ms: quantile(&select, 0.5),
         rollouts_per_step: rollouts,
+        placed_per_step: placed,
         steps: spec.steps,
         iters: spec.iters,
         cpu_mean_ms,
         load_avg: load_avg(),
         threads: rayon::current_num_threads(),
+        simd: level.name().to_string(),
+        fused: level != SimdLevel::Reference && cost.lanes().is_some(),
+        noise_rng: spec.noise_rng,
+        bank: cu.then(|| bank_name(&spec.bank)),
     })
 }
 
@@ -258,11 +346,20 @@ mod tests {
             iters: 5,
             warmup: 1,
             bank_size: 300,
+            bank: BankSource::Uniform,
             ..BenchSpec::default()
         };
         let r = run(&spec).unwrap();
         assert!(r.median_ms > 0.0 && r.p99_ms >= r.median_ms && r.max_ms >= r.p99_ms);
-        assert_eq!(r.rollouts_per_step, 301);
+        // 200 MPPI samples and the previous optimum are rolled out; 100 candidates placed.
+        assert_eq!(r.rollouts_per_step, 201);
+        assert_eq!(r.placed_per_step, 100);
+        assert_eq!(r.bank.as_deref(), Some("uniform"));
+        let sum = r.parts.noise + r.parts.rollout_cost + r.parts.update + r.parts.select;
+        assert!(
+            sum > 0.0 && sum <= 1.5 * r.ns_per_sample_step + 1.0,
+            "{r:?}"
+        );
         let json = serde_json::to_value(&r).unwrap();
         for key in ["median_ms", "p99_ms", "max_ms", "ns_per_sample_step"] {
             assert!(json.get(key).is_some(), "{key}");
