@@ -132,6 +132,36 @@ impl SimdLevel {
 #[macro_export]
 #[doc(hidden)]
 macro_rules! simd_dispatch {
+    // `=> gather body`: `body::<HW>` with `HW = true` (AVX2 hardware gathers) on the AVX2
+    // path only, see [`gather_f32`].
+    ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident : $ty:ty),* $(,)?) => gather $body:ident) => {
+        $(#[$m])*
+        #[allow(clippy::too_many_arguments)]
+        $vis fn $name(level: $crate::simd::SimdLevel, $($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn avx512($($arg: $ty),*) {
+                    $body::<false>($($arg),*)
+                }
+                #[target_feature(enable = "avx2,fma")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn avx2($($arg: $ty),*) {
+                    $body::<true>($($arg),*)
+                }
+                match level.or_supported() {
+                    // SAFETY: `or_supported` returned a level whose features this CPU has.
+                    $crate::simd::SimdLevel::Avx512 => return unsafe { avx512($($arg),*) },
+                    // SAFETY: as above.
+                    $crate::simd::SimdLevel::Avx2 => return unsafe { avx2($($arg),*) },
+                    _ => {}
+                }
+            }
+            let _ = level;
+            $body::<false>($($arg),*)
+        }
+    };
     ($(#[$m:meta])* $vis:vis fn $name:ident($($arg:ident : $ty:ty),* $(,)?) => $body:path) => {
         $(#[$m])*
         #[allow(clippy::too_many_arguments)]
@@ -160,6 +190,42 @@ macro_rules! simd_dispatch {
             $body($($arg),*)
         }
     };
+}
+
+/// `out[l] = table[idx[l]]` for [`LANES`] lanes. With `HW` the loads use the AVX2 hardware
+/// gather (`vgatherdps`); LLVM emits gathers by itself for AVX-512 but, without a CPU tuning
+/// that marks gathers fast, scalarises them for AVX2, so the AVX2 kernels ask for them. `HW`
+/// must only be true inside a function compiled with AVX2 enabled.
+///
+/// # Safety
+/// Every `idx[l]` must be `< table.len()` and `table.len() <= i32::MAX`; with `HW` the CPU must
+/// support AVX2.
+#[inline(always)]
+pub unsafe fn gather_f32<const HW: bool>(
+    table: &[f32],
+    idx: &[u32; LANES],
+    out: &mut [f32; LANES],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if HW {
+        use std::arch::x86_64::{
+            __m256i, _mm256_i32gather_ps, _mm256_loadu_si256, _mm256_storeu_ps,
+        };
+        for h in 0..LANES / 8 {
+            // SAFETY: the caller guarantees AVX2 and in-range indices; loads and stores stay
+            // within the 16-lane arrays.
+            unsafe {
+                let vi = _mm256_loadu_si256(idx.as_ptr().add(8 * h) as *const __m256i);
+                let v = _mm256_i32gather_ps::<4>(table.as_ptr(), vi);
+                _mm256_storeu_ps(out.as_mut_ptr().add(8 * h), v);
+            }
+        }
+        return;
+    }
+    for l in 0..LANES {
+        // SAFETY: the caller guarantees idx[l] < table.len().
+        out[l] = unsafe { *table.get_unchecked(idx[l] as usize) };
+    }
 }
 
 #[cfg(test)]

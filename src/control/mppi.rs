@@ -63,6 +63,10 @@ pub struct MppiCore {
     weights: Vec<f64>,
     acc: Vec<f64>,
     uf: Vec<f32>,
+    /// Per-entry noise std and control bounds of one sample row (the Philox fill).
+    sig_row: Vec<f32>,
+    lo_row: Vec<f32>,
+    hi_row: Vec<f32>,
 }
 
 impl MppiCore {
@@ -100,6 +104,9 @@ impl MppiCore {
             weights: Vec::with_capacity(k),
             acc: vec![0.0; n],
             uf: vec![0.0; n],
+            sig_row: Vec::new(),
+            lo_row: Vec::new(),
+            hi_row: Vec::new(),
         })
     }
 
@@ -141,6 +148,21 @@ impl MppiCore {
             let level = self.rollouts.simd;
             let two = noise[..dims].iter().any(|n| n.needs_two_normals());
             let rng_kind = self.noise_rng;
+            if rng_kind == NoiseRng::Philox {
+                self.sig_row.clear();
+                self.lo_row.clear();
+                self.hi_row.clear();
+                for j in 0..row {
+                    let d = if dims == 1 { 0 } else { j % dims };
+                    self.sig_row.push(match self.noise[d] {
+                        Noise::Gaussian { sigma } => sigma,
+                        Noise::NormalLogNormal { sigma, .. } => sigma,
+                    });
+                    self.lo_row.push(self.model.lo[d]);
+                    self.hi_row.push(self.model.hi[d]);
+                }
+            }
+            let (sig_row, lo_row, hi_row) = (&self.sig_row, &self.lo_row, &self.hi_row);
             self.rollouts
                 .run(&self.model, x0, cost, |b, first, eps, ctl| match rng_kind {
                     NoiseRng::Xoshiro => {
@@ -166,16 +188,26 @@ impl MppiCore {
                         for (i, (e, c)) in eps.chunks_mut(row).zip(ctl.chunks_mut(row)).enumerate()
                         {
                             let z = zero && first + i == 0;
-                            for j in 0..row {
-                                let d = if dims == 1 { 0 } else { j % dims };
-                                let zz = if two { c[j] } else { 0.0 };
-                                let n = if z {
-                                    0.0
-                                } else {
-                                    noise[d].from_normals(e[j], zz)
-                                };
-                                e[j] = n;
-                                c[j] = model.clamp_f32(j, uf[j] + n);
+                            if z {
+                                e.fill(0.0);
+                            } else if two {
+                                for j in 0..row {
+                                    let d = if dims == 1 { 0 } else { j % dims };
+                                    e[j] = noise[d].from_normals(e[j], c[j]);
+                                }
+                            } else {
+                                // Gaussian: a plain vectorisable loop over per-entry stds.
+                                for (e, &sig) in e.iter_mut().zip(sig_row) {
+                                    *e *= sig;
+                                }
+                            }
+                            // clamp as max / min (the same for the finite values here);
+                            // zipped, so no bounds checks and the loop vectorises.
+                            let bounds = lo_row.iter().zip(hi_row);
+                            for (((c, &e), &u), (&lo, &hi)) in
+                                c.iter_mut().zip(e.iter()).zip(uf).zip(bounds)
+                            {
+                                *c = (u + e).max(lo).min(hi);
                             }
                         }
                     }

@@ -367,13 +367,13 @@ fn rollout_lanes<M: LaneModel>(
     controls: &[f32],
     states: &mut [f32],
 ) {
-    lanes_kernel(m, x0, steps, controls, states, None)
+    lanes_kernel::<M, false>(m, x0, steps, controls, states, None)
 }
 
 /// The lane rollout; with `cost`, each state is also scored by J in the same pass
 /// ([`PathCost::lanes_state`]) and the results written to `evals`.
 #[inline(always)]
-fn lanes_kernel<M: LaneModel>(
+fn lanes_kernel<M: LaneModel, const HW: bool>(
     m: &M,
     x0: &State,
     steps: usize,
@@ -391,6 +391,11 @@ fn lanes_kernel<M: LaneModel>(
     let (x0f, y0f, th0) = (x0[0] as f32, x0[1] as f32, x0[2] as f32);
     let (s0, c0) = x0[2].sin_cos();
     let (s0, c0) = (s0 as f32, c0 as f32);
+    // Per-chunk transposition buffers, reused by every group (lanes past a partial group's
+    // end hold stale values that are never written out).
+    let mut d0 = [[0.0f32; LANES]; MAX_GATHER];
+    let mut d1 = [[0.0f32; LANES]; MAX_GATHER];
+    let mut out = [[[0.0f32; LANES]; MAX_GATHER]; 5];
     let mut g = 0;
     while g < nb {
         let lanes = LANES.min(nb - g);
@@ -410,12 +415,9 @@ fn lanes_kernel<M: LaneModel>(
         let mut acc = PathLanes::default();
         if let Some((j, _)) = &cost {
             if j.start() == 0 {
-                j.lanes_state(&mut acc, t_n as f32, &x, &y, &c, &s);
+                j.lanes_state::<HW>(&mut acc, t_n as f32, &x, &y, &c, &s);
             }
         }
-        let mut d0 = [[0.0f32; LANES]; MAX_GATHER];
-        let mut d1 = [[0.0f32; LANES]; MAX_GATHER];
-        let mut out = [[[0.0f32; LANES]; MAX_GATHER]; 5];
         let mut t_base = 0;
         while t_base < t_n {
             let tc = MAX_GATHER.min(t_n - t_base);
@@ -437,7 +439,7 @@ fn lanes_kernel<M: LaneModel>(
                 m.step(&d0[ti], &d1[ti], &mut x, &mut y, &mut th, &mut c, &mut s);
                 if let Some((j, _)) = &cost {
                     let later = (t_n - (t_base + ti + 1)) as f32;
-                    j.lanes_state(&mut acc, later, &x, &y, &c, &s);
+                    j.lanes_state::<HW>(&mut acc, later, &x, &y, &c, &s);
                 }
                 out[0][ti] = x;
                 out[1][ti] = y;
@@ -495,11 +497,11 @@ crate::simd_dispatch!(
         states: &mut [f32],
         cost: &PathCost<'_>,
         evals: &mut [Eval],
-    ) => fused_body
+    ) => gather fused_body
 );
 
 #[inline(always)]
-fn fused_body(
+fn fused_body<const HW: bool>(
     model: &RolloutModel,
     x0: &State,
     steps: usize,
@@ -510,7 +512,7 @@ fn fused_body(
 ) {
     let c = Some((cost, evals));
     match model.vehicle {
-        Vehicle::Bicycle { .. } => lanes_kernel(
+        Vehicle::Bicycle { .. } => lanes_kernel::<_, HW>(
             &BicycleLanes {
                 vdt: model.v_dt,
                 k: model.k,
@@ -521,7 +523,7 @@ fn fused_body(
             states,
             c,
         ),
-        Vehicle::BicycleSpeed { .. } => lanes_kernel(
+        Vehicle::BicycleSpeed { .. } => lanes_kernel::<_, HW>(
             &BicycleSpeedLanes {
                 dt: model.dt32,
                 dt_over_l: model.k,
@@ -532,7 +534,7 @@ fn fused_body(
             states,
             c,
         ),
-        Vehicle::Unicycle { .. } => lanes_kernel(
+        Vehicle::Unicycle { .. } => lanes_kernel::<_, HW>(
             &UnicycleLanes { dt: model.dt32 },
             x0,
             steps,
@@ -540,7 +542,7 @@ fn fused_body(
             states,
             c,
         ),
-        Vehicle::Dubins { .. } => lanes_kernel(
+        Vehicle::Dubins { .. } => lanes_kernel::<_, HW>(
             &DubinsLanes {
                 vdt: model.v_dt,
                 dt: model.dt32,
@@ -576,11 +578,16 @@ crate::simd_dispatch!(
         steps: usize,
         states: &[f32],
         evals: &mut [Eval],
-    ) => cost_lanes_body
+    ) => gather cost_lanes_body
 );
 
 #[inline(always)]
-fn cost_lanes_body(cost: &PathCost<'_>, steps: usize, states: &[f32], evals: &mut [Eval]) {
+fn cost_lanes_body<const HW: bool>(
+    cost: &PathCost<'_>,
+    steps: usize,
+    states: &[f32],
+    evals: &mut [Eval],
+) {
     let w = steps + 1;
     let stride = 5 * w;
     let nb = evals.len();
@@ -600,7 +607,7 @@ fn cost_lanes_body(cost: &PathCost<'_>, steps: usize, states: &[f32], evals: &mu
                 c[l] = states[b + 3 * w];
                 s[l] = states[b + 4 * w];
             }
-            cost.lanes_state(&mut acc, (steps - k) as f32, &x, &y, &c, &s);
+            cost.lanes_state::<HW>(&mut acc, (steps - k) as f32, &x, &y, &c, &s);
             if acc.all_done() {
                 break;
             }

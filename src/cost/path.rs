@@ -209,14 +209,15 @@ pub const PATH_LANES: usize = crate::simd::LANES;
 
 /// The running state of J over [`PATH_LANES`] trajectories scored in lock-step, one state at a
 /// time ([`PathCost::lanes_state`]); each lane follows exactly the operations of
-/// [`PathCost::evaluate`], so results are bit-identical to it.
+/// [`PathCost::evaluate`], so results are bit-identical to it. Flags are f32 (1 or 0) so that
+/// the lane loops vectorise with plain compares and blends.
 #[derive(Debug, Clone, Copy)]
 pub struct PathLanes {
     j: [f32; PATH_LANES],
     min_goal: [f32; PATH_LANES],
     cost: [f32; PATH_LANES],
-    active: [bool; PATH_LANES],
-    collided: [bool; PATH_LANES],
+    active: [f32; PATH_LANES],
+    collided: [f32; PATH_LANES],
 }
 
 impl Default for PathLanes {
@@ -225,8 +226,8 @@ impl Default for PathLanes {
             j: [0.0; PATH_LANES],
             min_goal: [f32::INFINITY; PATH_LANES],
             cost: [0.0; PATH_LANES],
-            active: [true; PATH_LANES],
-            collided: [false; PATH_LANES],
+            active: [1.0; PATH_LANES],
+            collided: [0.0; PATH_LANES],
         }
     }
 }
@@ -235,7 +236,7 @@ impl PathLanes {
     /// Whether every lane has stopped (reached the goal or collided).
     #[inline(always)]
     pub fn all_done(&self) -> bool {
-        !self.active.iter().any(|&a| a)
+        self.active.iter().sum::<f32>() == 0.0
     }
 }
 
@@ -248,8 +249,10 @@ impl PathCost<'_> {
 
     /// Score one state of each lane: `later` is the number of states after it in the
     /// trajectory (`T - k` for state k of T + 1). Call for states `start()..=T` in order.
+    /// `HW`: use the AVX2 hardware gather for the costmap ([`crate::simd::gather_f32`]); only
+    /// inside code compiled with AVX2.
     #[inline(always)]
-    pub fn lanes_state(
+    pub fn lanes_state<const HW: bool>(
         &self,
         acc: &mut PathLanes,
         later: f32,
@@ -258,17 +261,43 @@ impl PathCost<'_> {
         c: &[f32; PATH_LANES],
         s: &[f32; PATH_LANES],
     ) {
-        for l in 0..PATH_LANES {
-            let (g, reached) = self.goal.eval(x[l], y[l], c[l], s[l]);
-            let obs = self.costmap.cost_of_lane(self.costmap.index_of(x[l], y[l]));
-            let a = acc.active[l];
+        const L: usize = PATH_LANES;
+        let cells = self.costmap.cells();
+        let n = cells.len() as u32;
+        let outside = self.costmap.outside_cost();
+        let mut g = [0.0f32; L];
+        let mut reached = [0.0f32; L];
+        let mut idx = [0u32; L];
+        let mut inside = [0.0f32; L];
+        for l in 0..L {
+            let (gl, rl) = self.goal.eval(x[l], y[l], c[l], s[l]);
+            g[l] = gl;
+            reached[l] = if rl { 1.0 } else { 0.0 };
+            let i = self.costmap.index_of(x[l], y[l]);
+            let ok = i < n;
+            idx[l] = if ok { i } else { 0 };
+            inside[l] = if ok { 1.0 } else { 0.0 };
+        }
+        let mut obs = [0.0f32; L];
+        if n == 0 {
+            obs = [outside; L];
+        } else {
+            // SAFETY: idx[l] < n = cells.len() (0 when off the map, and n > 0); a costmap
+            // has far fewer than 2^31 cells; HW only inside AVX2 code (the caller's contract).
+            unsafe { crate::simd::gather_f32::<HW>(cells, &idx, &mut obs) };
+        }
+        for l in 0..L {
+            let obs = if inside[l] != 0.0 { obs[l] } else { outside };
+            let g = g[l];
+            let a = acc.active[l] != 0.0;
+            let r = reached[l] != 0.0;
             let jn = acc.j[l] + (self.w_obs * obs + self.w_goal * g);
             let mg = acc.min_goal[l].min(g);
-            let coll = !reached && obs >= 1.0;
+            let coll = !r && obs >= 1.0;
             // As evaluate: j += later * (w_obs * c_coll + w_goal * g).
             let jc = jn + later * (self.w_obs * self.c_coll + self.w_goal * g);
             let jf = if coll { jc } else { jn };
-            let fin = a && (reached || coll);
+            let fin = a && (r || coll);
             acc.cost[l] = if fin {
                 jf + self.w_term * mg
             } else {
@@ -276,8 +305,8 @@ impl PathCost<'_> {
             };
             acc.j[l] = if a { jf } else { acc.j[l] };
             acc.min_goal[l] = if a { mg } else { acc.min_goal[l] };
-            acc.collided[l] |= a && coll;
-            acc.active[l] = a && !(reached || coll);
+            acc.collided[l] = if a && coll { 1.0 } else { acc.collided[l] };
+            acc.active[l] = if a && !(r || coll) { 1.0 } else { 0.0 };
         }
     }
 
@@ -285,7 +314,7 @@ impl PathCost<'_> {
     #[inline(always)]
     pub fn lanes_finish(&self, acc: &PathLanes, out: &mut [Eval]) {
         for (l, e) in out.iter_mut().enumerate().take(PATH_LANES) {
-            let cost = if acc.active[l] {
+            let cost = if acc.active[l] != 0.0 {
                 let mg = acc.min_goal[l];
                 let term = if mg.is_finite() { mg } else { 0.0 };
                 acc.j[l] + self.w_term * term
@@ -294,7 +323,7 @@ impl PathCost<'_> {
             };
             *e = Eval {
                 cost,
-                collided: acc.collided[l],
+                collided: acc.collided[l] != 0.0,
             };
         }
     }

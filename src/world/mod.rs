@@ -496,6 +496,16 @@ impl Costmap {
         }
     }
 
+    /// The cell costs, row-major (`iy * width + ix`, the index [`Costmap::index_of`] gives).
+    pub fn cells(&self) -> &[f32] {
+        &self.cost
+    }
+
+    /// The cost off-map lookups return.
+    pub fn outside_cost(&self) -> f32 {
+        self.outside
+    }
+
     /// Cost at world point `(x, y)`: the cell's cost, or the outside cost off the map.
     #[inline(always)]
     pub fn cost_at(&self, x: f32, y: f32) -> f32 {
