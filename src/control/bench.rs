@@ -252,7 +252,7 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
     let mut times = Vec::with_capacity(spec.iters);
     let mut rollout = Vec::with_capacity(spec.iters);
     let mut select = Vec::with_capacity(spec.iters);
-    let mut part = vec![Vec::with_capacity(spec.iters); 5];
+    let mut part: Vec<Vec<f64>> = (0..5).map(|_| Vec::with_capacity(spec.iters)).collect();
     let mut rollouts = 0;
     let mut placed = 0;
     let mut cpu0 = None;

@@ -582,6 +582,7 @@ crate::simd_dispatch!(
 );
 
 #[inline(always)]
+#[allow(clippy::needless_range_loop)] // lane loops index several arrays in lock-step
 fn cost_lanes_body<const HW: bool>(
     cost: &PathCost<'_>,
     steps: usize,

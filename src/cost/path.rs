@@ -252,6 +252,7 @@ impl PathCost<'_> {
     /// `HW`: use the AVX2 hardware gather for the costmap ([`crate::simd::gather_f32`]); only
     /// inside code compiled with AVX2.
     #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // lane loops index several arrays in lock-step
     pub fn lanes_state<const HW: bool>(
         &self,
         acc: &mut PathLanes,

@@ -149,7 +149,7 @@ pub fn ln_f32(x: f32) -> f32 {
     y = y * m - 1.666_805_8e-1;
     y = y * m + 2.000_071_4e-1;
     y = y * m - 2.499_999_4e-1;
-    y = y * m + 3.333_333_1e-1;
+    y = y * m + 3.333_333e-1;
     y = y * m * z;
     let ef = e as f32;
     y += -2.121_944_4e-4 * ef;
@@ -193,6 +193,7 @@ pub fn box_muller(a: u32, b: u32) -> (f32, f32) {
 const PHILOX_GROUP: usize = crate::simd::LANES;
 
 #[inline(always)]
+#[allow(clippy::needless_range_loop)] // lane loops index several arrays in lock-step
 fn philox_normals_body(key: [u32; 2], block: u64, stream: u32, out: &mut [f32]) {
     let (b0, b1) = (block as u32, (block >> 32) as u32);
     let per_group = 4 * PHILOX_GROUP;
