@@ -1056,6 +1056,13 @@ mod tests {
                             b.cost
                         );
                     }
+                    // Bit-identical in fact (no FMA contraction, same operation order):
+                    // the committed results do not depend on the level.
+                    assert_eq!(evals, ref_evals, "{level:?} {}", v.name());
+                    // J alone in lanes over stored trajectories (CU candidates).
+                    let mut cand = vec![Eval::default(); k];
+                    cost_lanes_block(level, &cost, t_n, ref_states.data_mut(), &mut cand);
+                    assert_eq!(cand, ref_evals, "candidates {level:?} {}", v.name());
                     checked += 1;
                 }
             }
