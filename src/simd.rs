@@ -91,15 +91,25 @@ impl SimdLevel {
         self.min(Self::detect())
     }
 
-    /// The level in use: `CUNIFORM_SIMD` if set (and supported), else [`SimdLevel::detect`].
-    /// Read once per process.
+    /// The fastest level on this CPU: the lane kernels with AVX2 or AVX-512, else the
+    /// per-trajectory reference path (the lane kernels at the SSE2 baseline measured slower
+    /// than it: 24 against 21 ns per sample-step).
+    pub fn preferred() -> Self {
+        match Self::detect() {
+            SimdLevel::Scalar => SimdLevel::Reference,
+            best => best,
+        }
+    }
+
+    /// The level in use: `CUNIFORM_SIMD` if set (and supported), else
+    /// [`SimdLevel::preferred`]. Read once per process.
     pub fn current() -> Self {
         static LEVEL: OnceLock<SimdLevel> = OnceLock::new();
         *LEVEL.get_or_init(|| {
             std::env::var("CUNIFORM_SIMD")
                 .ok()
                 .and_then(|v| Self::parse(&v))
-                .unwrap_or_else(Self::detect)
+                .unwrap_or_else(Self::preferred)
                 .or_supported()
         })
     }
