@@ -19,6 +19,9 @@ const OFFSET: i64 = 1 << (BITS - 1);
 const MASK: u64 = (1 << BITS) - 1;
 /// Largest representable absolute cell index per dimension.
 pub const MAX_INDEX: i64 = OFFSET - 1;
+/// Most heading bins a grid may have: the wrapped index `(-bins/2, bins/2]` must fit the key's
+/// 21 bits, or different headings would share one cell key.
+pub const MAX_HEADING_BINS: i64 = 2 * MAX_INDEX;
 
 /// A regular grid over `(x, y)` and, for 3-D systems, a wrapped heading.
 #[derive(Debug, Clone, PartialEq)]
@@ -60,6 +63,17 @@ impl Grid {
         }
         if heading_bins == Some(0) {
             return Err(Error::config("grid.heading_bins", "must be at least 1"));
+        }
+        if let Some(n) = heading_bins {
+            if n as i64 > MAX_HEADING_BINS {
+                return Err(Error::config(
+                    "grid.heading_bins",
+                    format!(
+                        "must be at most {MAX_HEADING_BINS} (the cell key holds 21 bits of \
+                         heading index), got {n}"
+                    ),
+                ));
+            }
         }
         Ok(Self {
             cell_x,
@@ -279,6 +293,19 @@ mod tests {
         assert_eq!(wrap_index(3, 5), -2);
         assert_eq!(wrap_index(2, 5), 2);
         assert_eq!(wrap_index(-3, 5), 2);
+    }
+
+    #[test]
+    fn rejects_heading_bins_beyond_the_key() {
+        assert!(Grid::new(0.1, 0.1, Some(MAX_HEADING_BINS as u32)).is_ok());
+        let e = Grid::new(0.1, 0.1, Some(4_000_000))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("grid.heading_bins") && e.contains("4000000"),
+            "{e}"
+        );
+        assert!(Grid::new(0.1, 0.1, Some(u32::MAX)).is_err());
     }
 
     #[test]

@@ -39,6 +39,7 @@ pub mod fileio;
 pub mod flow;
 pub mod grid;
 pub mod levelset;
+pub mod limits;
 pub mod metrics;
 #[cfg(feature = "neural")]
 pub mod neural;

@@ -27,7 +27,7 @@ const LAYERS: &[&[&str]] = &[
     &["dynamics"],
     &["grid"],
     &["config", "fileio", "trajectory"],
-    &["levelset"],
+    &["levelset", "limits"],
     &["sampler", "metrics", "flow", "neural"],
     &["world", "cost"],
     &["control"],

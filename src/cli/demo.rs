@@ -42,6 +42,10 @@ pub struct DemoArgs {
 
 /// Run `cuniform demo`.
 pub fn run(a: &DemoArgs) -> Result<()> {
+    // Every argument is checked before any work, so a bad one leaves no partial output folder.
+    cuniform::limits::count("--n", a.n, cuniform::limits::MAX_TRAJECTORIES)?;
+    super::run::scenario_by_name(&format!("barn/{}", a.barn_world))?;
+    BankSource::parse(&a.bank)?;
     let mut reports = Vec::new();
     let variants = [
         (SamplerKind::Uniform, "none", "uniform"),

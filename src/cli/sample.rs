@@ -2,8 +2,9 @@
 
 use super::common::{print_json, SamplerArgs};
 use clap::Args;
-use cuniform::error::{Error, Result};
+use cuniform::error::Result;
 use cuniform::fileio::write_atomic;
+use cuniform::limits;
 use serde::Serialize;
 use std::fmt::Write;
 use std::path::PathBuf;
@@ -35,11 +36,10 @@ struct Summary {
 
 /// Run `cuniform sample`.
 pub fn run(a: &SampleArgs) -> Result<()> {
-    if a.n == 0 {
-        return Err(Error::Input("--n must be at least 1".into()));
-    }
+    limits::count("--n", a.n, limits::MAX_TRAJECTORIES)?;
     let p = a.sampler.prepare()?;
     let steps = p.levelsets.steps();
+    limits::trajectories("--n", a.n, steps)?;
     let trajs = p.sampler().sample(a.n, steps, a.sampler.seed)?;
     let mut csv = String::with_capacity(trajs.n * (steps + 1) * 48);
     csv.push_str("trajectory,step,x,y,heading,action\n");

@@ -4,6 +4,7 @@ use super::common::{print_json, SamplerArgs};
 use clap::Args;
 use cuniform::error::Result;
 use cuniform::fileio::write_atomic;
+use cuniform::limits;
 use cuniform::report;
 use std::path::PathBuf;
 
@@ -27,7 +28,9 @@ pub struct UniformityArgs {
 
 /// Run `cuniform uniformity`.
 pub fn run(a: &UniformityArgs) -> Result<()> {
+    limits::count("--n", a.n, limits::MAX_TRAJECTORIES)?;
     let p = a.sampler.prepare()?;
+    limits::trajectories("--n", a.n, p.levelsets.steps())?;
     let r = p.evaluate(a.n, a.sampler.seed)?;
     if let Some(out) = &a.out {
         let text = serde_json::to_string_pretty(&r).expect("report serialises");

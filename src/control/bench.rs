@@ -161,8 +161,16 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 
 /// Run the benchmark.
 pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
-    if spec.iters == 0 || spec.steps == 0 {
-        return Err(Error::Input("bench needs iters >= 1 and steps >= 1".into()));
+    crate::limits::count("bench --iters", spec.iters, crate::limits::MAX_BENCH_ITERS)?;
+    crate::limits::count("bench --steps", spec.steps, super::config::MAX_STEPS)?;
+    crate::limits::count("bench --samples", spec.samples, super::config::MAX_SAMPLES)?;
+    if spec.cu_samples > super::config::MAX_SAMPLES || spec.bank_size > super::config::MAX_SAMPLES {
+        return Err(Error::Input(format!(
+            "bench --cu-samples ({}) and the bank size ({}) must be at most {}",
+            spec.cu_samples,
+            spec.bank_size,
+            super::config::MAX_SAMPLES
+        )));
     }
     let mut cfg = ControllerConfig::new(spec.controller);
     cfg.seed = spec.seed;

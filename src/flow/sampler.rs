@@ -57,6 +57,7 @@ impl Sampler for FlowSampler<'_> {
         let ls = &net.levelsets;
         let grid = &ls.system.grid;
         let actions = &ls.system.actions;
+        crate::limits::trajectories("the number of trajectories", n, steps)?;
         let mut out = Trajectories::zeros(n, steps);
         let w = steps + 1;
         let root: State = grid.center(ls.levels[0][0]);

@@ -41,6 +41,7 @@ impl LevelSets {
     /// Compute the level sets of `system` on another grid (the metrics' analysis grid).
     pub fn compute_on(system: &System, grid: &Grid, show: bool) -> Result<Self> {
         system.require_constant_speed("level sets")?;
+        crate::limits::check_levelset_job(system, grid)?;
         let origin: State = [0.0; 3];
         let mut levels = vec![vec![grid.key(&origin)]];
         let mut visited: FxHashSet<CellKey> = levels[0].iter().copied().collect();

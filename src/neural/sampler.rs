@@ -102,6 +102,7 @@ impl Sampler for NeuralSampler {
         let sys = &self.system;
         let actions = self.actions();
         let na = actions.len();
+        crate::limits::trajectories("the number of trajectories", n, steps)?;
         let mut rngs: Vec<_> = (0..n.div_ceil(BLOCK)).map(|b| block_rng(seed, b)).collect();
         let mut out = Trajectories::zeros(n, steps);
         let mut cur: Vec<State> = vec![[0.0; 3]; n];

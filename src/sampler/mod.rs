@@ -159,6 +159,7 @@ where
             "cannot sample zero trajectories".into(),
         ));
     }
+    crate::limits::trajectories("the number of trajectories", n, steps)?;
     let mut out = Trajectories::zeros_dims(n, steps, dims);
     let w = steps + 1;
     let row = steps * dims;
