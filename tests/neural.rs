@@ -379,3 +379,50 @@ fn padding_target_sets_the_samples_per_level() {
     let total = |v: &[(usize, usize)]| v.iter().map(|x| x.1).sum::<usize>();
     assert!(total(&small) * 2 < total(&full));
 }
+
+#[test]
+fn corrupted_models_are_refused_by_content() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("m.safetensors");
+    let model = tiny_model(Norm::Layer);
+    model.save(&path).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let bad = dir.path().join("bad.safetensors");
+    let load = |b: &[u8]| {
+        std::fs::write(&bad, b).unwrap();
+        Model::load(&bad).unwrap_err().to_string()
+    };
+    // One NaN weight (the last f32 of the data section).
+    let mut nan = bytes.clone();
+    let n = nan.len();
+    nan[n - 4..].copy_from_slice(&f32::NAN.to_le_bytes());
+    assert!(load(&nan).contains("non-finite weight"), "{}", load(&nan));
+    // One flipped bit in a weight: finite, but the hash no longer matches.
+    let mut flip = bytes.clone();
+    flip[n - 3] ^= 0x01;
+    assert!(load(&flip).contains("content hash"), "{}", load(&flip));
+    // No hash at all.
+    let unhashed = replace(&bytes, b"\"content_hash\"", b"\"content_hasx\"");
+    assert_ne!(unhashed, bytes);
+    assert!(load(&unhashed).contains("no `content_hash`"));
+    // Policy actions beyond the steering limits, saved with a valid hash.
+    for a in [100.0, 1e308, -0.6] {
+        let mut wide = model.clone();
+        wide.meta.actions[0] = a;
+        wide.save(&bad).unwrap();
+        let e = Model::load(&bad).unwrap_err().to_string();
+        assert!(e.contains("meta.actions"), "{a}: {e}");
+    }
+}
+
+#[test]
+fn shipped_models_carry_a_valid_content_hash() {
+    for name in ["neural-ks-coarse", "neural-ks-coarse-faithful", "neural-ks"] {
+        let p = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("models")
+            .join(format!("{name}.safetensors"));
+        let text = String::from_utf8_lossy(&std::fs::read(&p).unwrap()).into_owned();
+        assert!(text.contains("content_hash"), "{name}");
+        Model::load(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+}

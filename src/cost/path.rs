@@ -89,9 +89,14 @@ impl PathCostParams {
             ("cost.goal_weights.heading", self.goal_weights.heading),
             ("cost.terminal_weight", self.terminal_weight),
         ];
+        // Bounded like every cost term's weight, so the f32 rollout costs stay finite.
+        let max = crate::cost::terms::MAX_WEIGHT;
         for (name, v) in fields {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(Error::config(name, "must be finite and >= 0"));
+            if !(v.is_finite() && (0.0..=max).contains(&v)) {
+                return Err(Error::config(
+                    name,
+                    format!("must be finite, >= 0 and <= {max:e} (got {v})"),
+                ));
             }
         }
         if !self.goal_tolerance.is_finite() || !self.heading_tolerance_deg.is_finite() {
@@ -262,6 +267,22 @@ impl Cost for PathCost<'_> {
 mod tests {
     use super::*;
     use crate::world::{Circle, InflationParams};
+
+    #[test]
+    fn weights_that_overflow_f32_are_refused() {
+        for edit in [
+            (|p: &mut PathCostParams| p.obstacle_weight = 1e38) as fn(&mut PathCostParams),
+            |p| p.goal_weight = 1e38,
+            |p| p.terminal_weight = 1e300,
+            |p| p.goal_weights.heading = 1e20,
+        ] {
+            let mut p = PathCostParams::default();
+            edit(&mut p);
+            let e = p.validate().unwrap_err().to_string();
+            assert!(e.contains("cost.") && e.contains("1e12"), "{e}");
+        }
+        PathCostParams::default().validate().unwrap();
+    }
 
     fn view<'a>(
         x: &'a [f32],

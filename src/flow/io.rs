@@ -92,6 +92,7 @@ pub fn read_flow(path: &Path) -> Result<FlowNetwork> {
         (m, _) => return Err(r.error(format!("unknown spread mode {m}"))),
     };
     let levels = crate::levelset::read_levels(&mut r, system.steps)?;
+    crate::levelset::check_levels(&system, &levels).map_err(|m| r.error(m))?;
     let levelsets = LevelSets { system, levels };
     let nt = r.count(1)?;
     if nt != levelsets.steps() {

@@ -62,6 +62,7 @@ pub fn read_levelsets(path: &Path) -> Result<LevelSets> {
     let system = r.config.build()?;
     let levels = read_levels(&mut r, system.steps)?;
     r.done()?;
+    super::check_levels(&system, &levels).map_err(|m| r.error(m))?;
     Ok(LevelSets { system, levels })
 }
 
@@ -69,6 +70,24 @@ pub fn read_levelsets(path: &Path) -> Result<LevelSets> {
 mod tests {
     use super::*;
     use crate::config::resolve;
+
+    #[test]
+    fn a_valid_checksum_over_a_bad_body_is_refused() {
+        let ls = LevelSets::compute(&resolve("dubins").unwrap(), false).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("ls.bin");
+        let refused = |edit: &dyn Fn(&mut LevelSets)| {
+            let mut bad = ls.clone();
+            edit(&mut bad);
+            write_levelsets(&bad, &p).unwrap();
+            read_levelsets(&p).unwrap_err().to_string()
+        };
+        assert!(refused(&|l| l.levels[4].clear()).contains("L_4 is empty"));
+        assert!(refused(&|l| l.levels[2].push(u64::MAX)).contains("not a packed"));
+        assert!(refused(&|l| l.levels[0] = vec![l.levels[1][0]]).contains("L_0"));
+        // An edited embedded config (another speed) over the original body.
+        assert!(refused(&|l| l.system.config.dynamics.speed = Some(2.0)).contains("belong"));
+    }
 
     #[test]
     fn roundtrip_and_corruption() {

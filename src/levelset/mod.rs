@@ -11,9 +11,11 @@
 //! makes results independent of thread count and hash order, and membership a binary search.
 
 mod io;
+mod validate;
 
 pub(crate) use io::{read_levels, write_levels};
 pub use io::{read_levelsets, write_levelsets};
+pub(crate) use validate::check_levels;
 
 use crate::config::{LevelSetMode, System};
 use crate::dynamics::State;

@@ -9,9 +9,12 @@
 //! | `format_version` | [`MODEL_FORMAT_VERSION`] as decimal text |
 //! | `system` | the system config (dynamics, level-set actions, dt, horizon, grid) as TOML |
 //! | `meta` | [`ModelMeta`] as JSON (policy actions, trained horizon, beta, seed, ...) |
+//! | `content_hash` | FNV-1a 64 of `system`, `meta` and every tensor (see [`content_hash`]) |
 //!
 //! Any tool that reads safetensors can read the weights; loading through [`Model::load`] checks
-//! the format, the version, the metadata and every tensor's name and shape, and
+//! the format, the version, the metadata, every tensor's name and shape, that every weight is
+//! finite, that the policy's actions lie within the system's action bounds and that the content
+//! hash matches (a file without one is refused: re-save it with [`Model::save`]), and
 //! [`Model::load_for`] also checks that the model was trained for the requested dynamics.
 
 use super::net::{NetSpec, Norm, Weights};
@@ -91,11 +94,19 @@ impl Model {
             "format_version".to_string(),
             MODEL_FORMAT_VERSION.to_string(),
         );
-        meta.insert("system".to_string(), self.system.to_toml());
-        meta.insert(
-            "meta".to_string(),
-            serde_json::to_string(&self.meta).expect("metadata serialises"),
+        let meta_json = serde_json::to_string(&self.meta).expect("metadata serialises");
+        let system_toml = self.system.to_toml();
+        let hash = content_hash(
+            &system_toml,
+            &meta_json,
+            self.weights
+                .0
+                .iter()
+                .map(|(n, s, d)| (n.as_str(), s.as_slice(), d.as_slice())),
         );
+        meta.insert("system".to_string(), system_toml);
+        meta.insert("meta".to_string(), meta_json);
+        meta.insert("content_hash".to_string(), hash);
         let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = self
             .weights
             .0
@@ -175,6 +186,7 @@ impl Model {
         };
         let spec = model.spec();
         model.weights.check(&spec).map_err(bad)?;
+        check_content(&model, md, system_text).map_err(bad)?;
         // Canonical order, so equality does not depend on the file's tensor order.
         let mut ordered = Vec::new();
         for (name, _) in Weights::expected(&spec) {
@@ -229,4 +241,87 @@ impl Model {
     pub fn build_system(&self) -> Result<System> {
         self.system.build()
     }
+}
+
+/// The content hash of a model file: FNV-1a 64 (as 16 hex digits) over the `system` and `meta`
+/// metadata strings exactly as stored and every tensor, in name order, as its name, shape and
+/// little-endian `f32` values, each part length-prefixed.
+pub fn content_hash<'a>(
+    system: &str,
+    meta: &str,
+    tensors: impl Iterator<Item = (&'a str, &'a [usize], &'a [f32])>,
+) -> String {
+    let mut sorted: Vec<_> = tensors.collect();
+    sorted.sort_by(|a, b| a.0.cmp(b.0));
+    let mut buf = Vec::new();
+    let part = |b: &[u8], buf: &mut Vec<u8>| {
+        buf.extend_from_slice(&(b.len() as u64).to_le_bytes());
+        buf.extend_from_slice(b);
+    };
+    part(system.as_bytes(), &mut buf);
+    part(meta.as_bytes(), &mut buf);
+    for (name, shape, data) in sorted {
+        part(name.as_bytes(), &mut buf);
+        let dims: Vec<u8> = shape
+            .iter()
+            .flat_map(|&d| (d as u64).to_le_bytes())
+            .collect();
+        part(&dims, &mut buf);
+        let values: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+        part(&values, &mut buf);
+    }
+    format!("{:016x}", crate::fileio::fnv1a(&buf))
+}
+
+/// The content checks of a parsed model: finite weights and metadata, policy actions within
+/// the system's action bounds, and the stored content hash.
+fn check_content(
+    model: &Model,
+    md: &HashMap<String, String>,
+    system_text: &str,
+) -> std::result::Result<(), String> {
+    let m = &model.meta;
+    if let Some((name, _, _)) = model
+        .weights
+        .0
+        .iter()
+        .find(|(_, _, d)| d.iter().any(|v| !v.is_finite()))
+    {
+        return Err(format!("tensor `{name}` holds a non-finite weight"));
+    }
+    if !(m.dt.is_finite() && m.dt > 0.0) {
+        return Err(format!("`meta.dt` must be finite and > 0, got {}", m.dt));
+    }
+    let system = model.system.build().map_err(|e| e.to_string())?;
+    let bound = system.actions.iter().fold(0.0f64, |b, a| b.max(a.abs()));
+    if let Some(a) = m
+        .actions
+        .iter()
+        .find(|a| !(a.is_finite() && a.abs() <= bound * (1.0 + 1e-6) + 1e-12))
+    {
+        return Err(format!(
+            "`meta.actions` holds {a}, outside the system's action bounds +-{bound}"
+        ));
+    }
+    let stored = md.get("content_hash").ok_or_else(|| {
+        "metadata has no `content_hash` (a model saved before hashes; load and save it again \
+         with this build to add one)"
+            .to_string()
+    })?;
+    let meta_text = md.get("meta").map(String::as_str).unwrap_or_default();
+    let want = content_hash(
+        system_text,
+        meta_text,
+        model
+            .weights
+            .0
+            .iter()
+            .map(|(n, s, d)| (n.as_str(), s.as_slice(), d.as_slice())),
+    );
+    if *stored != want {
+        return Err(format!(
+            "content hash {stored} does not match the content ({want}): the file was altered"
+        ));
+    }
+    Ok(())
 }

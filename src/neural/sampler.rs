@@ -74,16 +74,24 @@ impl NeuralSampler {
 }
 
 /// Index of the category that `u` in [0, 1) falls into, under weights `p` (renormalised).
-fn categorical(p: &[f32], u: f64) -> usize {
+fn categorical(p: &[f32], u: f64) -> Option<usize> {
+    // A NaN, an infinite or a negative probability, or an all-zero row, has no distribution to
+    // draw from: refuse instead of returning the last action.
+    if p.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+        return None;
+    }
     let total: f64 = p.iter().map(|&v| v as f64).sum();
+    if !(total > 0.0 && total.is_finite()) {
+        return None;
+    }
     let mut target = u * total;
     for (i, &v) in p.iter().enumerate() {
         target -= v as f64;
         if target < 0.0 {
-            return i;
+            return Some(i);
         }
     }
-    p.len() - 1
+    p.iter().rposition(|&v| v > 0.0)
 }
 
 impl Sampler for NeuralSampler {
@@ -119,7 +127,14 @@ impl Sampler for NeuralSampler {
                 let a = if uniform {
                     rng.random_range(0..na)
                 } else {
-                    categorical(&probs[i * na..(i + 1) * na], rng.random::<f64>())
+                    categorical(&probs[i * na..(i + 1) * na], rng.random::<f64>()).ok_or_else(
+                        || {
+                            Error::Input(format!(
+                                "the policy's action probabilities at step {t} are not a \
+                                 distribution (non-finite, negative or all zero)"
+                            ))
+                        },
+                    )?
                 };
                 let u = actions[a];
                 *s = sys.model.step(s, u, sys.dt);
@@ -168,10 +183,24 @@ mod tests {
     #[test]
     fn categorical_bins() {
         let p = [0.25f32, 0.0, 0.5, 0.25];
-        assert_eq!(categorical(&p, 0.0), 0);
-        assert_eq!(categorical(&p, 0.2499), 0);
-        assert_eq!(categorical(&p, 0.25), 2);
-        assert_eq!(categorical(&p, 0.74), 2);
-        assert_eq!(categorical(&p, 0.9999), 3);
+        assert_eq!(categorical(&p, 0.0), Some(0));
+        assert_eq!(categorical(&p, 0.2499), Some(0));
+        assert_eq!(categorical(&p, 0.25), Some(2));
+        assert_eq!(categorical(&p, 0.74), Some(2));
+        assert_eq!(categorical(&p, 0.9999), Some(3));
+        // The last positive action, never a zero-probability one, at the top end.
+        assert_eq!(categorical(&[0.5, 0.5, 0.0], 1.0), Some(1));
+    }
+
+    #[test]
+    fn categorical_refuses_what_is_not_a_distribution() {
+        for p in [
+            [f32::NAN, 0.5, 0.5],
+            [0.2, f32::INFINITY, 0.1],
+            [0.5, -0.1, 0.6],
+            [0.0, 0.0, 0.0],
+        ] {
+            assert_eq!(categorical(&p, 0.3), None, "{p:?}");
+        }
     }
 }
