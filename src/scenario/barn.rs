@@ -79,15 +79,40 @@ impl Barn {
                         Error::format(&idx_path, format!("row {}: bad field {i}", n + 2))
                     })
             };
-            let w = parse(0)? as usize;
+            let w = f
+                .first()
+                .and_then(|v| v.trim().parse::<usize>().ok())
+                .ok_or_else(|| {
+                    Error::format(
+                        &idx_path,
+                        format!("row {}: the world index is not a whole number >= 0", n + 2),
+                    )
+                })?;
             let world = worlds.get_mut(w).ok_or_else(|| {
                 Error::format(
                     &idx_path,
                     format!("row {}: world {w} has no cylinders line", n + 2),
                 )
             })?;
+            if world.optimal_time != 0.0 {
+                return Err(Error::format(
+                    &idx_path,
+                    format!("row {}: world {w} appears twice", n + 2),
+                ));
+            }
             world.path_length = parse(3)?;
             world.optimal_time = parse(4)?;
+            for (name, v) in [
+                ("path length", world.path_length),
+                ("optimal time", world.optimal_time),
+            ] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(Error::format(
+                        &idx_path,
+                        format!("row {}: the {name} {v} must be finite and > 0", n + 2),
+                    ));
+                }
+            }
             seen += 1;
         }
         if seen != worlds.len() || worlds.is_empty() {
@@ -119,7 +144,12 @@ pub fn score(success: bool, time: f64, optimal_time: f64) -> f64 {
     if !success {
         return 0.0;
     }
-    optimal_time / time.clamp(2.0 * optimal_time, 8.0 * optimal_time)
+    // `max`/`min` instead of `clamp`, which panics on a NaN or inverted range: a bad optimal
+    // time (refused by `Barn::load`) scores 0 instead of aborting a whole experiment.
+    if !(optimal_time.is_finite() && optimal_time > 0.0) {
+        return 0.0;
+    }
+    optimal_time / time.max(2.0 * optimal_time).min(8.0 * optimal_time)
 }
 
 impl BarnWorld {
@@ -170,6 +200,41 @@ mod tests {
         assert_eq!(score(false, 10.0, 6.0), 0.0);
         assert!((score(true, 1.0, 6.0) - 0.5).abs() < 1e-12);
         assert!((score(true, 100.0, 6.0) - 0.125).abs() < 1e-12);
+    }
+
+    #[test]
+    fn bad_optimal_times_never_panic() {
+        for ot in [-1.0, f64::NAN, 0.0, f64::INFINITY] {
+            assert_eq!(score(true, 10.0, ot), 0.0);
+        }
+    }
+
+    #[test]
+    fn bad_index_rows_are_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(dir.path().join("cylinders.txt"), "1,2\n3,4\n").unwrap();
+        for (rows, want) in [
+            ("0,2,1,1.0,-1\n1,2,1,1.0,5\n", "optimal time"),
+            ("0,2,1,1.0,NaN\n1,2,1,1.0,5\n", "optimal time"),
+            ("0,2,1,-3,5\n1,2,1,1.0,5\n", "path length"),
+            ("-1,2,1,1.0,5\n1,2,1,1.0,5\n", "world index"),
+            ("x,2,1,1.0,5\n1,2,1,1.0,5\n", "world index"),
+            ("1,2,1,1.0,5\n1,2,1,1.0,5\n", "twice"),
+        ] {
+            std::fs::write(
+                dir.path().join("index.csv"),
+                format!("world,c,p,l,t\n{rows}"),
+            )
+            .unwrap();
+            let e = Barn::load(dir.path()).unwrap_err().to_string();
+            assert!(e.contains(want), "{rows}: {e}");
+        }
+        std::fs::write(
+            dir.path().join("index.csv"),
+            "world,c,p,l,t\n0,2,1,1.0,5\n1,2,1,1.0,5\n",
+        )
+        .unwrap();
+        Barn::load(dir.path()).unwrap();
     }
 
     #[test]
