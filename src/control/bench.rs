@@ -276,26 +276,4 @@ mod tests {
             assert!(json.get(key).is_some(), "{key}");
         }
     }
-
-    /// Manual figures: `BENCH=cu_mppi,mppi cargo test --release --lib print_bench -- --ignored --nocapture`.
-    #[test]
-    #[ignore]
-    fn print_bench() {
-        let kinds = std::env::var("BENCH").unwrap_or_else(|_| "cu_mppi".into());
-        for name in kinds.split(',') {
-            let mut spec = BenchSpec {
-                controller: crate::control::registry::parse_kind(name).unwrap(),
-                ..BenchSpec::default()
-            };
-            if let Ok(k) = std::env::var("BENCH_SAMPLES") {
-                spec.samples = k.parse().unwrap();
-            }
-            if spec.controller == ControllerKind::SvgMppi && std::env::var("BENCH_SAMPLES").is_err()
-            {
-                spec.samples = 8000;
-            }
-            let r = run(&spec).unwrap();
-            println!("{}", serde_json::to_string(&r).unwrap());
-        }
-    }
 }

@@ -137,11 +137,12 @@ mod tests {
         let ratios = net.flow_ratios();
         assert_eq!(ratios.len(), reference.len());
         for (t, (&r, &e)) in ratios.iter().zip(&reference).enumerate() {
-            assert!(
-                (r - e).abs() <= 0.01,
+            // Exact to the reference's three decimals.
+            assert_eq!(
+                (r * 1000.0).round() / 1000.0,
+                e,
                 "transition {t}: {r} vs {e} ({ratios:?})"
             );
-            assert!(r >= 0.94, "transition {t}: {r}");
         }
     }
 

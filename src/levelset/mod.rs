@@ -139,14 +139,6 @@ mod tests {
     use super::*;
     use crate::config::resolve;
 
-    fn within(actual: &[usize], expected: &[usize], tol: f64) {
-        assert_eq!(actual.len(), expected.len());
-        for (t, (&a, &e)) in actual.iter().zip(expected).enumerate() {
-            let rel = (a as f64 - e as f64).abs() / e as f64;
-            assert!(rel <= tol, "level {t}: {a} vs {e} (sizes {actual:?})");
-        }
-    }
-
     #[test]
     fn random_walk_sizes_are_exact() {
         let ls = LevelSets::compute(&resolve("random-walk").unwrap(), false).unwrap();
@@ -157,20 +149,19 @@ mod tests {
     #[test]
     fn dubins_overlapping_centre_only_matches_reference() {
         let ls = LevelSets::compute(&resolve("dubins").unwrap(), false).unwrap();
-        within(
-            &ls.sizes(),
-            &[1, 5, 13, 25, 47, 89, 173, 333, 607, 1045, 1689],
-            0.10,
+        // Exact: the reference's scalar float64 path (reference doc sec. 2.2 and the table).
+        assert_eq!(
+            ls.sizes(),
+            [1, 5, 13, 25, 47, 89, 173, 333, 607, 1045, 1689]
         );
     }
 
     #[test]
     fn dubins_disjoint_matches_reference() {
         let ls = LevelSets::compute(&resolve("dubins-disjoint").unwrap(), false).unwrap();
-        within(
-            &ls.sizes(),
-            &[1, 14, 63, 188, 388, 700, 1128, 1698, 2418, 3280, 4322],
-            0.05,
+        assert_eq!(
+            ls.sizes(),
+            [1, 14, 63, 188, 388, 700, 1128, 1698, 2418, 3280, 4322]
         );
     }
 

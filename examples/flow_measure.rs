@@ -1,5 +1,6 @@
-//! Measurements of the flow sampler, run by hand (`--ignored --nocapture`): flow ratios,
-//! trajectory uniformity per level with and without spreading, and timings.
+//! Measurements of the flow sampler, run by hand (they print figures and check nothing, so they
+//! are not tests): flow ratios, trajectory uniformity per level with and without spreading, and
+//! timings. `cargo run --release --example flow_measure -- dubins` (see `main` for the others).
 
 use cuniform::config::resolve;
 use cuniform::flow::{FlowNetwork, FlowOptions, FlowSampler, SpreadMode};
@@ -100,20 +101,14 @@ fn report(name: &str, n: usize) {
     }
 }
 
-#[test]
-#[ignore]
 fn measure_dubins() {
     report("dubins-disjoint", 20_000);
 }
 
-#[test]
-#[ignore]
 fn measure_ks_coarse() {
     report("ks-coarse", 20_000);
 }
 
-#[test]
-#[ignore]
 fn bench_ks_paper() {
     let sys = resolve("ks").unwrap();
     let t0 = Instant::now();
@@ -158,8 +153,6 @@ fn bench_ks_paper() {
     }
 }
 
-#[test]
-#[ignore]
 fn profile_ks_paper_max_flow() {
     let steps: usize = std::env::var("KS_STEPS").map_or(15, |s| s.parse().unwrap());
     let sys = resolve("ks").unwrap().with_steps(steps);
@@ -193,8 +186,6 @@ fn profile_ks_paper_max_flow() {
     println!("max flow, one thread, all transitions: {total_cpu:.2} s cpu");
 }
 
-#[test]
-#[ignore]
 fn measure_ks_paper_uniformity() {
     let sweeps: u32 = std::env::var("KS_SWEEPS").map_or(5, |s| s.parse().unwrap());
     let ls = LevelSets::compute(&resolve("ks").unwrap(), false).unwrap();
@@ -204,5 +195,20 @@ fn measure_ks_paper_uniformity() {
         println!("ks {spread:?}: {times:?}, {:.2} s cpu", cpu_seconds() - c0);
         println!("    traj entropy {}", fmt(&uniformity(&net, 20_000, 1)));
         println!("    exact        {}", fmt(&exact_uniformity(&net)));
+    }
+}
+
+fn main() {
+    let which = std::env::args().nth(1).unwrap_or_default();
+    match which.as_str() {
+        "dubins" => measure_dubins(),
+        "ks-coarse" => measure_ks_coarse(),
+        "ks-paper" => bench_ks_paper(),
+        "max-flow" => profile_ks_paper_max_flow(),
+        "ks-paper-uniformity" => measure_ks_paper_uniformity(),
+        _ => {
+            eprintln!("usage: cargo run --release --example flow_measure -- <dubins|ks-coarse|ks-paper|max-flow|ks-paper-uniformity>");
+            std::process::exit(2);
+        }
     }
 }

@@ -1,6 +1,9 @@
-//! Long runs, ignored by default: the shipped ks-coarse model and its uniformity figures.
+//! Long runs by hand (they print figures and check nothing, so they are not tests): training the
+//! shipped ks-coarse model and its uniformity figures.
 //!
-//! `NEURAL_EPOCHS=5 cargo test --release --test neural_bench -- --ignored --nocapture ship`
+//! `NEURAL_EPOCHS=5 cargo run --release --example neural_measure -- ship` writes the model and
+//! its log to `NEURAL_OUT` (default `target/models`, never the committed `models/`; set
+//! `NEURAL_OUT=models` to replace the shipped files on purpose).
 
 use cuniform::config::resolve;
 use cuniform::dynamics::State;
@@ -51,8 +54,6 @@ fn one_step_cap(ls: &LevelSets, k: usize, actions: &[f64]) -> f64 {
     n.ln() / (hit.len() as f64).ln()
 }
 
-#[test]
-#[ignore]
 fn ship_ks_coarse_model() {
     let epochs: usize = std::env::var("NEURAL_EPOCHS")
         .ok()
@@ -63,6 +64,8 @@ fn ship_ks_coarse_model() {
         Ok("mass") => Objective::Mass,
         _ => Objective::Paper,
     };
+    let dir = std::env::var("NEURAL_OUT").unwrap_or_else(|_| "target/models".into());
+    std::fs::create_dir_all(&dir).unwrap();
     let sys = resolve("ks-coarse").unwrap();
     let ls = LevelSets::compute(&sys, true).unwrap();
     eprintln!("|L_t| = {:?}", ls.sizes());
@@ -76,11 +79,11 @@ fn ship_ks_coarse_model() {
         epochs,
         seed: 0,
         objective,
-        log: Some(format!("models/{name}.log.jsonl").into()),
+        log: Some(format!("{dir}/{name}.log.jsonl").into()),
         ..base
     };
     let (model, report) = neural::train(&cfg, &ls, true).unwrap();
-    let out = format!("models/{name}.safetensors");
+    let out = format!("{dir}/{name}.safetensors");
     let out = Path::new(&out);
     model.save(out).unwrap();
     for e in &report.epochs {
@@ -142,8 +145,6 @@ fn evaluate(model: &Model, steps: usize) {
     }
 }
 
-#[test]
-#[ignore]
 fn evaluate_shipped_model() {
     let name = std::env::var("NEURAL_NAME").unwrap_or_else(|_| "neural-ks-coarse".into());
     let m = Model::load(Path::new(&format!("models/{name}.safetensors"))).unwrap();
@@ -151,9 +152,7 @@ fn evaluate_shipped_model() {
 }
 
 /// Per-batch cost at the paper grid (0.03 m, 60 bins) on its largest transition, L_14 -> L_15:
-/// `cargo test --release --test neural_bench -- --ignored --nocapture paper_grid`.
-#[test]
-#[ignore]
+/// `cargo run --release --example neural_measure -- paper-grid`.
 fn paper_grid_batch_timing() {
     let sys = resolve("ks").unwrap();
     let t0 = std::time::Instant::now();
@@ -188,5 +187,20 @@ fn paper_grid_batch_timing() {
             per_batch * full as f64,
             per_batch * full as f64 * 15.0
         );
+    }
+}
+
+fn main() {
+    let which = std::env::args().nth(1).unwrap_or_default();
+    match which.as_str() {
+        "ship" => ship_ks_coarse_model(),
+        "evaluate" => evaluate_shipped_model(),
+        "paper-grid" => paper_grid_batch_timing(),
+        _ => {
+            eprintln!(
+                "usage: cargo run --release --example neural_measure -- <ship|evaluate|paper-grid>"
+            );
+            std::process::exit(2);
+        }
     }
 }
