@@ -29,6 +29,33 @@ pub fn fnv1a(bytes: &[u8]) -> u64 {
     h
 }
 
+/// Remove `.NAME.PID.tmp` siblings of `name` in `dir` left by a process that no longer runs
+/// (killed between create and rename). Only on Linux, where `/proc/PID` tells whether it runs;
+/// elsewhere nothing is removed.
+fn remove_stale_temporaries(dir: &Path, name: &str) {
+    if !Path::new("/proc/self").exists() {
+        return;
+    }
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    let prefix = format!(".{name}.");
+    for e in entries.flatten() {
+        let file = e.file_name();
+        let Some(pid) = file
+            .to_str()
+            .and_then(|f| f.strip_prefix(&prefix))
+            .and_then(|rest| rest.strip_suffix(".tmp"))
+            .and_then(|pid| pid.parse::<u32>().ok())
+        else {
+            continue;
+        };
+        if pid != std::process::id() && !Path::new(&format!("/proc/{pid}")).exists() {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
 /// Write `bytes` to `path` atomically (temporary sibling, then rename).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let dir = match path.parent() {
@@ -44,6 +71,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         name.to_string_lossy(),
         std::process::id()
     ));
+    remove_stale_temporaries(dir, &name.to_string_lossy());
     let result = (|| {
         let mut f = std::fs::File::create(&tmp).map_err(|e| Error::io(&tmp, e))?;
         f.write_all(bytes).map_err(|e| Error::io(&tmp, e))?;
@@ -229,5 +257,28 @@ impl<'a> Reader<'a> {
     /// A format error about this file.
     pub fn error(&self, message: impl Into<String>) -> Error {
         Error::format(self.path, message)
+    }
+}
+
+#[cfg(test)]
+mod stale_tests {
+    use super::*;
+
+    #[test]
+    fn stale_temporaries_of_dead_processes_are_removed() {
+        let dir = tempfile::tempdir().unwrap();
+        let dead = dir.path().join(".out.bin.4000000000.tmp");
+        let live = dir.path().join(".out.bin.1.tmp");
+        let other = dir.path().join(".other.bin.4000000000.tmp");
+        for p in [&dead, &live, &other] {
+            std::fs::write(p, b"partial").unwrap();
+        }
+        write_atomic(&dir.path().join("out.bin"), b"done").unwrap();
+        assert_eq!(std::fs::read(dir.path().join("out.bin")).unwrap(), b"done");
+        if Path::new("/proc/self").exists() {
+            assert!(!dead.exists(), "the dead process's temporary is left");
+        }
+        assert!(live.exists(), "a running process's temporary was removed");
+        assert!(other.exists(), "another file's temporary was removed");
     }
 }

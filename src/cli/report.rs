@@ -21,6 +21,9 @@ pub struct MergeArgs {
     /// Output folder for the merged `rows.json` and `table.md`.
     #[arg(long)]
     pub out: PathBuf,
+    /// Merge an incomplete shard set (with a warning) instead of refusing it.
+    #[arg(long)]
+    pub allow_partial: bool,
 }
 
 /// Run a report subcommand.
@@ -51,7 +54,10 @@ pub fn run(c: &ReportCommand) -> Result<()> {
             .map_err(|e| Error::format(f, format!("not an experiment results file: {e}")))?;
         parts.push(r);
     }
-    let merged = suite::merge(&parts)?;
+    let (merged, warnings) = suite::merge_checked(&parts, a.allow_partial)?;
+    for w in &warnings {
+        eprintln!("warning: {w}");
+    }
     suite::write_results(&merged, &a.out)?;
     print!("{}", suite::table(&merged));
     println!("merged {} files into {}", files.len(), a.out.display());

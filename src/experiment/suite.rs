@@ -273,8 +273,18 @@ pub fn write_results(res: &Results, dir: &Path) -> Result<()> {
     write_atomic(&dir.join("table.md"), table(res).as_bytes())
 }
 
-/// Merge shard results of one experiment (rows deduplicated by identity, sorted).
+/// Merge shard results of one experiment (rows deduplicated by identity, sorted). The set
+/// must be complete and consistent (see [`merge_checked`]).
 pub fn merge(parts: &[Results]) -> Result<Results> {
+    merge_checked(parts, false).map(|(r, _)| r)
+}
+
+/// Merge shard results, checking that every part is a shard `i/n` of one experiment with the
+/// same `n`, that no shard appears twice and that every row is valid (its experiment, finite
+/// non-negative figures) and never contradicts another row of the same (scenario, method,
+/// trial). A set missing shards is refused, or with `allow_partial` merged with a warning
+/// (returned, one line per problem).
+pub fn merge_checked(parts: &[Results], allow_partial: bool) -> Result<(Results, Vec<String>)> {
     let first = parts
         .first()
         .ok_or_else(|| Error::Input("nothing to merge".into()))?;
@@ -284,15 +294,177 @@ pub fn merge(parts: &[Results]) -> Result<Results> {
             first.experiment, p.experiment
         )));
     }
-    let mut map = BTreeMap::new();
+    let mut shards = Vec::with_capacity(parts.len());
     for p in parts {
-        for r in &p.rows {
-            map.insert((r.scenario.clone(), r.method.clone(), r.trial), r.clone());
+        let s = Shard::parse(&p.shard).map_err(|_| {
+            Error::Input(format!(
+                "shard `{}` is not i/n with 1 <= i <= n (merged results cannot be merged again)",
+                p.shard
+            ))
+        })?;
+        shards.push(s);
+    }
+    let count = shards[0].count;
+    if let Some(s) = shards.iter().find(|s| s.count != count) {
+        return Err(Error::Input(format!(
+            "mixed shard counts: {}/{} and {}/{count} come from different splits",
+            s.index, s.count, shards[0].index
+        )));
+    }
+    let mut seen = vec![false; count];
+    for s in &shards {
+        if std::mem::replace(&mut seen[s.index - 1], true) {
+            return Err(Error::Input(format!(
+                "shard {}/{count} is given twice",
+                s.index
+            )));
         }
     }
-    Ok(Results {
-        experiment: first.experiment.clone(),
-        shard: "merged".into(),
-        rows: map.into_values().collect(),
-    })
+    let missing: Vec<String> = (1..=count)
+        .filter(|&i| !seen[i - 1])
+        .map(|i| format!("{i}/{count}"))
+        .collect();
+    let mut warnings = Vec::new();
+    if !missing.is_empty() {
+        let msg = format!(
+            "incomplete shard set: {} of {count} shards, missing {}",
+            count - missing.len(),
+            missing.join(", ")
+        );
+        if !allow_partial {
+            return Err(Error::Input(format!(
+                "{msg} (pass --allow-partial to merge anyway)"
+            )));
+        }
+        warnings.push(msg);
+    }
+    let mut map: BTreeMap<(String, String, usize), EpisodeRow> = BTreeMap::new();
+    for p in parts {
+        for r in &p.rows {
+            check_row(r, &first.experiment, &p.shard)?;
+            let key = (r.scenario.clone(), r.method.clone(), r.trial);
+            if let Some(old) = map.get(&key) {
+                if old != r {
+                    return Err(Error::Input(format!(
+                        "two different rows for {} / {} / trial {}",
+                        r.scenario, r.method, r.trial
+                    )));
+                }
+            }
+            map.insert(key, r.clone());
+        }
+    }
+    Ok((
+        Results {
+            experiment: first.experiment.clone(),
+            shard: "merged".into(),
+            rows: map.into_values().collect(),
+        },
+        warnings,
+    ))
+}
+
+/// A row belongs to `experiment` and its figures are finite and non-negative.
+fn check_row(r: &EpisodeRow, experiment: &str, shard: &str) -> Result<()> {
+    let what = || {
+        format!(
+            "shard {shard}, row {} / {} / trial {}",
+            r.scenario, r.method, r.trial
+        )
+    };
+    if r.experiment != experiment {
+        return Err(Error::Input(format!(
+            "{}: belongs to experiment `{}`, not `{experiment}`",
+            what(),
+            r.experiment
+        )));
+    }
+    for (name, v) in [
+        ("time", r.time),
+        ("path_length", r.path_length),
+        ("control_median_ms", r.control_median_ms),
+        ("control_max_ms", r.control_max_ms),
+    ] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(Error::Input(format!(
+                "{}: {name} {v} is not finite and >= 0",
+                what()
+            )));
+        }
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod merge_tests {
+    use super::*;
+    use crate::sim::Outcome;
+
+    fn row(scenario: &str, trial: usize) -> EpisodeRow {
+        EpisodeRow {
+            experiment: "barn".into(),
+            scenario: scenario.into(),
+            method: "mppi".into(),
+            trial,
+            seed: 7,
+            outcome: Outcome::Success,
+            // Values whose shortest decimal form needs 17 digits.
+            time: 0.1 + 0.2,
+            path_length: 1.0 / 3.0,
+            control_median_ms: 2.0f64.sqrt(),
+            control_max_ms: std::f64::consts::PI,
+            all_collided_ticks: 0,
+        }
+    }
+
+    fn part(shard: &str, rows: Vec<EpisodeRow>) -> Results {
+        Results {
+            experiment: "barn".into(),
+            shard: shard.into(),
+            rows,
+        }
+    }
+
+    fn err(parts: &[Results]) -> String {
+        merge(parts).unwrap_err().to_string()
+    }
+
+    #[test]
+    fn complete_sets_merge_and_bad_sets_are_refused() {
+        let a = part("1/3", vec![row("barn/000", 0)]);
+        let b = part("2/3", vec![row("barn/001", 0)]);
+        let c = part("3/3", vec![row("barn/002", 0)]);
+        let all = merge(&[c.clone(), a.clone(), b.clone()]).unwrap();
+        assert_eq!(all.rows.len(), 3);
+        assert_eq!(all.shard, "merged");
+        assert!(err(std::slice::from_ref(&a)).contains("missing 2/3, 3/3"));
+        let (partial, warnings) = merge_checked(std::slice::from_ref(&a), true).unwrap();
+        assert_eq!(partial.rows.len(), 1);
+        assert!(warnings[0].contains("1 of 3 shards"), "{warnings:?}");
+        assert!(err(&[a.clone(), part("2/2", vec![])]).contains("mixed shard counts"));
+        assert!(err(&[part("7/3", vec![])]).contains("7/3"));
+        assert!(err(&[all.clone()]).contains("merged"));
+        assert!(err(&[a.clone(), a.clone(), b.clone(), c.clone()]).contains("twice"));
+        let mut neg = row("barn/001", 0);
+        neg.time = -1.0;
+        assert!(err(&[a.clone(), part("2/3", vec![neg]), c.clone()]).contains("time -1"));
+        let mut other = row("barn/001", 0);
+        other.experiment = "c2c".into();
+        assert!(err(&[a.clone(), part("2/3", vec![other]), c.clone()]).contains("`c2c`"));
+        let mut clash = row("barn/000", 0);
+        clash.seed = 8;
+        assert!(err(&[a, part("2/3", vec![clash]), c]).contains("two different rows"));
+    }
+
+    #[test]
+    fn floats_round_trip_exactly_through_json() {
+        let r = part("1/1", vec![row("barn/000", 0)]);
+        let text = serde_json::to_string(&r).unwrap();
+        let back: Results = serde_json::from_str(&text).unwrap();
+        assert_eq!(back.rows, r.rows);
+        for v in [0.1 + 0.2, 1.0 / 3.0, 2.0f64.sqrt(), 1e-310, 123456.789e-7] {
+            let b: f64 = serde_json::from_str(&serde_json::to_string(&v).unwrap()).unwrap();
+            assert_eq!(b.to_bits(), v.to_bits(), "{v}");
+        }
+    }
 }
