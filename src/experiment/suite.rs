@@ -443,7 +443,7 @@ mod merge_tests {
         assert!(warnings[0].contains("1 of 3 shards"), "{warnings:?}");
         assert!(err(&[a.clone(), part("2/2", vec![])]).contains("mixed shard counts"));
         assert!(err(&[part("7/3", vec![])]).contains("7/3"));
-        assert!(err(&[all.clone()]).contains("merged"));
+        assert!(err(std::slice::from_ref(&all)).contains("merged"));
         assert!(err(&[a.clone(), a.clone(), b.clone(), c.clone()]).contains("twice"));
         let mut neg = row("barn/001", 0);
         neg.time = -1.0;
