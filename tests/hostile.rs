@@ -39,6 +39,20 @@ fn huge_counts_from_flags_are_refused_before_allocating() {
         &["--n", HUGE],
     );
     refused(&cuniform(&["uniformity", "--n", HUGE]), &["--n", HUGE]);
+    refused(
+        &cuniform(&[
+            "flow",
+            "--levelsets",
+            "x.cunls",
+            "--spread",
+            "balanced",
+            "--sweeps",
+            "4294967295",
+            "--out",
+            csv,
+        ]),
+        &["--sweeps", "4294967295", "10000"],
+    );
     assert!(!std::path::Path::new(csv).exists());
 }
 

@@ -43,15 +43,20 @@ struct Summary {
 
 /// Parse `--spread` and `--sweeps`.
 pub fn spread_mode(name: &str, sweeps: u32) -> Result<SpreadMode> {
+    if sweeps > 10_000 {
+        return Err(cuniform::Error::Input(format!(
+            "--sweeps must be at most 10000, got {sweeps}"
+        )));
+    }
     SpreadMode::from_name(name, sweeps)
 }
 
 /// Run `cuniform flow`.
 pub fn run(a: &FlowArgs) -> Result<()> {
-    let ls = read_levelsets(&a.levelsets)?;
     let options = FlowOptions {
         spread: spread_mode(&a.spread, a.sweeps)?,
     };
+    let ls = read_levelsets(&a.levelsets)?;
     let (net, times) = FlowNetwork::build_timed(&ls, &options, show_progress())?;
     write_flow(&net, &a.out)?;
     let s = Summary {
