@@ -218,8 +218,16 @@ fn quantile(sorted: &[f64], q: f64) -> f64 {
 
 /// Run the benchmark.
 pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
-    if spec.iters == 0 || spec.steps == 0 {
-        return Err(Error::Input("bench needs iters >= 1 and steps >= 1".into()));
+    crate::limits::count("bench --iters", spec.iters, crate::limits::MAX_BENCH_ITERS)?;
+    crate::limits::count("bench --steps", spec.steps, super::config::MAX_STEPS)?;
+    crate::limits::count("bench --samples", spec.samples, super::config::MAX_SAMPLES)?;
+    if spec.cu_samples > super::config::MAX_SAMPLES || spec.bank_size > super::config::MAX_SAMPLES {
+        return Err(Error::Input(format!(
+            "bench --cu-samples ({}) and the bank size ({}) must be at most {}",
+            spec.cu_samples,
+            spec.bank_size,
+            super::config::MAX_SAMPLES
+        )));
     }
     let mut cfg = ControllerConfig::new(spec.controller);
     cfg.seed = spec.seed;
@@ -363,28 +371,6 @@ mod tests {
         let json = serde_json::to_value(&r).unwrap();
         for key in ["median_ms", "p99_ms", "max_ms", "ns_per_sample_step"] {
             assert!(json.get(key).is_some(), "{key}");
-        }
-    }
-
-    /// Manual figures: `BENCH=cu_mppi,mppi cargo test --release --lib print_bench -- --ignored --nocapture`.
-    #[test]
-    #[ignore]
-    fn print_bench() {
-        let kinds = std::env::var("BENCH").unwrap_or_else(|_| "cu_mppi".into());
-        for name in kinds.split(',') {
-            let mut spec = BenchSpec {
-                controller: crate::control::registry::parse_kind(name).unwrap(),
-                ..BenchSpec::default()
-            };
-            if let Ok(k) = std::env::var("BENCH_SAMPLES") {
-                spec.samples = k.parse().unwrap();
-            }
-            if spec.controller == ControllerKind::SvgMppi && std::env::var("BENCH_SAMPLES").is_err()
-            {
-                spec.samples = 8000;
-            }
-            let r = run(&spec).unwrap();
-            println!("{}", serde_json::to_string(&r).unwrap());
         }
     }
 }

@@ -58,6 +58,7 @@ impl Sampler for FlowSampler<'_> {
         let grid = &ls.system.grid;
         let prop = ls.system.propagator();
         let d = prop.dims();
+        crate::limits::trajectories("the number of trajectories", n, steps)?;
         let mut out = Trajectories::zeros_dims(n, steps, d);
         let w = steps + 1;
         let root: State = grid.center(ls.levels[0][0]);

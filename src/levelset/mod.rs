@@ -11,9 +11,11 @@
 //! makes results independent of thread count and hash order, and membership a binary search.
 
 mod io;
+mod validate;
 
 pub(crate) use io::{read_levels, write_levels};
 pub use io::{read_levelsets, write_levelsets};
+pub(crate) use validate::check_levels;
 
 use crate::config::{LevelSetMode, System};
 use crate::dynamics::State;
@@ -40,6 +42,7 @@ impl LevelSets {
 
     /// Compute the level sets of `system` on another grid (the metrics' analysis grid).
     pub fn compute_on(system: &System, grid: &Grid, show: bool) -> Result<Self> {
+        crate::limits::check_levelset_job(system, grid)?;
         let origin: State = [0.0; 3];
         let mut levels = vec![vec![grid.key(&origin)]];
         let mut visited: FxHashSet<CellKey> = levels[0].iter().copied().collect();
@@ -135,14 +138,6 @@ mod tests {
     use super::*;
     use crate::config::resolve;
 
-    fn within(actual: &[usize], expected: &[usize], tol: f64) {
-        assert_eq!(actual.len(), expected.len());
-        for (t, (&a, &e)) in actual.iter().zip(expected).enumerate() {
-            let rel = (a as f64 - e as f64).abs() / e as f64;
-            assert!(rel <= tol, "level {t}: {a} vs {e} (sizes {actual:?})");
-        }
-    }
-
     #[test]
     fn random_walk_sizes_are_exact() {
         let ls = LevelSets::compute(&resolve("random-walk").unwrap(), false).unwrap();
@@ -153,20 +148,19 @@ mod tests {
     #[test]
     fn dubins_overlapping_centre_only_matches_reference() {
         let ls = LevelSets::compute(&resolve("dubins").unwrap(), false).unwrap();
-        within(
-            &ls.sizes(),
-            &[1, 5, 13, 25, 47, 89, 173, 333, 607, 1045, 1689],
-            0.10,
+        // Exact: the reference's scalar float64 path (reference doc sec. 2.2 and the table).
+        assert_eq!(
+            ls.sizes(),
+            [1, 5, 13, 25, 47, 89, 173, 333, 607, 1045, 1689]
         );
     }
 
     #[test]
     fn dubins_disjoint_matches_reference() {
         let ls = LevelSets::compute(&resolve("dubins-disjoint").unwrap(), false).unwrap();
-        within(
-            &ls.sizes(),
-            &[1, 14, 63, 188, 388, 700, 1128, 1698, 2418, 3280, 4322],
-            0.05,
+        assert_eq!(
+            ls.sizes(),
+            [1, 14, 63, 188, 388, 700, 1128, 1698, 2418, 3280, 4322]
         );
     }
 
