@@ -493,17 +493,8 @@ impl System {
     /// The discrete action set as control vectors (`[angle, speed]` with speeds, `[angle]`
     /// otherwise), flattened `dims` entries per action: the product set in angle-major order.
     pub fn control_set(&self) -> (usize, Vec<f64>) {
-        if self.speeds.is_empty() {
-            (1, self.actions.clone())
-        } else {
-            let mut out = Vec::with_capacity(self.actions.len() * self.speeds.len() * 2);
-            for &a in &self.actions {
-                for &v in &self.speeds {
-                    out.extend_from_slice(&[a, v]);
-                }
-            }
-            (2, out)
-        }
+        let p = self.propagator();
+        (p.dims(), p.controls().to_vec())
     }
 
     /// Number of discrete actions: the angles, times the speeds when speed is a control.

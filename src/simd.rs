@@ -25,6 +25,26 @@
 
 use std::sync::OnceLock;
 
+/// sin and cos for |x| <= pi/2 (Taylor to x^12; error < 6e-8 at the ends, ~1e-12 at 0.6):
+/// no libm call, so it vectorises inside the lane kernels (the rollout's heading rotation and
+/// the noise's Box-Muller angle).
+#[inline(always)]
+pub fn sincos_small(x: f32) -> (f32, f32) {
+    let x2 = x * x;
+    let s = x
+        * (1.0
+            + x2 * (-1.0 / 6.0
+                + x2 * (1.0 / 120.0
+                    + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362_880.0 + x2 * (-1.0 / 39_916_800.0))))));
+    let c = 1.0
+        + x2 * (-0.5
+            + x2 * (1.0 / 24.0
+                + x2 * (-1.0 / 720.0
+                    + x2 * (1.0 / 40_320.0
+                        + x2 * (-1.0 / 3_628_800.0 + x2 * (1.0 / 479_001_600.0))))));
+    (s, c)
+}
+
 /// Lanes of every SIMD kernel (one AVX-512 vector of f32).
 pub const LANES: usize = 16;
 

@@ -45,6 +45,22 @@ fn s(p: &Path) -> &str {
     p.to_str().unwrap()
 }
 
+/// `cuniform prepare` of `car` into `out` with one epoch and a 3000-trajectory bank; its report.
+fn quick_prepare(car: &str, out: &Path) -> serde_json::Value {
+    json(&cuniform(&[
+        "prepare",
+        "--config",
+        car,
+        "--out",
+        s(out),
+        "--epochs",
+        "1",
+        "--bank-size",
+        "3000",
+        "--json",
+    ]))
+}
+
 /// A car with speed as a control (reverse included) on a coarse grid, so training is quick.
 const SPEED_CAR: &str = r#"
 [dynamics]
@@ -69,18 +85,7 @@ fn prepare_a_speed_controlled_car_and_reverse_to_a_goal_with_its_neural_bank() {
     let dir = tempfile::tempdir().unwrap();
     let car = write(dir.path(), "speed-car.toml", SPEED_CAR);
     let out = dir.path().join("prep");
-    let v = json(&cuniform(&[
-        "prepare",
-        "--config",
-        &car,
-        "--out",
-        s(&out),
-        "--epochs",
-        "1",
-        "--bank-size",
-        "3000",
-        "--json",
-    ]));
+    let v = quick_prepare(&car, &out);
     assert_eq!(v["sampler"], "neural", "{v}");
     assert_eq!(v["level_set_sizes"].as_array().unwrap().len(), 11);
     let bank = out.join("bank.cuntraj");
@@ -129,18 +134,7 @@ fn prepare_then_run_to_a_goal_behind_and_refuse_other_vehicles() {
     let dir = tempfile::tempdir().unwrap();
     let car = write(dir.path(), "car.toml", FAST_CAR);
     let out = dir.path().join("prep");
-    let v = json(&cuniform(&[
-        "prepare",
-        "--config",
-        &car,
-        "--out",
-        s(&out),
-        "--epochs",
-        "1",
-        "--bank-size",
-        "3000",
-        "--json",
-    ]));
+    let v = quick_prepare(&car, &out);
     assert_eq!(v["level_set_sizes"].as_array().unwrap().len(), 11);
     assert!(v["times"]["total_s"].as_f64().unwrap() > 0.0);
     for f in [

@@ -25,23 +25,7 @@ use std::time::Instant;
 pub const SAMPLE_BLOCK: usize = 256;
 const LANES: usize = crate::simd::LANES;
 
-/// sin and cos for |x| <= pi/2 (Taylor to x^12; error < 6e-8 at the ends, ~1e-12 at 0.6).
-#[inline(always)]
-pub fn sincos_small(x: f32) -> (f32, f32) {
-    let x2 = x * x;
-    let s = x
-        * (1.0
-            + x2 * (-1.0 / 6.0
-                + x2 * (1.0 / 120.0
-                    + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362_880.0 + x2 * (-1.0 / 39_916_800.0))))));
-    let c = 1.0
-        + x2 * (-0.5
-            + x2 * (1.0 / 24.0
-                + x2 * (-1.0 / 720.0
-                    + x2 * (1.0 / 40_320.0
-                        + x2 * (-1.0 / 3_628_800.0 + x2 * (1.0 / 479_001_600.0))))));
-    (s, c)
-}
+pub use crate::simd::sincos_small;
 
 /// A [`Vehicle`] bound to the rollout step `dt`, with the f32 constants the engine integrates
 /// (the paper's bicycle keeps its precomputed `v dt` and `v dt / L`).
@@ -901,9 +885,9 @@ mod tests {
         }
     }
 
-    #[test]
-    fn engine_matches_f64_vehicle_for_every_model() {
-        let vehicles = [
+    /// One vehicle of each model, with reverse and on-the-spot speeds where the model has them.
+    fn every_vehicle() -> [Vehicle; 4] {
+        [
             Vehicle::paper(),
             Vehicle::BicycleSpeed {
                 wheelbase: 0.5,
@@ -920,7 +904,12 @@ mod tests {
                 speed: 1.0,
                 max_turn_rate: 1.0,
             },
-        ];
+        ]
+    }
+
+    #[test]
+    fn engine_matches_f64_vehicle_for_every_model() {
+        let vehicles = every_vehicle();
         for v in vehicles {
             let m = RolloutModel::for_vehicle(&v, 0.2).unwrap();
             let d = m.dims();
@@ -979,24 +968,7 @@ mod tests {
             &InflationParams::default(),
         )
         .unwrap();
-        let vehicles = [
-            Vehicle::paper(),
-            Vehicle::BicycleSpeed {
-                wheelbase: 0.5,
-                max_steer: 0.45,
-                min_speed: -1.0,
-                max_speed: 2.0,
-            },
-            Vehicle::Unicycle {
-                max_turn_rate: 1.5,
-                min_speed: -0.5,
-                max_speed: 1.0,
-            },
-            Vehicle::Dubins {
-                speed: 1.0,
-                max_turn_rate: 1.0,
-            },
-        ];
+        let vehicles = every_vehicle();
         let mut checked = 0;
         for include_initial in [false, true] {
             let params = PathCostParams {

@@ -185,6 +185,11 @@ impl Propagator {
         self.dims
     }
 
+    /// Every action's control vector, [`Propagator::dims`] entries each, in action order.
+    pub fn controls(&self) -> &[f64] {
+        &self.controls
+    }
+
     /// The control vector of action `k` ([`Propagator::dims`] entries).
     #[inline]
     pub fn control(&self, k: usize) -> &[f64] {

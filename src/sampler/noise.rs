@@ -157,24 +157,6 @@ pub fn ln_f32(x: f32) -> f32 {
     m + y + 0.693_359_4 * ef
 }
 
-/// sin and cos of `x` for |x| <= pi/2 (Taylor series; as `control::rollout::sincos_small`).
-#[inline(always)]
-fn sincos_half_pi(x: f32) -> (f32, f32) {
-    let x2 = x * x;
-    let s = x
-        * (1.0
-            + x2 * (-1.0 / 6.0
-                + x2 * (1.0 / 120.0
-                    + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362_880.0 + x2 * (-1.0 / 39_916_800.0))))));
-    let c = 1.0
-        + x2 * (-0.5
-            + x2 * (1.0 / 24.0
-                + x2 * (-1.0 / 720.0
-                    + x2 * (1.0 / 40_320.0
-                        + x2 * (-1.0 / 3_628_800.0 + x2 * (1.0 / 479_001_600.0))))));
-    (s, c)
-}
-
 /// Two standard normals from two Philox words (Box-Muller). `a` gives the radius (its top
 /// 31 bits, `u1` in (0, 1], so the largest |z| is sqrt(-2 ln 2^-32) = 6.66) and, in its lowest
 /// bit, the sign of the cosine; `b` gives the angle (top 24 bits, uniform on [-pi/2, pi/2)).
@@ -184,7 +166,7 @@ pub fn box_muller(a: u32, b: u32) -> (f32, f32) {
     let u1 = ((a >> 1) as i32 as f32 + 0.5) * (1.0 / 2_147_483_648.0);
     let r = (-2.0 * ln_f32(u1)).sqrt();
     let phi = ((b >> 8) as i32 as f32 * (1.0 / 16_777_216.0) - 0.5) * std::f32::consts::PI;
-    let (s, c) = sincos_half_pi(phi);
+    let (s, c) = crate::simd::sincos_small(phi);
     let c = if a & 1 == 1 { -c } else { c };
     (r * c, r * s)
 }
