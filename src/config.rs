@@ -146,6 +146,30 @@ pub enum LevelSetMode {
     Disjoint,
 }
 
+/// What one level-set step propagates.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Propagation {
+    /// Whole cells: every frontier cell is re-sampled at its centre or its sub-cell samples,
+    /// as the paper and the released code do. Each step re-grids, so the sets grow faster than
+    /// the vehicle can move (L_15 of `ks-coarse` reaches 4.2 m against v t = 3 m).
+    #[default]
+    Cells,
+    /// Exact reachable states: L_0 is the origin state itself, and every step propagates the
+    /// continuous states reached so far, never re-gridded. Each cell keeps at most one state
+    /// per sub-cell third (`3^dims` per cell), which bounds the work like `cells` does. Every
+    /// state of L_t is a true t-step state, so L_t lies within `v t` plus half a cell of the
+    /// start.
+    States,
+}
+
+impl Propagation {
+    /// Whether this is the default (`cells`), which configs leave out.
+    pub fn is_cells(&self) -> bool {
+        *self == Propagation::Cells
+    }
+}
+
 /// How level sets are propagated.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -154,8 +178,13 @@ pub struct LevelSetConfig {
     #[serde(default)]
     pub mode: LevelSetMode,
     /// Sub-cell samples at `+-cell / divisor` per dimension (27 in 3-D); 0 propagates centres only.
+    /// Used by `propagation = "cells"` and by the flow graph's arcs.
     #[serde(default = "default_divisor")]
     pub subcell_divisor: f64,
+    /// Propagate whole cells (the paper's, default) or exact states (`"states"`). Left out of
+    /// serialised configs when it is the default, so files made before it existed are unchanged.
+    #[serde(default, skip_serializing_if = "Propagation::is_cells")]
+    pub propagation: Propagation,
 }
 
 fn default_divisor() -> f64 {
@@ -167,6 +196,7 @@ impl Default for LevelSetConfig {
         Self {
             mode: LevelSetMode::Disjoint,
             subcell_divisor: default_divisor(),
+            propagation: Propagation::Cells,
         }
     }
 }
@@ -190,6 +220,8 @@ pub struct System {
     pub mode: LevelSetMode,
     /// Sub-cell sample divisor (0 = centres only).
     pub subcell_divisor: f64,
+    /// Whether level sets propagate whole cells or exact states.
+    pub propagation: Propagation,
     /// Speeds of the speed control (m/s), empty for constant-speed models. With speeds the
     /// discrete action set is `actions x speeds`.
     pub speeds: Vec<f64>,
@@ -415,6 +447,7 @@ impl SystemConfig {
             analysis_grid,
             mode: ls.mode,
             subcell_divisor: ls.subcell_divisor,
+            propagation: ls.propagation,
             config: self.clone(),
         })
     }
@@ -618,6 +651,7 @@ pub fn builtin(name: &str) -> Option<&'static str> {
     match name {
         "ks" => Some(include_str!("../configs/ks.toml")),
         "ks-coarse" => Some(include_str!("../configs/ks-coarse.toml")),
+        "ks-coarse-states" => Some(include_str!("../configs/ks-coarse-states.toml")),
         "dubins" => Some(include_str!("../configs/dubins.toml")),
         "dubins-disjoint" => Some(include_str!("../configs/dubins-disjoint.toml")),
         "random-walk" => Some(include_str!("../configs/random-walk.toml")),
@@ -644,6 +678,7 @@ mod tests {
         for name in [
             "ks",
             "ks-coarse",
+            "ks-coarse-states",
             "dubins",
             "dubins-disjoint",
             "random-walk",

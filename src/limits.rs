@@ -23,6 +23,8 @@ pub const MAX_PROPAGATIONS: f64 = 2e10;
 pub const FALLBACK_MEMORY: u64 = 8 << 30;
 /// Bytes a level-set cell costs while it is computed (key, hash-set entry, sort buffer).
 const BYTES_PER_CELL: f64 = 48.0;
+/// Bytes an exact state of `states` propagation costs (cell, third, state; twice for sorting).
+const BYTES_PER_STATE: f64 = 80.0;
 
 /// Error unless `1 <= value <= max`, naming `field`, the value and the bound.
 pub fn count(field: &str, value: usize, max: usize) -> Result<usize> {
@@ -88,7 +90,15 @@ pub fn levelset_estimate(system: &System, grid: &Grid) -> (f64, f64) {
 pub fn check_levelset_job(system: &System, grid: &Grid) -> Result<()> {
     let (cells, work) = levelset_estimate(system, grid);
     let memory = machine_memory() as f64;
-    let need = cells * BYTES_PER_CELL;
+    // `states` propagation also holds up to `3^dims` exact states per cell (with its sort
+    // buffer).
+    let per_cell = match system.propagation {
+        crate::config::Propagation::Cells => BYTES_PER_CELL,
+        crate::config::Propagation::States => {
+            BYTES_PER_CELL + 3f64.powi(grid.dims() as i32) * BYTES_PER_STATE
+        }
+    };
+    let need = cells * per_cell;
     if need > memory / 2.0 {
         return Err(Error::Input(format!(
             "the level sets of this config may hold up to {cells:.3e} cells ({:.1} GB with \

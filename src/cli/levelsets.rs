@@ -18,7 +18,8 @@ pub struct LevelsetsArgs {
     /// Output file (binary level-set format).
     #[arg(long)]
     pub out: PathBuf,
-    /// Print one JSON object (`sizes`, `seconds`, `total`) on stdout.
+    /// Print one JSON object (`sizes`, `max_radius`, `reach_bound`, `seconds`, `total`) on
+    /// stdout.
     #[arg(long)]
     pub json: bool,
 }
@@ -26,6 +27,10 @@ pub struct LevelsetsArgs {
 #[derive(Serialize)]
 struct Summary {
     sizes: Vec<usize>,
+    /// Per level, the largest distance of a cell centre from the start (m).
+    max_radius: Vec<f64>,
+    /// Per level, how far a true trajectory can get plus half a cell diagonal (m).
+    reach_bound: Vec<f64>,
     total: usize,
     seconds: f64,
     out: PathBuf,
@@ -42,6 +47,8 @@ pub fn run(a: &LevelsetsArgs) -> Result<()> {
     let s = Summary {
         total: sizes.iter().sum(),
         sizes,
+        max_radius: ls.max_radii(),
+        reach_bound: (0..ls.levels.len()).map(|t| ls.reach_bound(t)).collect(),
         seconds,
         out: a.out.clone(),
     };
@@ -55,6 +62,15 @@ pub fn run(a: &LevelsetsArgs) -> Result<()> {
             s.seconds
         );
         println!("sizes: {:?}", s.sizes);
+        let ahead: Vec<usize> = (0..s.sizes.len())
+            .filter(|&t| s.max_radius[t] > s.reach_bound[t] + 1e-9)
+            .collect();
+        if !ahead.is_empty() {
+            println!(
+                "levels {ahead:?} reach farther than the vehicle can travel (plus half a cell): \
+                 `[levelset] propagation = \"states\"` keeps them within it"
+            );
+        }
         println!("written to {}", a.out.display());
         Ok(())
     }

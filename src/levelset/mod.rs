@@ -6,9 +6,16 @@
 //! - [`LevelSetMode::Disjoint`] (first hitting): cells already in L_0..L_{t-1} are removed, and
 //!   only the new cells are propagated further.
 //!
-//! Each frontier cell is propagated from its centre, or from `3^dims` sub-cell samples when the
-//! system's `subcell_divisor` is non-zero. Levels are stored as sorted `Vec<CellKey>`, which
-//! makes results independent of thread count and hash order, and membership a binary search.
+//! What is propagated is the system's [`Propagation`]:
+//! - `cells` (the paper's): each frontier cell is propagated from its centre, or from `3^dims`
+//!   sub-cell samples when the system's `subcell_divisor` is non-zero;
+//! - `states`: the exact continuous states reached so far are propagated, starting from the
+//!   origin state, and never re-gridded; a cell keeps at most one state per sub-cell third, so a
+//!   cell holds at most `3^dims` states, as in the `cells` mode. The sets then never run ahead of
+//!   the vehicle ([`LevelSets::max_radius`]).
+//!
+//! Levels are stored as sorted `Vec<CellKey>`, which makes results independent of thread count
+//! and hash order, and membership a binary search.
 
 mod io;
 mod validate;
@@ -17,7 +24,7 @@ pub(crate) use io::{read_levels, write_levels};
 pub use io::{read_levelsets, write_levelsets};
 pub(crate) use validate::check_levels;
 
-use crate::config::{LevelSetMode, System};
+use crate::config::{LevelSetMode, Propagation, System};
 use crate::dynamics::State;
 use crate::error::{Error, Result};
 use crate::grid::{CellKey, Grid};
@@ -46,10 +53,22 @@ impl LevelSets {
         let origin: State = [0.0; 3];
         let mut levels = vec![vec![grid.key(&origin)]];
         let mut visited: FxHashSet<CellKey> = levels[0].iter().copied().collect();
+        // The exact states of the last level (`states` propagation only), sorted by cell.
+        let mut states = vec![(grid.key(&origin), origin)];
         let bar = progress::bar(system.steps as u64, "level sets", show);
         for t in 1..=system.steps {
-            let frontier = &levels[t - 1];
-            let mut next = propagate(system, grid, frontier)?;
+            let mut next = match system.propagation {
+                Propagation::Cells => propagate(system, grid, &levels[t - 1])?,
+                Propagation::States => {
+                    states = propagate_states(system, grid, &states)?;
+                    if system.mode == LevelSetMode::Disjoint {
+                        states.retain(|(k, _)| !visited.contains(k));
+                    }
+                    let mut keys: Vec<CellKey> = states.iter().map(|&(k, _)| k).collect();
+                    keys.dedup();
+                    keys
+                }
+            };
             if system.mode == LevelSetMode::Disjoint {
                 next.retain(|k| !visited.contains(k));
                 visited.extend(next.iter().copied());
@@ -92,6 +111,38 @@ impl LevelSets {
             .collect()
     }
 
+    /// Largest planar distance from the start of a cell centre of L_t (m). With `states`
+    /// propagation it is at most the farthest the vehicle can travel in t steps plus half a
+    /// cell diagonal.
+    pub fn max_radius(&self, t: usize) -> f64 {
+        self.levels[t]
+            .iter()
+            .map(|&k| {
+                let c = self.system.grid.center(k);
+                c[0].hypot(c[1])
+            })
+            .fold(0.0, f64::max)
+    }
+
+    /// The farthest a true t-step state can be from the start, plus half a cell diagonal: the
+    /// bound [`LevelSets::max_radius`] keeps under `states` propagation. One step moves the
+    /// vehicle at most the longest one-step displacement from the origin over every action
+    /// (the models are invariant under translation and rotation), so t steps move it at most
+    /// t times that.
+    pub fn reach_bound(&self, t: usize) -> f64 {
+        let prop = self.system.propagator();
+        let mut next = vec![[0.0; 3]; prop.len()];
+        prop.step_all(&[0.0; 3], &mut next);
+        let step = next.iter().map(|s| s[0].hypot(s[1])).fold(0.0, f64::max);
+        let grid = &self.system.grid;
+        t as f64 * step + 0.5 * grid.cell_x.hypot(grid.cell_y)
+    }
+
+    /// [`LevelSets::max_radius`] of every level, L_0 first.
+    pub fn max_radii(&self) -> Vec<f64> {
+        (0..self.levels.len()).map(|t| self.max_radius(t)).collect()
+    }
+
     /// The propagation samples of a cell: its centre or its sub-cell samples.
     pub fn samples_of(&self, key: CellKey) -> Vec<State> {
         self.system
@@ -131,6 +182,65 @@ fn propagate(system: &System, grid: &Grid, frontier: &[CellKey]) -> Result<Vec<C
     all.par_sort_unstable();
     all.dedup();
     Ok(all)
+}
+
+/// Which third of its cell a state lies in, per dimension (`0..3^dims`): the `states`
+/// propagation keeps one state per third, so a cell's states stay spread over the cell.
+fn subcell_third(grid: &Grid, key: CellKey, s: &State) -> u8 {
+    let c = grid.center(key);
+    let third = |offset: f64, size: f64| ((offset / size + 0.5) * 3.0).floor().clamp(0.0, 2.0) as u8;
+    let x = third(s[0] - c[0], grid.cell_x);
+    let y = third(s[1] - c[1], grid.cell_y);
+    let h = grid
+        .cell_heading()
+        .map_or(0, |h| third(crate::grid::wrap_angle(s[2] - c[2]), h));
+    (x * 3 + y) * 3 + h
+}
+
+/// A total order on `(cell, third, state)`: by cell and third, then by the state's bits.
+fn state_order(a: &(CellKey, u8, State), b: &(CellKey, u8, State)) -> std::cmp::Ordering {
+    (a.0, a.1)
+        .cmp(&(b.0, b.1))
+        .then_with(|| a.2[0].total_cmp(&b.2[0]))
+        .then_with(|| a.2[1].total_cmp(&b.2[1]))
+        .then_with(|| a.2[2].total_cmp(&b.2[2]))
+}
+
+/// One `states` step: every state of `frontier` under every action, keyed by its cell, with one
+/// state kept per sub-cell third (the smallest in a total order, so the result does not depend
+/// on thread count), sorted by cell.
+fn propagate_states(
+    system: &System,
+    grid: &Grid,
+    frontier: &[(CellKey, State)],
+) -> Result<Vec<(CellKey, State)>> {
+    let prop = system.propagator();
+    let na = prop.len();
+    let chunks: Vec<Vec<(CellKey, u8, State)>> = frontier
+        .par_chunks(1024)
+        .map(|chunk| {
+            let mut out = Vec::with_capacity(chunk.len() * na);
+            let mut next = vec![[0.0; 3]; na];
+            for (_, s) in chunk {
+                prop.step_all(s, &mut next);
+                for n in &next {
+                    let key = grid.try_key(n).ok_or_else(|| {
+                        Error::Input("a reachable state lies outside the grid's index range".into())
+                    })?;
+                    out.push((key, subcell_third(grid, key, n), *n));
+                }
+            }
+            // Thin each chunk first: the kept state of a third is the smallest overall, so it
+            // is also the smallest of its chunk.
+            out.sort_unstable_by(state_order);
+            out.dedup_by(|b, a| (a.0, a.1) == (b.0, b.1));
+            Ok(out)
+        })
+        .collect::<Result<_>>()?;
+    let mut all: Vec<(CellKey, u8, State)> = chunks.concat();
+    all.par_sort_unstable_by(state_order);
+    all.dedup_by(|b, a| (a.0, a.1) == (b.0, b.1));
+    Ok(all.into_iter().map(|(k, _, s)| (k, s)).collect())
 }
 
 #[cfg(test)]
@@ -220,6 +330,69 @@ mod tests {
             .filter(|c| c[0].abs() < 0.05 && c[1].abs() < 0.05)
             .count();
         assert!(spot >= 2, "{spot} on-the-spot cells");
+    }
+
+    /// `states` propagation of `name`, `steps` steps.
+    fn states_of(name: &str, steps: usize) -> LevelSets {
+        let mut c = resolve(name).unwrap().config;
+        c.levelset.propagation = Propagation::States;
+        let sys = c.build().unwrap().with_steps(steps);
+        LevelSets::compute(&sys, false).unwrap()
+    }
+
+    #[test]
+    fn state_level_sets_stay_within_the_vehicles_reach() {
+        for name in ["ks-coarse", "ks-speed", "diff-drive", "dubins-disjoint", "dubins"] {
+            let ls = states_of(name, 8);
+            for t in 0..=ls.steps() {
+                assert!(
+                    ls.max_radius(t) <= ls.reach_bound(t) + 1e-12,
+                    "{name} L_{t}: {} > {}",
+                    ls.max_radius(t),
+                    ls.reach_bound(t)
+                );
+            }
+            check_levels(&ls.system, &ls.levels).unwrap_or_else(|e| panic!("{name}: {e}"));
+        }
+        // The paper's cell propagation runs ahead of the car (the finding the mode fixes):
+        // at 1 m/s, L_10 holds a cell centre beyond 2.0 m + half a cell.
+        let cells = LevelSets::compute(&resolve("ks-coarse").unwrap().with_steps(10), false).unwrap();
+        assert!(cells.max_radius(10) > cells.reach_bound(10) + 0.1);
+        assert!((cells.reach_bound(10) - (2.0 + 0.05 * 2f64.sqrt())).abs() < 1e-9);
+    }
+
+    #[test]
+    fn state_level_sets_start_from_the_exact_origin() {
+        let ls = states_of("ks-coarse", 3);
+        let sys = &ls.system;
+        let v = sys.vehicle.unwrap();
+        let (d, set) = sys.control_set();
+        let mut want: Vec<CellKey> = set
+            .chunks(d)
+            .map(|u| sys.grid.key(&v.step(&[0.0; 3], u, sys.dt)))
+            .filter(|&k| k != ls.levels[0][0])
+            .collect();
+        want.sort_unstable();
+        want.dedup();
+        assert_eq!(ls.levels[1], want);
+    }
+
+    #[test]
+    fn state_propagation_keeps_one_state_per_third_and_ignores_threads() {
+        let sys = resolve("ks-coarse-states").unwrap().with_steps(5);
+        let grid = &sys.grid;
+        let mut states = vec![(grid.key(&[0.0; 3]), [0.0; 3])];
+        for _ in 0..4 {
+            states = propagate_states(&sys, grid, &states).unwrap();
+        }
+        let mut per_third = FxHashSet::default();
+        for (k, s) in &states {
+            assert_eq!(grid.key(s), *k, "a kept state lies in its own cell");
+            assert!(per_third.insert((*k, subcell_third(grid, *k, s))), "two states in one third");
+        }
+        let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let single = one.install(|| LevelSets::compute(&sys, false).unwrap());
+        assert_eq!(single.levels, LevelSets::compute(&sys, false).unwrap().levels);
     }
 
     #[test]

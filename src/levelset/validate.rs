@@ -1,8 +1,8 @@
 //! Content checks of stored level sets, run by every reader after the checksum: a file whose
 //! checksum is valid but whose body does not belong to its embedded config is refused.
 
-use super::propagate;
-use crate::config::{LevelSetMode, System};
+use super::{propagate, propagate_states};
+use crate::config::{LevelSetMode, Propagation, System};
 use crate::grid::{pack, unpack, wrap_index, CellKey, Grid, MAX_INDEX};
 use rustc_hash::FxHashSet;
 
@@ -56,7 +56,15 @@ pub(crate) fn check_levels(system: &System, levels: &[Vec<CellKey>]) -> Result<(
         }
     }
     if levels.len() > 1 {
-        let mut expected = propagate(system, grid, &levels[0]).map_err(|e| e.to_string())?;
+        let mut expected = match system.propagation {
+            Propagation::Cells => propagate(system, grid, &levels[0]),
+            Propagation::States => propagate_states(system, grid, &[(origin, [0.0; 3])]).map(|s| {
+                let mut keys: Vec<CellKey> = s.into_iter().map(|(k, _)| k).collect();
+                keys.dedup();
+                keys
+            }),
+        }
+        .map_err(|e| e.to_string())?;
         if system.mode == LevelSetMode::Disjoint {
             expected.retain(|&k| k != origin);
         }
