@@ -276,6 +276,10 @@ fn shipped_models_load_for_both_bicycle_grids_and_sample() {
     for (file, system) in [
         ("models/neural-ks-coarse.safetensors", "ks-coarse"),
         ("models/neural-ks.safetensors", "ks"),
+        (
+            "models/neural-ks-coarse-states.safetensors",
+            "ks-coarse-states",
+        ),
     ] {
         let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(file);
         let sys = resolve(system).unwrap();

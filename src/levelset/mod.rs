@@ -188,7 +188,8 @@ fn propagate(system: &System, grid: &Grid, frontier: &[CellKey]) -> Result<Vec<C
 /// propagation keeps one state per third, so a cell's states stay spread over the cell.
 fn subcell_third(grid: &Grid, key: CellKey, s: &State) -> u8 {
     let c = grid.center(key);
-    let third = |offset: f64, size: f64| ((offset / size + 0.5) * 3.0).floor().clamp(0.0, 2.0) as u8;
+    let third =
+        |offset: f64, size: f64| ((offset / size + 0.5) * 3.0).floor().clamp(0.0, 2.0) as u8;
     let x = third(s[0] - c[0], grid.cell_x);
     let y = third(s[1] - c[1], grid.cell_y);
     let h = grid
@@ -342,7 +343,13 @@ mod tests {
 
     #[test]
     fn state_level_sets_stay_within_the_vehicles_reach() {
-        for name in ["ks-coarse", "ks-speed", "diff-drive", "dubins-disjoint", "dubins"] {
+        for name in [
+            "ks-coarse",
+            "ks-speed",
+            "diff-drive",
+            "dubins-disjoint",
+            "dubins",
+        ] {
             let ls = states_of(name, 8);
             for t in 0..=ls.steps() {
                 assert!(
@@ -356,7 +363,8 @@ mod tests {
         }
         // The paper's cell propagation runs ahead of the car (the finding the mode fixes):
         // at 1 m/s, L_10 holds a cell centre beyond 2.0 m + half a cell.
-        let cells = LevelSets::compute(&resolve("ks-coarse").unwrap().with_steps(10), false).unwrap();
+        let cells =
+            LevelSets::compute(&resolve("ks-coarse").unwrap().with_steps(10), false).unwrap();
         assert!(cells.max_radius(10) > cells.reach_bound(10) + 0.1);
         assert!((cells.reach_bound(10) - (2.0 + 0.05 * 2f64.sqrt())).abs() < 1e-9);
     }
@@ -388,11 +396,20 @@ mod tests {
         let mut per_third = FxHashSet::default();
         for (k, s) in &states {
             assert_eq!(grid.key(s), *k, "a kept state lies in its own cell");
-            assert!(per_third.insert((*k, subcell_third(grid, *k, s))), "two states in one third");
+            assert!(
+                per_third.insert((*k, subcell_third(grid, *k, s))),
+                "two states in one third"
+            );
         }
-        let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        let one = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .unwrap();
         let single = one.install(|| LevelSets::compute(&sys, false).unwrap());
-        assert_eq!(single.levels, LevelSets::compute(&sys, false).unwrap().levels);
+        assert_eq!(
+            single.levels,
+            LevelSets::compute(&sys, false).unwrap().levels
+        );
     }
 
     #[test]
