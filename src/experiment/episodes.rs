@@ -3,6 +3,13 @@
 //! Every episode is seeded by (experiment, scenario, trial, method) alone, so any subset of the
 //! jobs (a shard `i/n`) reproduces exactly the rows the full run would produce, and shards can
 //! run on different machines and be merged afterwards (`cuniform report merge`).
+//!
+//! A run given a journal file ([`journal_path`]) appends each completed row to it as soon as
+//! the episode ends; run again with the same arguments after a kill, it checks that the
+//! journal comes from the same experiment, shard, scenarios, methods (configs and bank) and
+//! jobs, keeps its rows and runs only the missing jobs. The rows come back in job order, so
+//! the result equals an uninterrupted run's (the journalled rows keep their own wall-clock
+//! timings).
 
 use super::single::{scenario_cost, scenario_sim};
 use crate::control::ControllerConfig;
@@ -15,7 +22,10 @@ use crate::scenario::Scenario;
 use crate::sim::{run_episode, Outcome};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use std::sync::Arc;
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
 
 /// A named controller configuration taking part in an experiment.
 #[derive(Debug, Clone)]
@@ -120,8 +130,161 @@ pub fn episode_seed(experiment: &str, scenario: &str, trial: usize, method: &str
     fnv1a(format!("{experiment}|{scenario}|{trial}|{method}").as_bytes())
 }
 
+/// The journal of a run's completed rows in `dir`: `rows.journal.jsonl` for a full run,
+/// `rows-shard-i-of-n.journal.jsonl` for a shard (beside the `rows*.json` it becomes).
+pub fn journal_path(dir: &Path, shard: Shard) -> PathBuf {
+    if shard.count == 1 {
+        dir.join("rows.journal.jsonl")
+    } else {
+        dir.join(format!(
+            "rows-shard-{}-of-{}.journal.jsonl",
+            shard.index, shard.count
+        ))
+    }
+}
+
+/// The first line of a journal: which run its rows belong to.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct JournalHeader {
+    /// Always [`JOURNAL_FORMAT`].
+    format: String,
+    experiment: String,
+    shard: String,
+    /// Jobs in the full list.
+    jobs: usize,
+    /// Hash of the scenarios, methods (name, config, bank) and job list, hex.
+    fingerprint: String,
+}
+
+/// One completed job of a journal.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct JournalLine {
+    /// Index in the full job list.
+    job: usize,
+    row: EpisodeRow,
+}
+
+const JOURNAL_FORMAT: &str = "cuniform-rows-journal-1";
+
+/// A hash of everything that decides a run's rows: experiment, scenarios, methods (name,
+/// controller config and the bank's vehicle, time step and controls) and the job list.
+fn fingerprint(experiment: &str, scenarios: &[Scenario], methods: &[Method], jobs: &[Job]) -> u64 {
+    let mut bytes = experiment.as_bytes().to_vec();
+    for sc in scenarios {
+        bytes.extend(serde_json::to_vec(sc).expect("scenarios serialise"));
+    }
+    for m in methods {
+        bytes.extend(m.name.as_bytes());
+        bytes.extend(serde_json::to_vec(&m.config).expect("configs serialise"));
+        if let Some(b) = &m.bank {
+            bytes.extend(format!("{:?}|{}|{}|{}", b.vehicle(), b.dt(), b.len(), b.steps()).bytes());
+            for i in 0..b.len() {
+                for a in b.actions_of(i) {
+                    bytes.extend(a.to_le_bytes());
+                }
+            }
+        }
+    }
+    for j in jobs {
+        bytes.extend(format!("{},{},{};", j.scenario, j.method, j.trial).bytes());
+    }
+    fnv1a(&bytes)
+}
+
+/// Read a journal's completed rows, each checked against the job it names. A last line
+/// without its newline (the run was killed while writing it) is dropped; anything else that
+/// does not fit this run is an error.
+fn read_journal(
+    path: &Path,
+    header: &JournalHeader,
+    experiment: &str,
+    scenarios: &[Scenario],
+    methods: &[Method],
+    jobs: &[Job],
+    shard: Shard,
+) -> Result<BTreeMap<usize, EpisodeRow>> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let complete = match text.rfind('\n') {
+        Some(end) => &text[..=end],
+        None => "",
+    };
+    let mut lines = complete.lines();
+    let bad = |n: usize, m: String| Error::format(path, format!("line {n}: {m}"));
+    let Some(first) = lines.next() else {
+        return Ok(BTreeMap::new()); // killed before the header was written
+    };
+    let found: JournalHeader = serde_json::from_str(first)
+        .map_err(|e| bad(1, format!("not a rows journal header: {e}")))?;
+    if &found != header {
+        return Err(Error::Input(format!(
+            "{} is the journal of another run (experiment {}, shard {}, {} jobs, fingerprint \
+             {}; this run: {}, {}, {}, {}): run with the same arguments to resume it, or \
+             delete it to start over",
+            path.display(),
+            found.experiment,
+            found.shard,
+            found.jobs,
+            found.fingerprint,
+            header.experiment,
+            header.shard,
+            header.jobs,
+            header.fingerprint
+        )));
+    }
+    let mut done = BTreeMap::new();
+    for (i, line) in lines.enumerate() {
+        let n = i + 2;
+        let l: JournalLine =
+            serde_json::from_str(line).map_err(|e| bad(n, format!("not a journal row: {e}")))?;
+        let job = jobs
+            .get(l.job)
+            .filter(|_| shard.owns(l.job))
+            .ok_or_else(|| bad(n, format!("job {} is not one of this shard's", l.job)))?;
+        let sc = &scenarios[job.scenario].name;
+        let m = &methods[job.method].name;
+        let r = &l.row;
+        let seed = episode_seed(experiment, sc, job.trial, m);
+        if r.experiment != experiment
+            || &r.scenario != sc
+            || &r.method != m
+            || r.trial != job.trial
+            || r.seed != seed
+        {
+            return Err(bad(
+                n,
+                format!(
+                    "the row ({} / {} / {} / trial {} / seed {}) is not job {} ({experiment} \
+                     / {sc} / {m} / trial {} / seed {seed})",
+                    r.experiment, r.scenario, r.method, r.trial, r.seed, l.job, job.trial
+                ),
+            ));
+        }
+        for (name, v) in [
+            ("time", r.time),
+            ("path_length", r.path_length),
+            ("control_median_ms", r.control_median_ms),
+            ("control_max_ms", r.control_max_ms),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(bad(n, format!("{name} {v} is not finite and >= 0")));
+            }
+        }
+        if done.insert(l.job, l.row).is_some() {
+            return Err(bad(n, format!("job {} appears twice", l.job)));
+        }
+    }
+    Ok(done)
+}
+
 /// Run this shard's jobs in parallel and return their rows in job order. Each episode runs
 /// with its scenario's cost ([`scenario_cost`]) and simulator settings ([`scenario_sim`]).
+///
+/// With a `journal` file, the rows already in it (from an earlier run of the same jobs that
+/// was killed) are kept and only the other jobs run; every completed row is appended to it
+/// (one JSON line, written whole as soon as the episode ends). A journal of another run is
+/// refused. The caller removes the journal once the rows are safely written.
 pub fn run_jobs(
     experiment: &str,
     scenarios: &[Scenario],
@@ -129,22 +292,62 @@ pub fn run_jobs(
     jobs: &[Job],
     shard: Shard,
     show: bool,
+    journal: Option<&Path>,
 ) -> Result<Vec<EpisodeRow>> {
-    let mine: Vec<&Job> = jobs
+    let header = JournalHeader {
+        format: JOURNAL_FORMAT.into(),
+        experiment: experiment.into(),
+        shard: format!("{}/{}", shard.index, shard.count),
+        jobs: jobs.len(),
+        fingerprint: format!("{:016x}", fingerprint(experiment, scenarios, methods, jobs)),
+    };
+    let mut done = BTreeMap::new();
+    let mut file = None;
+    if let Some(path) = journal {
+        if path.exists() {
+            done = read_journal(path, &header, experiment, scenarios, methods, jobs, shard)?;
+            if !done.is_empty() {
+                eprintln!(
+                    "resuming from {}: {} of this shard's {} rows already done",
+                    path.display(),
+                    done.len(),
+                    (0..jobs.len()).filter(|&j| shard.owns(j)).count()
+                );
+            }
+        }
+        // Rewrite it whole (dropping a torn last line), then append.
+        let mut text = serde_json::to_string(&header).expect("header serialises");
+        text.push('\n');
+        for (&job, row) in &done {
+            let line = JournalLine {
+                job,
+                row: row.clone(),
+            };
+            text.push_str(&serde_json::to_string(&line).expect("rows serialise"));
+            text.push('\n');
+        }
+        crate::fileio::write_atomic(path, text.as_bytes())?;
+        let f = std::fs::OpenOptions::new()
+            .append(true)
+            .open(path)
+            .map_err(|e| Error::io(path, e))?;
+        file = Some((path, Mutex::new(f)));
+    }
+    let mine: Vec<(usize, &Job)> = jobs
         .iter()
         .enumerate()
         .filter(|(j, _)| shard.owns(*j))
-        .map(|(_, job)| job)
         .collect();
     let bar = progress::bar(mine.len() as u64, experiment, show);
-    let rows = mine
+    bar.inc(done.len() as u64);
+    let todo: Vec<&(usize, &Job)> = mine.iter().filter(|(j, _)| !done.contains_key(j)).collect();
+    let new = todo
         .par_iter()
-        .map(|job| {
+        .map(|&&(j, job)| {
             let sc = &scenarios[job.scenario];
             let m = &methods[job.method];
             let (seed, ep) = run_one(experiment, sc, m, job.trial, false)?;
-            bar.inc(1);
-            Ok(EpisodeRow {
+            let row = EpisodeRow {
                 experiment: experiment.to_string(),
                 scenario: sc.name.clone(),
                 method: m.name.clone(),
@@ -156,11 +359,25 @@ pub fn run_jobs(
                 control_median_ms: ep.control_median_ms,
                 control_max_ms: ep.control_max_ms,
                 all_collided_ticks: ep.all_collided_ticks,
-            })
+            };
+            if let Some((path, f)) = &file {
+                let line = JournalLine {
+                    job: j,
+                    row: row.clone(),
+                };
+                let mut text = serde_json::to_string(&line).expect("rows serialise");
+                text.push('\n');
+                let mut f = f.lock().unwrap_or_else(|p| p.into_inner());
+                f.write_all(text.as_bytes())
+                    .map_err(|e| Error::io(*path, e))?;
+            }
+            bar.inc(1);
+            Ok((j, row))
         })
         .collect::<Result<Vec<_>>>()?;
     bar.finish_and_clear();
-    Ok(rows)
+    done.extend(new);
+    Ok(done.into_values().collect())
 }
 
 /// Re-run one episode with its path recorded (for figures); identical to the row's episode.
@@ -216,6 +433,92 @@ mod tests {
         assert!(Shard::parse("4/3").is_err());
         assert!(Shard::parse("x").is_err());
         assert!(Shard::ALL.owns(7));
+    }
+
+    /// A cheap run: one short C2C task, a small MPPI, `trials` trials.
+    fn small_run(trials: usize) -> (Vec<Scenario>, Vec<Method>, Vec<Job>) {
+        let mut sc = crate::scenario::c2c("left_turn", [-2.0, 0.0, std::f64::consts::PI]);
+        sc.time_limit = 0.6;
+        let mut config = ControllerConfig::new(crate::control::ControllerKind::Mppi);
+        config.mppi.samples = 16;
+        config.model.steps = 4;
+        let m = Method {
+            name: "mppi/small".into(),
+            config,
+            bank: None,
+        };
+        let jobs = (0..trials)
+            .map(|trial| Job {
+                scenario: 0,
+                method: 0,
+                trial,
+            })
+            .collect();
+        (vec![sc], vec![m], jobs)
+    }
+
+    fn untimed(rows: &[EpisodeRow]) -> Vec<EpisodeRow> {
+        rows.iter()
+            .cloned()
+            .map(|mut r| {
+                r.control_median_ms = 0.0;
+                r.control_max_ms = 0.0;
+                r
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_killed_run_resumes_from_its_journal() {
+        let dir = tempfile::tempdir().unwrap();
+        let (sc, ms, jobs) = small_run(5);
+        let shard = Shard { index: 1, count: 1 };
+        let path = journal_path(dir.path(), shard);
+        let full = run_jobs("c2c", &sc, &ms, &jobs, shard, false, Some(&path)).unwrap();
+        assert_eq!(full.len(), 5);
+        let text = std::fs::read_to_string(&path).unwrap();
+        let lines: Vec<&str> = text.lines().collect();
+        assert_eq!(lines.len(), 6, "header and five rows");
+        // Killed after two rows, in the middle of writing a third.
+        let torn = format!("{}\n{}\n{}\n{}", lines[0], lines[1], lines[2], &lines[3][..20]);
+        std::fs::write(&path, &torn).unwrap();
+        let kept: Vec<JournalLine> = lines[1..3]
+            .iter()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        let resumed = run_jobs("c2c", &sc, &ms, &jobs, shard, false, Some(&path)).unwrap();
+        assert_eq!(untimed(&resumed), untimed(&full), "same rows, in job order");
+        // The journalled rows were kept, timings included, not run again.
+        for k in &kept {
+            assert_eq!(resumed[k.job], k.row);
+        }
+        assert_eq!(std::fs::read_to_string(&path).unwrap().lines().count(), 6);
+
+        // A journal of another run (more trials) is refused, naming the file.
+        let (sc2, ms2, jobs2) = small_run(6);
+        let e = run_jobs("c2c", &sc2, &ms2, &jobs2, shard, false, Some(&path))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("another run") && e.contains("rows.journal.jsonl"), "{e}");
+        // So is one of another shard, and a row that is not the job it names.
+        let half = Shard { index: 1, count: 2 };
+        let e = run_jobs("c2c", &sc, &ms, &jobs, half, false, Some(&path))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("another run") && e.contains("shard 1/1"), "{e}");
+        let mut bad: JournalLine = serde_json::from_str(lines[1]).unwrap();
+        bad.row.seed ^= 1;
+        let text = format!("{}\n{}\n", lines[0], serde_json::to_string(&bad).unwrap());
+        std::fs::write(&path, text).unwrap();
+        let e = run_jobs("c2c", &sc, &ms, &jobs, shard, false, Some(&path))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 2") && e.contains("is not job"), "{e}");
+        std::fs::write(&path, format!("{}\nnot json\n", lines[0])).unwrap();
+        let e = run_jobs("c2c", &sc, &ms, &jobs, shard, false, Some(&path))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 2") && e.contains("not a journal row"), "{e}");
     }
 
     #[test]

@@ -8,7 +8,7 @@
 pub use super::episodes::Results;
 pub use super::suite_tables::{paper_layout, table};
 
-use super::episodes::{run_jobs, run_recorded, EpisodeRow, Job, Method, Shard};
+use super::episodes::{journal_path, run_jobs, run_recorded, EpisodeRow, Job, Method, Shard};
 use crate::control::{registry, ControllerConfig, ControllerKind};
 use crate::error::{Error, Result};
 use crate::fileio::write_atomic;
@@ -240,7 +240,8 @@ fn default_kinds(o: &SuiteOptions<'_>) -> Vec<ControllerKind> {
     }
 }
 
-/// Run this shard's (scenario, method, trial) jobs.
+/// Run this shard's (scenario, method, trial) jobs, journalled in the output folder so that
+/// a killed run resumes from its completed rows ([`journal_path`]; removed by [`finish`]).
 fn run_all(
     o: &SuiteOptions<'_>,
     experiment: &str,
@@ -249,7 +250,17 @@ fn run_all(
     trials: usize,
 ) -> Result<Vec<EpisodeRow>> {
     let jobs = jobs(scenarios.len(), ms.len(), trials);
-    run_jobs(experiment, scenarios, ms, &jobs, o.shard, o.show)
+    std::fs::create_dir_all(&o.out).map_err(|e| Error::io(&o.out, e))?;
+    let journal = journal_path(&o.out, o.shard);
+    run_jobs(
+        experiment,
+        scenarios,
+        ms,
+        &jobs,
+        o.shard,
+        o.show,
+        Some(&journal),
+    )
 }
 
 fn finish(o: &SuiteOptions<'_>, experiment: &str, rows: Vec<EpisodeRow>) -> Result<Results> {
@@ -259,6 +270,9 @@ fn finish(o: &SuiteOptions<'_>, experiment: &str, rows: Vec<EpisodeRow>) -> Resu
         rows,
     };
     write_results(&res, &o.out)?;
+    // The rows are safely written: the journal of this run is no longer needed.
+    let journal = journal_path(&o.out, o.shard);
+    std::fs::remove_file(&journal).map_err(|e| Error::io(&journal, e))?;
     Ok(res)
 }
 
@@ -273,8 +287,8 @@ pub fn write_results(res: &Results, dir: &Path) -> Result<()> {
     write_atomic(&dir.join("table.md"), table(res).as_bytes())
 }
 
-/// Merge shard results of one experiment (rows deduplicated by identity, sorted). The set
-/// must be complete and consistent (see [`merge_checked`]).
+/// Merge shard results of one experiment into the rows, in the order, of the unsharded run.
+/// The set must be complete and consistent (see [`merge_checked`]).
 pub fn merge(parts: &[Results]) -> Result<Results> {
     merge_checked(parts, false).map(|(r, _)| r)
 }
@@ -282,8 +296,11 @@ pub fn merge(parts: &[Results]) -> Result<Results> {
 /// Merge shard results, checking that every part is a shard `i/n` of one experiment with the
 /// same `n`, that no shard appears twice and that every row is valid (its experiment, finite
 /// non-negative figures) and never contradicts another row of the same (scenario, method,
-/// trial). A set missing shards is refused, or with `allow_partial` merged with a warning
-/// (returned, one line per problem).
+/// trial). A complete set gives the unsharded run's rows in its job order (so its
+/// `rows.json` differs from the unsharded one only in the wall-clock timing fields and the
+/// `shard` label); a shard with the wrong number of rows for the split is refused. A set
+/// missing shards is refused, or with `allow_partial` merged (rows deduplicated and sorted
+/// by scenario, method and trial) with a warning (returned, one line per problem).
 pub fn merge_checked(parts: &[Results], allow_partial: bool) -> Result<(Results, Vec<String>)> {
     let first = parts
         .first()
@@ -350,18 +367,56 @@ pub fn merge_checked(parts: &[Results], allow_partial: bool) -> Result<(Results,
                         r.scenario, r.method, r.trial
                     )));
                 }
+                if missing.is_empty() {
+                    return Err(Error::Input(format!(
+                        "the row {} / {} / trial {} is in two shards",
+                        r.scenario, r.method, r.trial
+                    )));
+                }
             }
             map.insert(key, r.clone());
         }
     }
+    let rows = if missing.is_empty() {
+        job_order(parts, &shards)?
+    } else {
+        map.into_values().collect()
+    };
     Ok((
         Results {
             experiment: first.experiment.clone(),
             shard: "merged".into(),
-            rows: map.into_values().collect(),
+            rows,
         },
         warnings,
     ))
+}
+
+/// The rows of a complete shard set in the full run's job order. Shard `i/n` holds jobs
+/// `i - 1, i - 1 + n, ...` in order ([`Shard::owns`]), so job `j` is row `j / n` of shard
+/// `j % n + 1`; a shard with more or fewer rows than that split gives it is refused (a
+/// truncated file, or shards of different runs).
+fn job_order(parts: &[Results], shards: &[Shard]) -> Result<Vec<EpisodeRow>> {
+    let count = shards[0].count;
+    let mut by_index: Vec<&Results> = vec![&parts[0]; count];
+    for (p, s) in parts.iter().zip(shards) {
+        by_index[s.index - 1] = p;
+    }
+    let total: usize = parts.iter().map(|p| p.rows.len()).sum();
+    for (i, p) in by_index.iter().enumerate() {
+        let expected = (total + count - 1 - i) / count;
+        if p.rows.len() != expected {
+            return Err(Error::Input(format!(
+                "shard {}/{count} has {} rows, but {total} rows split {count} ways give it \
+                 {expected} (a truncated shard, or shards of different runs)",
+                i + 1,
+                p.rows.len()
+            )));
+        }
+    }
+    Ok((0..total)
+        .map(|j| by_index[j % count].rows[j / count].clone())
+        .collect())
 }
 
 /// A row belongs to `experiment` and its figures are finite and non-negative.
@@ -454,6 +509,24 @@ mod merge_tests {
         let mut clash = row("barn/000", 0);
         clash.seed = 8;
         assert!(err(&[a, part("2/3", vec![clash]), c]).contains("two different rows"));
+    }
+
+    #[test]
+    fn complete_sets_merge_into_job_order() {
+        // Five jobs split 2 ways: shard 1/2 ran jobs 0, 2, 4 and shard 2/2 jobs 1, 3.
+        let names = ["barn/004", "barn/000", "barn/003", "barn/001", "barn/002"];
+        let jobs: Vec<EpisodeRow> = names.iter().map(|n| row(n, 0)).collect();
+        let a = part("1/2", vec![jobs[0].clone(), jobs[2].clone(), jobs[4].clone()]);
+        let b = part("2/2", vec![jobs[1].clone(), jobs[3].clone()]);
+        assert_eq!(merge(&[b.clone(), a.clone()]).unwrap().rows, jobs);
+        // Shard 1/2 lost its last rows: 3 rows split 2 ways give it 2, not 1.
+        let e = err(&[part("1/2", vec![jobs[0].clone()]), b.clone()]);
+        assert!(e.contains("shard 1/2 has 1 rows") && e.contains("give it 2"), "{e}");
+        let e = err(&[a.clone(), part("2/2", vec![jobs[1].clone(), jobs[0].clone()])]);
+        assert!(e.contains("in two shards"), "{e}");
+        // A partial merge cannot know the job order: sorted by identity.
+        let (p, _) = merge_checked(&[part("1/3", jobs[..2].to_vec())], true).unwrap();
+        assert_eq!(p.rows[0].scenario, "barn/000");
     }
 
     #[test]
