@@ -81,6 +81,78 @@ fn valid_offsets(offsets: &[u32], len: usize) -> bool {
         && *offsets.last().unwrap() as usize == len
 }
 
+/// Check a transition's flows against the capacities of the network they were solved on
+/// (see [`crate::flow`]: source -> u carries at most n_{t+1} = `live_to`, v -> sink at most
+/// n_t = `live_from`, so the unbounded middle arc u -> v at most the smaller of the two):
+///
+/// - a maximum flow ([`SpreadMode::None`]): every arc within `min(n_t, n_{t+1})`, every cell
+///   of L_t sends at most n_{t+1} and every cell of L_{t+1} receives at most n_t;
+/// - proportional spreading keeps the max flow's value and outflows (up to rounding): the sum
+///   equals the value and every cell of L_t sends at most n_{t+1};
+/// - balanced spreading routes n_t * n_{t+1} units in all, plus one unit on some arcs of each
+///   cell the sampler never reaches: no cell and no transition carries more than that plus
+///   one unit per arc.
+///
+/// Rounding is allowed a relative 1e-9 (the spread flows are sums of many scaled terms).
+fn check_capacities(
+    tr: &Transition,
+    spread: SpreadMode,
+    n_to: usize,
+) -> std::result::Result<(), String> {
+    let (n_t, n_t1) = (tr.live_from as f64, tr.live_to as f64);
+    let slack = |cap: f64| cap * (1.0 + 1e-9) + 1e-9;
+    let total: f64 = tr.flow.iter().sum();
+    let outflow_cap = match spread {
+        SpreadMode::None => {
+            let cap = n_t.min(n_t1);
+            if let Some((e, f)) = tr.flow.iter().enumerate().find(|(_, &f)| f > cap) {
+                return Err(format!(
+                    "arc {e} carries {f}, above its capacity min(n_t, n_t+1) = {cap}"
+                ));
+            }
+            let mut inflow = vec![0.0; n_to];
+            for (&v, &f) in tr.targets.iter().zip(&tr.flow) {
+                inflow[v as usize] += f;
+            }
+            if let Some((v, f)) = inflow.iter().enumerate().find(|(_, &f)| f > n_t) {
+                return Err(format!(
+                    "cell {v} of the next level receives {f}, above its capacity n_t = {n_t}"
+                ));
+            }
+            n_t1
+        }
+        SpreadMode::Proportional { .. } => {
+            if (total - tr.value).abs() > 1e-9 * tr.value.max(1.0) {
+                return Err(format!(
+                    "the spread flows sum to {total}, not the stored value {}",
+                    tr.value
+                ));
+            }
+            slack(n_t1)
+        }
+        SpreadMode::Balanced { .. } => {
+            // n_t * n_{t+1} units routed, plus one unit per arc of the cells the sampler
+            // never reaches (see `spread::balanced`).
+            let cap = slack(n_t * n_t1 + tr.arcs() as f64);
+            if total > cap {
+                return Err(format!(
+                    "the balanced flows sum to {total}, above n_t * n_t+1 + arcs = {cap}"
+                ));
+            }
+            cap
+        }
+    };
+    for u in 0..tr.cells() {
+        let out: f64 = tr.flow[tr.arcs_of(u)].iter().sum();
+        if out > outflow_cap {
+            return Err(format!(
+                "cell {u} sends {out}, above its capacity {outflow_cap}"
+            ));
+        }
+    }
+    Ok(())
+}
+
 /// Read a flow network from `path`, validating the header, checksum and every array.
 pub fn read_flow(path: &Path) -> Result<FlowNetwork> {
     let mut r = Reader::open(path, MAGIC, VERSION, "flow")?;
@@ -159,6 +231,7 @@ pub fn read_flow(path: &Path) -> Result<FlowNetwork> {
                 "transition {t}: stored flow value {value} does not fit the arcs (sum {sum})"
             )));
         }
+        check_capacities(&tr, spread, n_to).map_err(|m| r.error(format!("transition {t}: {m}")))?;
         transitions.push(tr);
     }
     r.done()?;
@@ -200,6 +273,12 @@ mod tests {
         let balanced = FlowNetwork::build(&ls, &options, false).unwrap();
         write_flow(&balanced, &p).unwrap();
         assert_eq!(read_flow(&p).unwrap(), balanced);
+        let options = FlowOptions {
+            spread: crate::flow::SpreadMode::Proportional { iters: 5 },
+        };
+        let proportional = FlowNetwork::build(&ls, &options, false).unwrap();
+        write_flow(&proportional, &p).unwrap();
+        assert_eq!(read_flow(&p).unwrap(), proportional);
         write_flow(&net, &p).unwrap();
 
         let good = std::fs::read(&p).unwrap();
@@ -236,6 +315,17 @@ mod tests {
         write_flow(&bad, &p).unwrap();
         let e = read_flow(&p).unwrap_err().to_string();
         assert!(e.contains("action index"), "{e}");
+        // Every flow of a transition moved onto one arc: the sum (the stored value) is kept,
+        // every flow is finite and non-negative, but the arc carries more than its capacity.
+        let mut bad = net.clone();
+        let tr = &mut bad.transitions[2];
+        let all: f64 = tr.flow.iter().sum();
+        tr.flow.iter_mut().for_each(|f| *f = 0.0);
+        tr.flow[0] = all;
+        assert_eq!(tr.flow.iter().sum::<f64>(), tr.value);
+        write_flow(&bad, &p).unwrap();
+        let e = read_flow(&p).unwrap_err().to_string();
+        assert!(e.contains("transition 2: arc 0 carries") && e.contains("capacity"), "{e}");
         let mut bad = net.clone();
         bad.transitions[2].value += 1.0;
         write_flow(&bad, &p).unwrap();
