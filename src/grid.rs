@@ -23,6 +23,11 @@ pub const MAX_INDEX: i64 = OFFSET - 1;
 /// 21 bits, or different headings would share one cell key.
 pub const MAX_HEADING_BINS: i64 = 2 * MAX_INDEX;
 
+/// Largest cell size (m): a cell of a thousand kilometres already holds any workspace these
+/// vehicles reach; larger values are typos or hostile input (found by `tools/fuzz-cli.py`:
+/// `cell_y = 9223372036854775807` was accepted and put every state in one row of cells).
+pub const MAX_CELL: f64 = 1e6;
+
 /// A regular grid over `(x, y)` and, for 3-D systems, a wrapped heading.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Grid {
@@ -58,6 +63,12 @@ impl Grid {
                 return Err(Error::config(
                     format!("grid.{name}"),
                     format!("must be a positive finite length, got {v}"),
+                ));
+            }
+            if v > MAX_CELL {
+                return Err(Error::config(
+                    format!("grid.{name}"),
+                    format!("must be at most {MAX_CELL} m, got {v}"),
                 ));
             }
         }
@@ -251,6 +262,15 @@ pub fn unpack(k: CellKey) -> [i64; 3] {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn cell_sizes_are_bounded() {
+        assert!(Grid::new(MAX_CELL, 0.1, None).is_ok());
+        let e = Grid::new(0.1, 9.223_372_036_854_776e18, None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("grid.cell_y") && e.contains("at most"), "{e}");
+    }
 
     #[test]
     fn rounds_half_to_even() {
