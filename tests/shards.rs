@@ -51,11 +51,7 @@ fn untimed(path: &Path) -> String {
         .join("\n")
 }
 
-fn check(
-    name: &str,
-    run: fn(&SuiteOptions<'_>) -> cuniform::Result<Results>,
-    shards: usize,
-) {
+fn check(name: &str, run: fn(&SuiteOptions<'_>) -> cuniform::Result<Results>, shards: usize) {
     let dir = tempfile::tempdir().unwrap();
     let full_dir = dir.path().join("full");
     let full = run(&opts(&full_dir, Shard::ALL)).unwrap();
@@ -63,7 +59,14 @@ fn check(
     let shard_dir = dir.path().join("shards");
     let mut parts = Vec::new();
     for index in 1..=shards {
-        run(&opts(&shard_dir, Shard { index, count: shards })).unwrap();
+        run(&opts(
+            &shard_dir,
+            Shard {
+                index,
+                count: shards,
+            },
+        ))
+        .unwrap();
         let f = shard_dir.join(format!("rows-shard-{index}-of-{shards}.json"));
         parts.push(serde_json::from_str(&std::fs::read_to_string(f).unwrap()).unwrap());
     }
@@ -71,7 +74,11 @@ fn check(
     for d in [&full_dir, &shard_dir] {
         for e in std::fs::read_dir(d).unwrap() {
             let n = e.unwrap().file_name().into_string().unwrap();
-            assert!(!n.contains("journal"), "{name}: {n} left in {}", d.display());
+            assert!(
+                !n.contains("journal"),
+                "{name}: {n} left in {}",
+                d.display()
+            );
         }
     }
     // Shards written in any order merge to the same file.

@@ -480,7 +480,13 @@ mod tests {
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 6, "header and five rows");
         // Killed after two rows, in the middle of writing a third.
-        let torn = format!("{}\n{}\n{}\n{}", lines[0], lines[1], lines[2], &lines[3][..20]);
+        let torn = format!(
+            "{}\n{}\n{}\n{}",
+            lines[0],
+            lines[1],
+            lines[2],
+            &lines[3][..20]
+        );
         std::fs::write(&path, &torn).unwrap();
         let kept: Vec<JournalLine> = lines[1..3]
             .iter()
@@ -499,7 +505,10 @@ mod tests {
         let e = run_jobs("c2c", &sc2, &ms2, &jobs2, shard, false, Some(&path))
             .unwrap_err()
             .to_string();
-        assert!(e.contains("another run") && e.contains("rows.journal.jsonl"), "{e}");
+        assert!(
+            e.contains("another run") && e.contains("rows.journal.jsonl"),
+            "{e}"
+        );
         // So is one of another shard, and a row that is not the job it names.
         let half = Shard { index: 1, count: 2 };
         let e = run_jobs("c2c", &sc, &ms, &jobs, half, false, Some(&path))
@@ -518,7 +527,10 @@ mod tests {
         let e = run_jobs("c2c", &sc, &ms, &jobs, shard, false, Some(&path))
             .unwrap_err()
             .to_string();
-        assert!(e.contains("line 2") && e.contains("not a journal row"), "{e}");
+        assert!(
+            e.contains("line 2") && e.contains("not a journal row"),
+            "{e}"
+        );
     }
 
     #[test]

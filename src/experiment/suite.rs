@@ -516,13 +516,22 @@ mod merge_tests {
         // Five jobs split 2 ways: shard 1/2 ran jobs 0, 2, 4 and shard 2/2 jobs 1, 3.
         let names = ["barn/004", "barn/000", "barn/003", "barn/001", "barn/002"];
         let jobs: Vec<EpisodeRow> = names.iter().map(|n| row(n, 0)).collect();
-        let a = part("1/2", vec![jobs[0].clone(), jobs[2].clone(), jobs[4].clone()]);
+        let a = part(
+            "1/2",
+            vec![jobs[0].clone(), jobs[2].clone(), jobs[4].clone()],
+        );
         let b = part("2/2", vec![jobs[1].clone(), jobs[3].clone()]);
         assert_eq!(merge(&[b.clone(), a.clone()]).unwrap().rows, jobs);
         // Shard 1/2 lost its last rows: 3 rows split 2 ways give it 2, not 1.
         let e = err(&[part("1/2", vec![jobs[0].clone()]), b.clone()]);
-        assert!(e.contains("shard 1/2 has 1 rows") && e.contains("give it 2"), "{e}");
-        let e = err(&[a.clone(), part("2/2", vec![jobs[1].clone(), jobs[0].clone()])]);
+        assert!(
+            e.contains("shard 1/2 has 1 rows") && e.contains("give it 2"),
+            "{e}"
+        );
+        let e = err(&[
+            a.clone(),
+            part("2/2", vec![jobs[1].clone(), jobs[0].clone()]),
+        ]);
         assert!(e.contains("in two shards"), "{e}");
         // A partial merge cannot know the job order: sorted by identity.
         let (p, _) = merge_checked(&[part("1/3", jobs[..2].to_vec())], true).unwrap();

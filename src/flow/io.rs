@@ -325,7 +325,10 @@ mod tests {
         assert_eq!(tr.flow.iter().sum::<f64>(), tr.value);
         write_flow(&bad, &p).unwrap();
         let e = read_flow(&p).unwrap_err().to_string();
-        assert!(e.contains("transition 2: arc 0 carries") && e.contains("capacity"), "{e}");
+        assert!(
+            e.contains("transition 2: arc 0 carries") && e.contains("capacity"),
+            "{e}"
+        );
         let mut bad = net.clone();
         bad.transitions[2].value += 1.0;
         write_flow(&bad, &p).unwrap();
