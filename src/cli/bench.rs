@@ -44,10 +44,21 @@ pub struct BenchArgs {
     /// the CPU has, or `CUNIFORM_SIMD`).
     #[arg(long)]
     pub simd: Option<String>,
+    /// Write the scene (costmap, start, goal, vehicle, MPPI and cost parameters) as JSON to
+    /// this file and exit without timing (for `benches/peers/`).
+    #[arg(long = "write-scene")]
+    pub write_scene: Option<std::path::PathBuf>,
 }
 
 /// Run the benchmark and print the report (JSON with `--json`, else one line per figure).
 pub fn run(args: &BenchArgs) -> Result<()> {
+    if let Some(path) = &args.write_scene {
+        let v = cuniform::control::bench::scene_json(args.steps)?;
+        let text = serde_json::to_string(&v).expect("scene serialises");
+        std::fs::write(path, text)
+            .map_err(|e| Error::Input(format!("--write-scene {}: {e}", path.display())))?;
+        return Ok(());
+    }
     let spec = BenchSpec {
         controller: args.controller,
         samples: args.samples,

@@ -211,6 +211,34 @@ pub fn scene() -> Result<(Costmap, State, State)> {
     Ok((cm, [0.0, 0.0, 0.0], [9.0, 0.0, 0.0]))
 }
 
+/// The benchmark scene and problem as JSON, for peer implementations (`benches/peers/`): the
+/// costmap (origin, resolution, size, outside cost, row-major cells), start, goal, the MPPI
+/// parameters, the vehicle and J's parameters of the default configuration at horizon `steps`.
+pub fn scene_json(steps: usize) -> Result<serde_json::Value> {
+    let (cm, start, goal) = scene()?;
+    let cfg = ControllerConfig::new(ControllerKind::Mppi);
+    let (w, h) = cm.size();
+    let (ox, oy) = cm.origin();
+    Ok(serde_json::json!({
+        "costmap": {
+            "origin": [ox, oy],
+            "resolution": cm.resolution(),
+            "width": w,
+            "height": h,
+            "outside_cost": cm.outside_cost(),
+            "cells": cm.cells(),
+        },
+        "start": start,
+        "goal": goal,
+        "steps": steps,
+        "dt": cfg.model.dt,
+        "control_period": cfg.model.control_period,
+        "vehicle": cfg.rollout_model()?.vehicle,
+        "mppi": cfg.mppi,
+        "cost": cfg.cost,
+    }))
+}
+
 fn quantile(sorted: &[f64], q: f64) -> f64 {
     let i = ((sorted.len() as f64 - 1.0) * q).round() as usize;
     sorted[i.min(sorted.len() - 1)]

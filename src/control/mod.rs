@@ -38,6 +38,7 @@ pub mod bench;
 mod config;
 mod cu_log_mppi;
 mod cu_mppi;
+pub mod fast;
 mod log_mppi;
 mod mppi;
 /// The noise distributions (they live with the samplers, which share them).
@@ -45,6 +46,7 @@ pub use crate::sampler::noise;
 pub mod registry;
 pub mod rollout;
 mod svg_mppi;
+pub mod team;
 
 pub use config::{
     ControllerConfig, ControllerKind, CuParams, ModelParams, MppiParams, SvgParams, UpdateRule,

@@ -2,6 +2,7 @@
 //! temperature lambda, weighted-average update, clamping to the steering limit, warm start by
 //! shifting. [`MppiCore`] is the MPPI stage that log-MPPI and the CU variants reuse.
 
+use super::fast::{self, FastBatch};
 use super::noise::{philox_normals, FastRng, Noise, NoiseRng};
 use super::rollout::{softmax_weights, RolloutModel, Rollouts, TrajBuffer};
 use super::{
@@ -67,6 +68,9 @@ pub struct MppiCore {
     sig_row: Vec<f32>,
     lo_row: Vec<f32>,
     hi_row: Vec<f32>,
+    /// Lane-major deviations and f32 weights of the AVX2 fast path ([`super::fast`]).
+    dev: Vec<f32>,
+    costs32: Vec<f32>,
 }
 
 impl MppiCore {
@@ -107,6 +111,8 @@ impl MppiCore {
             sig_row: Vec::new(),
             lo_row: Vec::new(),
             hi_row: Vec::new(),
+            dev: Vec::new(),
+            costs32: Vec::new(),
         })
     }
 
@@ -161,6 +167,69 @@ impl MppiCore {
                     self.lo_row.push(self.model.lo[d]);
                     self.hi_row.push(self.model.hi[d]);
                 }
+            }
+            let lanes_cost = cost.lanes();
+            if rng_kind == NoiseRng::Philox
+                && !two
+                && self.control_cost <= 0.0
+                && fast::available(level)
+                && lanes_cost.is_some()
+            {
+                // The AVX2 fast path: fused noise, rollout and J, then vectorised weights and
+                // update (same results to a tolerance, see `control::fast`).
+                let j = lanes_cost.expect("checked");
+                let sigma = |d: usize| match noise[d] {
+                    Noise::Gaussian { sigma } => sigma,
+                    Noise::NormalLogNormal { sigma, .. } => sigma,
+                };
+                let p = FastBatch {
+                    model: &self.model,
+                    x0: *x0,
+                    steps: t_n,
+                    uf: &self.uf,
+                    sigma: [sigma(0), sigma(1)],
+                    clipped: matches!(self.update, UpdateRule::Clipped),
+                    zero_first: zero,
+                    seed: s,
+                    cost: &j,
+                };
+                self.rollouts.run_fast(&p, &mut self.dev);
+                let t1 = Instant::now();
+                let k = self.samples;
+                let evals = self.rollouts.evals();
+                let collided = evals.iter().filter(|e| e.collided).count();
+                self.acc.fill(0.0);
+                let (min, ess) = match fast::weights_update(
+                    evals,
+                    self.lambda,
+                    row,
+                    &self.dev,
+                    &mut self.costs32,
+                    &mut self.acc,
+                ) {
+                    Some(r) => r,
+                    None => {
+                        // No finite cost: the reference weights (uniform).
+                        let r = softmax_weights(evals, self.lambda, &mut self.weights);
+                        for (i, w) in self.weights.iter().enumerate() {
+                            let base = (i / fast::GROUP) * row * fast::GROUP + i % fast::GROUP;
+                            for (j, a) in self.acc.iter_mut().enumerate() {
+                                *a += w * self.dev[base + j * fast::GROUP] as f64;
+                            }
+                        }
+                        r
+                    }
+                };
+                for (j, (u, a)) in self.u.iter_mut().zip(&self.acc).enumerate() {
+                    *u = self.model.clamp_f64(j, *u + a);
+                }
+                info.min_cost = min;
+                info.effective_samples = ess;
+                info.collision_fraction = collided as f64 / k as f64;
+                info.rollout_ns += (t1 - t0).as_nanos() as u64;
+                info.noise_ns += self.rollouts.timing.fill_ns;
+                info.update_ns += t1.elapsed().as_nanos() as u64;
+                continue;
             }
             let (sig_row, lo_row, hi_row) = (&self.sig_row, &self.lo_row, &self.hi_row);
             self.rollouts

@@ -1,5 +1,6 @@
 //! The rollout and cost engine: K steering sequences x T steps of the kinematic bicycle, in
-//! f32, structure-of-arrays, sixteen samples in lock-step, rayon over fixed blocks of
+//! f32, structure-of-arrays, sixteen samples in lock-step, a persistent worker team
+//! ([`super::team`]) over fixed blocks of
 //! [`SAMPLE_BLOCK`] samples, all buffers preallocated in a reusable [`Rollouts`] workspace.
 //!
 //! When the cost is the paper's J ([`Cost::lanes`]), the rollout and the cost run fused in one
@@ -12,11 +13,11 @@
 //! Taylor `sin_cos` that is exact to f32 precision for |angle| <= pi/2 (enforced when the model
 //! is built). Positions use the *old* heading, exactly like [`crate::dynamics::KinematicBicycle`].
 
+use super::team::{SendPtr, Team};
 use crate::cost::{Cost, Eval, PathCost, PathLanes, TrajView};
 use crate::dynamics::{State, Vehicle, MAX_CONTROLS};
 use crate::error::{Error, Result};
 use crate::simd::SimdLevel;
-use rayon::prelude::*;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
@@ -102,6 +103,12 @@ impl RolloutModel {
     #[inline]
     pub fn dims(&self) -> usize {
         self.dims
+    }
+
+    /// The f32 constants the lane kernels integrate with: `(v dt, v dt / L or dt / L, dt)`
+    /// (unused ones 0; see [`RolloutModel::for_vehicle`]).
+    pub(crate) fn lane_consts(&self) -> (f32, f32, f32) {
+        (self.v_dt, self.k, self.dt32)
     }
 
     /// Clamp control entry `j` of a flattened `[t * dims + d]` sequence (f32).
@@ -630,15 +637,6 @@ pub fn cost_block(
     }
 }
 
-/// One block's slices: (block index, (((noise, controls), states), evals)).
-type BlockItem<'a> = (
-    usize,
-    (
-        ((&'a mut [f32], &'a mut [f32]), &'a mut [f32]),
-        &'a mut [Eval],
-    ),
-);
-
 /// The preallocated workspace of one batch of sampled rollouts.
 #[derive(Debug, Clone, Default)]
 pub struct Rollouts {
@@ -658,6 +656,8 @@ pub struct Rollouts {
     pub simd: SimdLevel,
     /// Where the last [`Rollouts::run`] spent its time.
     pub timing: RunTiming,
+    /// Threads the blocks run on (`None`: [`Team::auto_threads`]). Results do not depend on it.
+    pub threads: Option<usize>,
 }
 
 /// Time of one [`Rollouts::run`], summed over its blocks (so CPU time when blocks run in
@@ -736,7 +736,7 @@ impl Rollouts {
         }
         debug_assert_eq!(dims, model.dims());
         let stride = TrajBuffer::stride(t_n);
-        let nb = SAMPLE_BLOCK * (t_n * dims).max(1);
+        let threads = self.threads();
         let noise = &mut self.noise[..k * t_n * dims];
         let controls = &mut self.controls[..k * t_n * dims];
         let evals = &mut self.evals[..k];
@@ -749,9 +749,24 @@ impl Rollouts {
         };
         let fill_ns = AtomicU64::new(0);
         let roll_ns = AtomicU64::new(0);
-        let work = |(b, (((n, u), s), e)): BlockItem<'_>| {
+        let row = t_n * dims;
+        let (np, up) = (SendPtr(noise.as_mut_ptr()), SendPtr(controls.as_mut_ptr()));
+        let (sp, ep) = (SendPtr(states.as_mut_ptr()), SendPtr(evals.as_mut_ptr()));
+        let work = |b: usize| {
+            let first = b * SAMPLE_BLOCK;
+            let m = SAMPLE_BLOCK.min(k - first);
+            // SAFETY: block b's ranges of the four buffers are in bounds and disjoint from
+            // every other block's; each block index runs once.
+            let (n, u, s, e) = unsafe {
+                (
+                    np.slice(first * row, m * row),
+                    up.slice(first * row, m * row),
+                    sp.slice(first * stride, m * stride),
+                    ep.slice(first, m),
+                )
+            };
             let t0 = Instant::now();
-            fill(b, b * SAMPLE_BLOCK, n, u);
+            fill(b, first, n, u);
             let t1 = Instant::now();
             match &lanes {
                 Some(j) => rollout_cost_block(level, model, x0, t_n, u, s, j, e),
@@ -763,36 +778,86 @@ impl Rollouts {
             fill_ns.fetch_add((t1 - t0).as_nanos() as u64, Ordering::Relaxed);
             roll_ns.fetch_add(t1.elapsed().as_nanos() as u64, Ordering::Relaxed);
         };
-        if run_inline(k) {
-            // One block, or one thread: skip the pool's wake-up latency (same results).
-            noise
-                .chunks_mut(nb)
-                .zip(controls.chunks_mut(nb))
-                .zip(states.chunks_mut(SAMPLE_BLOCK * stride))
-                .zip(evals.chunks_mut(SAMPLE_BLOCK))
-                .enumerate()
-                .for_each(work);
-        } else {
-            noise
-                .par_chunks_mut(nb)
-                .zip(controls.par_chunks_mut(nb))
-                .zip(states.par_chunks_mut(SAMPLE_BLOCK * stride))
-                .zip(evals.par_chunks_mut(SAMPLE_BLOCK))
-                .enumerate()
-                .for_each(work);
-        }
+        Team::of(threads).run(k.div_ceil(SAMPLE_BLOCK), &work);
         self.timing = RunTiming {
             fill_ns: fill_ns.into_inner(),
             rollout_cost_ns: roll_ns.into_inner(),
             fused: lanes.is_some(),
         };
     }
+
+    /// Threads a batch runs on: [`Rollouts::threads`] if set, else [`Team::auto_threads`].
+    pub fn threads(&self) -> usize {
+        self.threads.unwrap_or_else(Team::auto_threads).max(1)
+    }
+
+    /// The AVX2 fast path of one batch ([`super::fast`]): unit Philox normals into `noise`
+    /// (not scaled by the std), the fused rollout + J into `states` and `evals`, and the
+    /// lane-major deviations the update reads into `dev` (`controls` is not written).
+    ///
+    /// # Panics
+    /// If AVX2 + FMA are not available ([`super::fast::available`]).
+    pub fn run_fast(&mut self, p: &super::fast::FastBatch<'_>, dev: &mut Vec<f32>) {
+        let t_n = self.steps;
+        let k = self.k;
+        let dims = self.dims;
+        let row = t_n * dims;
+        if k == 0 {
+            return;
+        }
+        assert_eq!(p.steps, t_n);
+        assert_eq!(dims, p.model.dims());
+        let stride = TrajBuffer::stride(t_n);
+        let dev_len = k.div_ceil(super::fast::GROUP) * row * super::fast::GROUP;
+        if dev.len() < dev_len {
+            dev.resize(dev_len, 0.0);
+        }
+        let (zp, dp) = (SendPtr(self.noise.as_mut_ptr()), SendPtr(dev.as_mut_ptr()));
+        let (sp, ep) = (
+            SendPtr(self.states.data_mut().as_mut_ptr()),
+            SendPtr(self.evals.as_mut_ptr()),
+        );
+        assert!(self.noise.len() >= k * row && self.evals.len() >= k);
+        let fill_ns = AtomicU64::new(0);
+        let roll_ns = AtomicU64::new(0);
+        let work = |b: usize| {
+            let first = b * SAMPLE_BLOCK;
+            let m = SAMPLE_BLOCK.min(k - first);
+            let t0 = Instant::now();
+            // SAFETY: block b's ranges are in bounds (the buffers hold k samples, dev
+            // ceil(k / 8) groups; SAMPLE_BLOCK is a multiple of 8) and disjoint from every
+            // other block's; each block index runs once.
+            let (z, d, s, e) = unsafe {
+                (
+                    zp.slice(first * row, m * row),
+                    dp.slice(
+                        first * row,
+                        m.div_ceil(super::fast::GROUP) * row * super::fast::GROUP,
+                    ),
+                    sp.slice(first * stride, m * stride),
+                    ep.slice(first, m),
+                )
+            };
+            let noise_ns = super::fast::run_block(p, b, z, d, s, e);
+            fill_ns.fetch_add(noise_ns, Ordering::Relaxed);
+            roll_ns.fetch_add(
+                (t0.elapsed().as_nanos() as u64).saturating_sub(noise_ns),
+                Ordering::Relaxed,
+            );
+        };
+        Team::of(self.threads()).run(k.div_ceil(SAMPLE_BLOCK), &work);
+        self.timing = RunTiming {
+            fill_ns: fill_ns.into_inner(),
+            rollout_cost_ns: roll_ns.into_inner(),
+            fused: true,
+        };
+    }
 }
 
-/// Whether a batch of `k` samples should run on the calling thread: a single block, or a
-/// single-thread rayon pool (where handing work to the pool only adds wake-up latency).
+/// Whether a batch of `k` samples should run on the calling thread (for callers that use
+/// rayon directly): a single block, or a single thread ([`Team::auto_threads`]).
 pub fn run_inline(k: usize) -> bool {
-    k <= SAMPLE_BLOCK || rayon::current_num_threads() == 1
+    k <= SAMPLE_BLOCK || Team::auto_threads() == 1
 }
 
 /// Softmax weights `w_k = exp(-(S_k - min S) / lambda) / sum` in f64 (log-sum-exp stable).

@@ -18,7 +18,9 @@ pub mod terms;
 mod tests;
 
 pub use config::{CostConfig, CostPlan, CostTermConfig, MAX_COST_TERMS};
-pub use path::{GoalCost, GoalWeights, PathCost, PathCostParams, PathLanes, PATH_LANES};
+pub use path::{
+    GoalCost, GoalWeights, PathConsts, PathCost, PathCostParams, PathLanes, PATH_LANES,
+};
 pub use polyline::{Polyline, MAX_COORDINATE, MAX_POLYLINE_FILE_BYTES, MAX_POLYLINE_POINTS};
 pub use stack::CostStack;
 pub use term::{Event, Term};

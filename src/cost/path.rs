@@ -209,6 +209,53 @@ impl<'a> PathCost<'a> {
     }
 }
 
+/// The f32 constants of J, for SIMD kernels that follow [`PathCost::lanes_state`] exactly
+/// (see `control::fast`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathConsts {
+    /// Goal x, y, cos and sin of the goal heading.
+    pub goal: [f32; 4],
+    /// Goal-norm weights of dx^2, dy^2 and the heading term.
+    pub goal_w: [f32; 3],
+    /// Squared position tolerance of "reached".
+    pub tol2: f32,
+    /// cos of the heading tolerance (-2: heading ignored).
+    pub cos_tol: f32,
+    /// lambda_obs.
+    pub w_obs: f32,
+    /// C_collision.
+    pub c_coll: f32,
+    /// lambda_goal.
+    pub w_goal: f32,
+    /// lambda_phi.
+    pub w_term: f32,
+    /// First scored state (0 with `include_initial`).
+    pub start: usize,
+}
+
+impl<'a> PathCost<'a> {
+    /// The costmap J reads.
+    pub fn costmap(&self) -> &'a Costmap {
+        self.costmap
+    }
+
+    /// J's constants ([`PathConsts`]).
+    pub fn consts(&self) -> PathConsts {
+        let g = &self.goal;
+        PathConsts {
+            goal: [g.gx, g.gy, g.gc, g.gs],
+            goal_w: [g.wx, g.wy, g.wh],
+            tol2: g.tol2,
+            cos_tol: g.cos_tol,
+            w_obs: self.w_obs,
+            c_coll: self.c_coll,
+            w_goal: self.w_goal,
+            w_term: self.w_term,
+            start: self.start,
+        }
+    }
+}
+
 /// Lanes of [`PathLanes`].
 pub const PATH_LANES: usize = crate::simd::LANES;
 

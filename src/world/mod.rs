@@ -471,6 +471,19 @@ impl Costmap {
         }
     }
 
+    /// The constants of [`Costmap::index_of`]: `(1 / resolution, x offset, y offset, width,
+    /// height)`, for SIMD kernels that compute the same index (`ix = (x * inv_res + off_x) as
+    /// i32 - 1`, unfused multiply then add; in the map when `ix < width` and `iy < height`).
+    pub fn index_consts(&self) -> (f32, f32, f32, u32, u32) {
+        (
+            self.inv_res,
+            self.off_x,
+            self.off_y,
+            self.width as u32,
+            self.height as u32,
+        )
+    }
+
     /// Cost of cell `idx` from [`Costmap::index_of`] (the outside cost for `u32::MAX`).
     #[inline(always)]
     pub fn cost_of(&self, idx: u32) -> f32 {

@@ -1,0 +1,1128 @@
+//! The AVX2 + FMA fast path of the MPPI step: Philox normals with a vectorised Box-Muller
+//! transform, clamped controls, the rollout of every vehicle model and the paper's J fused in
+//! one pass over groups of eight samples, and vectorised softmax weights and update.
+//!
+//! # Why hand-written `std::arch` intrinsics
+//!
+//! The lane kernels of [`super::rollout`] are plain `[f32; 16]` loops that LLVM vectorises
+//! under each `#[target_feature]` level; they are bit-identical to the reference path but
+//! spend much of their time moving lanes through memory (transposing controls in, states
+//! out, 16-wide arrays that AVX2 splits in two). Here each group of eight samples lives in
+//! `__m256` registers from the noise to the cost: controls are gathered straight from the
+//! block's normals (`vgatherdps`), the costmap is read with a masked hardware gather, the
+//! states leave through 8 x 8 register transposes, and the weighted update runs over
+//! lane-major deviations. Functions are compiled with `#[target_feature(enable =
+//! "avx2,fma")]` and only entered after `is_x86_feature_detected!` (see [`available`]), so the
+//! default-target release binary uses them on any AVX2 machine (AVX-512 machines run this
+//! AVX2 kernel too). No crate offers runtime-dispatched f32x8 with gathers, which is why this
+//! is written by hand.
+//!
+//! # Results
+//!
+//! The path uses FMA, so it is not bit-identical to the reference: it is the same to a
+//! stated tolerance (tests: normals within 2e-6 relative, states within 1e-4, costs within
+//! 1e-4 relative with the same collision flags, the command within 1e-4 rad of the Philox
+//! reference path). It is deterministic: the same seed gives the same command on every run and
+//! for every thread count (each block of [`SAMPLE_BLOCK`] samples depends only on its index).
+//! It runs only when `mppi.noise_rng = "philox"` (opt-in), the noise is Gaussian, the control
+//! cost is off, the cost is J ([`crate::cost::Cost::lanes`]) and the SIMD level is AVX2 or
+//! better; the default (xoshiro) path and the committed experiment results are unchanged.
+
+use super::rollout::{RolloutModel, SAMPLE_BLOCK};
+use crate::cost::{Eval, PathCost};
+use crate::dynamics::{State, Vehicle};
+use crate::simd::SimdLevel;
+
+/// Lanes of one group (one `__m256` of f32).
+pub const GROUP: usize = 8;
+
+/// Whether the fast path can run on this CPU at `level` (AVX2 + FMA detected and the level is
+/// AVX2 or better).
+pub fn available(level: SimdLevel) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        level >= SimdLevel::Avx2
+            && std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = level;
+        false
+    }
+}
+
+/// Which lane model a vehicle runs.
+fn model_code(v: &Vehicle) -> u8 {
+    match v {
+        Vehicle::Bicycle { .. } => 0,
+        Vehicle::BicycleSpeed { .. } => 1,
+        Vehicle::Unicycle { .. } => 2,
+        Vehicle::Dubins { .. } => 3,
+    }
+}
+
+/// The read-only inputs of one batch (shared by every block and thread).
+#[derive(Debug, Clone, Copy)]
+pub struct FastBatch<'a> {
+    /// Rollout model.
+    pub model: &'a RolloutModel,
+    /// Start state.
+    pub x0: State,
+    /// Horizon T.
+    pub steps: usize,
+    /// The f32 nominal, `uf[t * dims + d]`.
+    pub uf: &'a [f32],
+    /// Noise std of each control entry.
+    pub sigma: [f32; 2],
+    /// Whether the update uses the clipped perturbation (`u - uf`) or the raw one.
+    pub clipped: bool,
+    /// Sample 0 is noise-free.
+    pub zero_first: bool,
+    /// Philox seed of this iteration.
+    pub seed: u64,
+    /// The cost.
+    pub cost: &'a PathCost<'a>,
+}
+
+/// Fill `out` with the same unit normals as [`crate::sampler::noise::philox_normals`] (same
+/// Philox words; the Box-Muller transform uses FMA, so values agree to about 1e-6 relative).
+///
+/// # Panics
+/// If AVX2 + FMA are not available (check [`available`]).
+pub fn philox_normals_fast(seed: u64, block: u64, stream: u32, out: &mut [f32]) {
+    assert!(
+        available(SimdLevel::Avx2),
+        "philox_normals_fast needs AVX2 + FMA"
+    );
+    assert!(out.len() <= 4 * u32::MAX as usize);
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX2 and FMA were detected above.
+    unsafe {
+        avx2::philox_fill([seed as u32, (seed >> 32) as u32], block, stream, out)
+    }
+}
+
+/// One block: the unit normals into `z` (`n * T * dims`, sample-major), then the fused
+/// rollout + J of its `n` samples; writes `dev` (lane-major deviations used by the update,
+/// `ceil(n / 8) * T * dims * 8`), `states` (layout of [`crate::trajectory::TrajBuffer`]) and
+/// `evals`. Returns the ns spent in the noise.
+///
+/// # Panics
+/// If AVX2 + FMA are not available, or a buffer is too small.
+pub fn run_block(
+    p: &FastBatch<'_>,
+    block: usize,
+    z: &mut [f32],
+    dev: &mut [f32],
+    states: &mut [f32],
+    evals: &mut [Eval],
+) -> u64 {
+    assert!(available(SimdLevel::Avx2), "the fast path needs AVX2 + FMA");
+    let n = evals.len();
+    let dims = p.model.dims();
+    let row = p.steps * dims;
+    let w = p.steps + 1;
+    assert!(n <= SAMPLE_BLOCK && n > 0);
+    assert!(z.len() >= n * row && states.len() >= n * 5 * w);
+    assert!(dev.len() >= n.div_ceil(GROUP) * row * GROUP && p.uf.len() >= row);
+    // Gather offsets are i32 and scaled by 4 bytes.
+    assert!(SAMPLE_BLOCK * row < (i32::MAX / 4) as usize);
+    let t0 = std::time::Instant::now();
+    let key = [p.seed as u32, (p.seed >> 32) as u32];
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX2 and FMA were detected above; the sizes were checked.
+    unsafe {
+        avx2::philox_fill(key, block as u64, 0, &mut z[..n * row]);
+    }
+    let noise_ns = t0.elapsed().as_nanos() as u64;
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: as above.
+    unsafe {
+        let zero = p.zero_first && block == 0;
+        match model_code(&p.model.vehicle) {
+            0 => avx2::rollout_block::<0>(p, zero, z, dev, states, evals),
+            1 => avx2::rollout_block::<1>(p, zero, z, dev, states, evals),
+            2 => avx2::rollout_block::<2>(p, zero, z, dev, states, evals),
+            _ => avx2::rollout_block::<3>(p, zero, z, dev, states, evals),
+        }
+    }
+    noise_ns
+}
+
+/// Softmax weights of `evals` (temperature `lambda`, f32, vectorised) and the update
+/// `acc[j] = sum_k w_k dev[k][j]` over the lane-major deviations of [`run_block`]
+/// (`dev[((k / 8) * row + j) * 8 + k % 8]`). Weights whose un-normalised value is below 1e-12
+/// are 0 (the reference path skips normalised weights below 1e-12). `costs` is scratch.
+/// Returns `(min cost, effective sample size)`, or `None` when no cost is finite (the caller
+/// falls back to the reference update).
+///
+/// # Panics
+/// If AVX2 + FMA are not available or `dev` is too short.
+pub fn weights_update(
+    evals: &[Eval],
+    lambda: f64,
+    row: usize,
+    dev: &[f32],
+    costs: &mut Vec<f32>,
+    acc: &mut [f64],
+) -> Option<(f64, f64)> {
+    assert!(available(SimdLevel::Avx2), "the fast path needs AVX2 + FMA");
+    let k = evals.len();
+    let groups = k.div_ceil(GROUP);
+    assert!(dev.len() >= groups * row * GROUP && acc.len() >= row);
+    costs.clear();
+    costs.extend(evals.iter().map(|e| e.cost));
+    costs.resize(groups * GROUP, f32::INFINITY);
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX2 and FMA were detected above; sizes checked.
+    unsafe {
+        avx2::weights_update(costs, (1.0 / lambda) as f32, row, dev, acc)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    None
+}
+
+/// Vector math and kernels, compiled for AVX2 + FMA.
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+pub mod avx2 {
+    use super::{FastBatch, GROUP};
+    use crate::cost::Eval;
+    use std::arch::x86_64::*;
+
+    /// A vector of eight f32.
+    pub type F = __m256;
+    type I = __m256i;
+
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn set(v: f32) -> F {
+        _mm256_set1_ps(v)
+    }
+
+    /// sin and cos for |x| <= pi/2: the Taylor series of [`crate::simd::sincos_small`]
+    /// evaluated with FMA (max error about 1e-7 against libm over [-pi/2, pi/2], tested).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub fn sincos(x: F) -> (F, F) {
+        let x2 = _mm256_mul_ps(x, x);
+        let mut s = set(-1.0 / 39_916_800.0);
+        s = _mm256_fmadd_ps(s, x2, set(1.0 / 362_880.0));
+        s = _mm256_fmadd_ps(s, x2, set(-1.0 / 5040.0));
+        s = _mm256_fmadd_ps(s, x2, set(1.0 / 120.0));
+        s = _mm256_fmadd_ps(s, x2, set(-1.0 / 6.0));
+        s = _mm256_mul_ps(s, x2);
+        let s = _mm256_fmadd_ps(s, x, x);
+        let mut c = set(1.0 / 479_001_600.0);
+        c = _mm256_fmadd_ps(c, x2, set(-1.0 / 3_628_800.0));
+        c = _mm256_fmadd_ps(c, x2, set(1.0 / 40_320.0));
+        c = _mm256_fmadd_ps(c, x2, set(-1.0 / 720.0));
+        c = _mm256_fmadd_ps(c, x2, set(1.0 / 24.0));
+        c = _mm256_fmadd_ps(c, x2, set(-0.5));
+        let c = _mm256_fmadd_ps(c, x2, set(1.0));
+        (s, c)
+    }
+
+    /// Natural log of positive normal f32 ([`crate::sampler::noise::ln_f32`] with FMA).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub fn ln(x: F) -> F {
+        let bits = _mm256_castps_si256(x);
+        let e = _mm256_sub_epi32(
+            _mm256_and_si256(_mm256_srli_epi32(bits, 23), _mm256_set1_epi32(0xff)),
+            _mm256_set1_epi32(126),
+        );
+        let m = _mm256_castsi256_ps(_mm256_or_si256(
+            _mm256_and_si256(bits, _mm256_set1_epi32(0x007f_ffff)),
+            _mm256_set1_epi32(0x3f00_0000),
+        ));
+        let small = _mm256_cmp_ps::<_CMP_LT_OQ>(m, set(std::f32::consts::FRAC_1_SQRT_2));
+        // e -= small (the mask is -1 where small).
+        let e = _mm256_add_epi32(e, _mm256_castps_si256(small));
+        let m = _mm256_sub_ps(_mm256_add_ps(m, _mm256_and_ps(small, m)), set(1.0));
+        let z = _mm256_mul_ps(m, m);
+        let mut y = set(7.037_683_6e-2);
+        y = _mm256_fmadd_ps(y, m, set(-1.151_461e-1));
+        y = _mm256_fmadd_ps(y, m, set(1.167_699_9e-1));
+        y = _mm256_fmadd_ps(y, m, set(-1.242_014_1e-1));
+        y = _mm256_fmadd_ps(y, m, set(1.424_932_3e-1));
+        y = _mm256_fmadd_ps(y, m, set(-1.666_805_8e-1));
+        y = _mm256_fmadd_ps(y, m, set(2.000_071_4e-1));
+        y = _mm256_fmadd_ps(y, m, set(-2.499_999_4e-1));
+        y = _mm256_fmadd_ps(y, m, set(3.333_333e-1));
+        y = _mm256_mul_ps(_mm256_mul_ps(y, m), z);
+        let ef = _mm256_cvtepi32_ps(e);
+        y = _mm256_fmadd_ps(set(-2.121_944_4e-4), ef, y);
+        y = _mm256_fmadd_ps(set(-0.5), z, y);
+        _mm256_fmadd_ps(set(0.693_359_4), ef, _mm256_add_ps(m, y))
+    }
+
+    /// e^x for x <= 0 (Cephes `expf`: 2^n split and a degree-5 polynomial; about 2e-7
+    /// relative, tested); x below -87 gives 0.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub fn exp_neg(x: F) -> F {
+        let under = _mm256_cmp_ps::<_CMP_LT_OQ>(x, set(-87.0));
+        let xc = _mm256_max_ps(x, set(-87.0));
+        let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(
+            _mm256_mul_ps(xc, set(std::f32::consts::LOG2_E)),
+        );
+        let r = _mm256_fnmadd_ps(n, set(0.693_359_4), xc);
+        let r = _mm256_fnmadd_ps(n, set(-2.121_944_4e-4), r);
+        let mut p = set(1.987_569_1e-4);
+        p = _mm256_fmadd_ps(p, r, set(1.398_199_9e-3));
+        p = _mm256_fmadd_ps(p, r, set(8.333_452e-3));
+        p = _mm256_fmadd_ps(p, r, set(4.166_579_6e-2));
+        p = _mm256_fmadd_ps(p, r, set(1.666_666_5e-1));
+        p = _mm256_fmadd_ps(p, r, set(5.000_000_1e-1));
+        let r2 = _mm256_mul_ps(r, r);
+        let y = _mm256_add_ps(_mm256_fmadd_ps(p, r2, r), set(1.0));
+        let pow = _mm256_slli_epi32(
+            _mm256_add_epi32(_mm256_cvtps_epi32(n), _mm256_set1_epi32(127)),
+            23,
+        );
+        let v = _mm256_mul_ps(y, _mm256_castsi256_ps(pow));
+        _mm256_andnot_ps(under, v)
+    }
+
+    /// 32 x 32 -> 64-bit products of eight lanes by `m`: (high words, low words).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn mulhilo(a: I, m: I) -> (I, I) {
+        let even = _mm256_mul_epu32(a, m);
+        let odd = _mm256_mul_epu32(_mm256_srli_epi64(a, 32), m);
+        let lo = _mm256_blend_epi32::<0b1010_1010>(even, _mm256_slli_epi64(odd, 32));
+        let hi = _mm256_blend_epi32::<0b1010_1010>(_mm256_srli_epi64(even, 32), odd);
+        (hi, lo)
+    }
+
+    /// Philox4x32-10 of eight counters (word 0 varies per lane), the other words and the key
+    /// broadcast: the same words as [`crate::sampler::noise::philox4x32`].
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub fn philox8(c0: I, c1: u32, c2: u32, c3: u32, keys: &PhiloxKeys) -> [I; 4] {
+        let m0 = _mm256_set1_epi32(0xD251_1F53u32 as i32);
+        let m1 = _mm256_set1_epi32(0xCD9E_8D57u32 as i32);
+        let mut c = [
+            c0,
+            _mm256_set1_epi32(c1 as i32),
+            _mm256_set1_epi32(c2 as i32),
+            _mm256_set1_epi32(c3 as i32),
+        ];
+        for r in 0..10 {
+            let (h0, l0) = mulhilo(c[0], m0);
+            let (h1, l1) = mulhilo(c[2], m1);
+            c = [
+                _mm256_xor_si256(_mm256_xor_si256(h1, c[1]), keys.0[r]),
+                l1,
+                _mm256_xor_si256(_mm256_xor_si256(h0, c[3]), keys.1[r]),
+                l0,
+            ];
+        }
+        c
+    }
+
+    /// The ten round keys of Philox4x32-10, broadcast.
+    pub struct PhiloxKeys([I; 10], [I; 10]);
+
+    impl PhiloxKeys {
+        /// The round keys of `key`.
+        #[inline]
+        #[target_feature(enable = "avx2,fma")]
+        pub fn new(key: [u32; 2]) -> Self {
+            let mut a = [_mm256_setzero_si256(); 10];
+            let mut b = [_mm256_setzero_si256(); 10];
+            let (mut k0, mut k1) = (key[0], key[1]);
+            for r in 0..10 {
+                if r > 0 {
+                    k0 = k0.wrapping_add(0x9E37_79B9);
+                    k1 = k1.wrapping_add(0xBB67_AE85);
+                }
+                a[r] = _mm256_set1_epi32(k0 as i32);
+                b[r] = _mm256_set1_epi32(k1 as i32);
+            }
+            Self(a, b)
+        }
+    }
+
+    /// Box-Muller of two word vectors, as [`crate::sampler::noise::box_muller`].
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub fn box_muller(a: I, b: I) -> (F, F) {
+        let u1 = _mm256_mul_ps(
+            _mm256_add_ps(_mm256_cvtepi32_ps(_mm256_srli_epi32(a, 1)), set(0.5)),
+            set(1.0 / 2_147_483_648.0),
+        );
+        let r = _mm256_sqrt_ps(_mm256_mul_ps(set(-2.0), ln(u1)));
+        let phi = _mm256_mul_ps(
+            _mm256_sub_ps(
+                _mm256_mul_ps(
+                    _mm256_cvtepi32_ps(_mm256_srli_epi32(b, 8)),
+                    set(1.0 / 16_777_216.0),
+                ),
+                set(0.5),
+            ),
+            set(std::f32::consts::PI),
+        );
+        let (s, c) = sincos(phi);
+        let sign = _mm256_slli_epi32(_mm256_and_si256(a, _mm256_set1_epi32(1)), 31);
+        let c = _mm256_xor_ps(c, _mm256_castsi256_ps(sign));
+        (_mm256_mul_ps(r, c), _mm256_mul_ps(r, s))
+    }
+
+    /// The normals of [`super::philox_normals_fast`].
+    ///
+    /// # Safety
+    /// The CPU must support AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn philox_fill(key: [u32; 2], block: u64, stream: u32, out: &mut [f32]) {
+        let (b0, b1) = (block as u32, (block >> 32) as u32);
+        let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        let keys = PhiloxKeys::new(key);
+        let mut chunks = out.chunks_exact_mut(4 * GROUP);
+        let mut g = 0u32;
+        for chunk in &mut chunks {
+            let c0 = _mm256_add_epi32(_mm256_set1_epi32((g * GROUP as u32) as i32), lane);
+            let w = philox8(c0, b0, b1, stream, &keys);
+            let (z0, z1) = box_muller(w[0], w[1]);
+            let (z2, z3) = box_muller(w[2], w[3]);
+            // Counter l's four normals are entries 4l..4l+4: a 4 x 8 transpose.
+            let t0 = _mm256_unpacklo_ps(z0, z1);
+            let t1 = _mm256_unpackhi_ps(z0, z1);
+            let t2 = _mm256_unpacklo_ps(z2, z3);
+            let t3 = _mm256_unpackhi_ps(z2, z3);
+            let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+            let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+            let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+            let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+            let p = chunk.as_mut_ptr();
+            // SAFETY: the chunk holds 32 floats.
+            unsafe {
+                _mm256_storeu_ps(p, _mm256_permute2f128_ps::<0x20>(u0, u1));
+                _mm256_storeu_ps(p.add(8), _mm256_permute2f128_ps::<0x20>(u2, u3));
+                _mm256_storeu_ps(p.add(16), _mm256_permute2f128_ps::<0x31>(u0, u1));
+                _mm256_storeu_ps(p.add(24), _mm256_permute2f128_ps::<0x31>(u2, u3));
+            }
+            g += 1;
+        }
+        let rest = chunks.into_remainder();
+        if !rest.is_empty() {
+            let c0 = _mm256_add_epi32(_mm256_set1_epi32((g * GROUP as u32) as i32), lane);
+            let w = philox8(c0, b0, b1, stream, &keys);
+            let (z0, z1) = box_muller(w[0], w[1]);
+            let (z2, z3) = box_muller(w[2], w[3]);
+            let mut z = [[0f32; GROUP]; 4];
+            // SAFETY: each array holds eight floats.
+            unsafe {
+                _mm256_storeu_ps(z[0].as_mut_ptr(), z0);
+                _mm256_storeu_ps(z[1].as_mut_ptr(), z1);
+                _mm256_storeu_ps(z[2].as_mut_ptr(), z2);
+                _mm256_storeu_ps(z[3].as_mut_ptr(), z3);
+            }
+            for (i, o) in rest.iter_mut().enumerate() {
+                *o = z[i % 4][i / 4];
+            }
+        }
+    }
+
+    /// One Euler step of eight vehicles of model `M` (0 bicycle, 1 bicycle with speed,
+    /// 2 unicycle, 3 Dubins), as the lane models of [`crate::control::rollout`].
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::type_complexity)]
+    fn model_step<const M: u8>(
+        kc: (F, F, F),
+        u0: F,
+        u1: F,
+        st: (F, F, F, F, F),
+    ) -> (F, F, F, F, F) {
+        let (vdt_c, k_c, dt_c) = kc;
+        let (mut x, mut y, th, c, s) = st;
+        let dth = match M {
+            0 | 1 => {
+                let (sd, cd) = sincos(u0);
+                let t = _mm256_div_ps(sd, cd);
+                let vdt = if M == 0 {
+                    vdt_c
+                } else {
+                    _mm256_mul_ps(u1, dt_c)
+                };
+                x = _mm256_fmadd_ps(vdt, c, x);
+                y = _mm256_fmadd_ps(vdt, s, y);
+                if M == 0 {
+                    _mm256_mul_ps(k_c, t)
+                } else {
+                    _mm256_mul_ps(_mm256_mul_ps(u1, k_c), t)
+                }
+            }
+            2 => {
+                let vdt = _mm256_mul_ps(u1, dt_c);
+                x = _mm256_fmadd_ps(vdt, c, x);
+                y = _mm256_fmadd_ps(vdt, s, y);
+                _mm256_mul_ps(u0, dt_c)
+            }
+            _ => _mm256_mul_ps(u0, dt_c),
+        };
+        let th = _mm256_add_ps(th, dth);
+        let (sa, ca) = sincos(dth);
+        let nc = _mm256_fmsub_ps(c, ca, _mm256_mul_ps(s, sa));
+        let ns = _mm256_fmadd_ps(s, ca, _mm256_mul_ps(c, sa));
+        if M == 3 {
+            x = _mm256_fmadd_ps(vdt_c, nc, x);
+            y = _mm256_fmadd_ps(vdt_c, ns, y);
+        }
+        (x, y, th, nc, ns)
+    }
+
+    /// J's running state of eight lanes (flags as all-ones / zero masks).
+    struct Acc {
+        j: F,
+        min_goal: F,
+        cost: F,
+        active: F,
+        collided: F,
+    }
+
+    /// The constants of J and the costmap, broadcast.
+    struct Consts {
+        gx: F,
+        gy: F,
+        gc: F,
+        gs: F,
+        wx: F,
+        wy: F,
+        wh: F,
+        tol2: F,
+        cos_tol: F,
+        w_obs: F,
+        w_goal: F,
+        coll_stage: F,
+        w_term: F,
+        inv_res: F,
+        off_x: F,
+        off_y: F,
+        width: I,
+        height: I,
+        outside: F,
+    }
+
+    /// Score one state of eight lanes, as [`crate::cost::PathCost::lanes_state`].
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn score(k: &Consts, cells: &[f32], acc: &mut Acc, later: F, x: F, y: F, c: F, s: F) {
+        let dx = _mm256_sub_ps(x, k.gx);
+        let dy = _mm256_sub_ps(y, k.gy);
+        let dc = _mm256_sub_ps(c, k.gc);
+        let ds = _mm256_sub_ps(s, k.gs);
+        let d2 = _mm256_fmadd_ps(dy, dy, _mm256_mul_ps(dx, dx));
+        let h = _mm256_fmadd_ps(ds, ds, _mm256_mul_ps(dc, dc));
+        let e = _mm256_fmadd_ps(
+            k.wh,
+            h,
+            _mm256_fmadd_ps(
+                k.wy,
+                _mm256_mul_ps(dy, dy),
+                _mm256_mul_ps(k.wx, _mm256_mul_ps(dx, dx)),
+            ),
+        );
+        let g = _mm256_sqrt_ps(e);
+        let cos_err = _mm256_fmadd_ps(s, k.gs, _mm256_mul_ps(c, k.gc));
+        let reached = _mm256_and_ps(
+            _mm256_cmp_ps::<_CMP_LE_OQ>(d2, k.tol2),
+            _mm256_cmp_ps::<_CMP_GE_OQ>(cos_err, k.cos_tol),
+        );
+        // Cell index exactly as Costmap::index_of (unfused multiply, then add).
+        let ix = _mm256_sub_epi32(
+            _mm256_cvttps_epi32(_mm256_add_ps(_mm256_mul_ps(x, k.inv_res), k.off_x)),
+            _mm256_set1_epi32(1),
+        );
+        let iy = _mm256_sub_epi32(
+            _mm256_cvttps_epi32(_mm256_add_ps(_mm256_mul_ps(y, k.inv_res), k.off_y)),
+            _mm256_set1_epi32(1),
+        );
+        let m1 = _mm256_set1_epi32(-1);
+        let inside = _mm256_and_si256(
+            _mm256_and_si256(_mm256_cmpgt_epi32(ix, m1), _mm256_cmpgt_epi32(k.width, ix)),
+            _mm256_and_si256(_mm256_cmpgt_epi32(iy, m1), _mm256_cmpgt_epi32(k.height, iy)),
+        );
+        let idx = _mm256_and_si256(
+            _mm256_add_epi32(_mm256_mullo_epi32(iy, k.width), ix),
+            inside,
+        );
+        // SAFETY: masked lanes are in the map (idx < width * height = cells.len()); the
+        // others are not loaded and keep the outside cost.
+        let obs = unsafe {
+            _mm256_mask_i32gather_ps::<4>(
+                k.outside,
+                cells.as_ptr(),
+                idx,
+                _mm256_castsi256_ps(inside),
+            )
+        };
+        let a = acc.active;
+        let jn = _mm256_add_ps(
+            acc.j,
+            _mm256_fmadd_ps(k.w_obs, obs, _mm256_mul_ps(k.w_goal, g)),
+        );
+        let mg = _mm256_min_ps(acc.min_goal, g);
+        let coll = _mm256_andnot_ps(reached, _mm256_cmp_ps::<_CMP_GE_OQ>(obs, set(1.0)));
+        let jc = _mm256_fmadd_ps(later, _mm256_fmadd_ps(k.w_goal, g, k.coll_stage), jn);
+        let jf = _mm256_blendv_ps(jn, jc, coll);
+        let stop = _mm256_or_ps(reached, coll);
+        let fin = _mm256_and_ps(a, stop);
+        acc.cost = _mm256_blendv_ps(acc.cost, _mm256_fmadd_ps(k.w_term, mg, jf), fin);
+        acc.j = _mm256_blendv_ps(acc.j, jf, a);
+        acc.min_goal = _mm256_blendv_ps(acc.min_goal, mg, a);
+        acc.collided = _mm256_or_ps(acc.collided, _mm256_and_ps(a, coll));
+        acc.active = _mm256_andnot_ps(stop, a);
+    }
+
+    /// Transpose an 8 x 8 block: `r[i]` lane `l` becomes output `l` lane `i`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn transpose8(r: &[F; 8]) -> [F; 8] {
+        let t0 = _mm256_unpacklo_ps(r[0], r[1]);
+        let t1 = _mm256_unpackhi_ps(r[0], r[1]);
+        let t2 = _mm256_unpacklo_ps(r[2], r[3]);
+        let t3 = _mm256_unpackhi_ps(r[2], r[3]);
+        let t4 = _mm256_unpacklo_ps(r[4], r[5]);
+        let t5 = _mm256_unpackhi_ps(r[4], r[5]);
+        let t6 = _mm256_unpacklo_ps(r[6], r[7]);
+        let t7 = _mm256_unpackhi_ps(r[6], r[7]);
+        let s0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+        let s1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+        let s2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+        let s3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+        let s4 = _mm256_shuffle_ps::<0x44>(t4, t6);
+        let s5 = _mm256_shuffle_ps::<0xEE>(t4, t6);
+        let s6 = _mm256_shuffle_ps::<0x44>(t5, t7);
+        let s7 = _mm256_shuffle_ps::<0xEE>(t5, t7);
+        [
+            _mm256_permute2f128_ps::<0x20>(s0, s4),
+            _mm256_permute2f128_ps::<0x20>(s1, s5),
+            _mm256_permute2f128_ps::<0x20>(s2, s6),
+            _mm256_permute2f128_ps::<0x20>(s3, s7),
+            _mm256_permute2f128_ps::<0x31>(s0, s4),
+            _mm256_permute2f128_ps::<0x31>(s1, s5),
+            _mm256_permute2f128_ps::<0x31>(s2, s6),
+            _mm256_permute2f128_ps::<0x31>(s3, s7),
+        ]
+    }
+
+    /// Write `m` (<= 8) buffered states `buf[comp][i]` (state `t0 + i`, lanes 0..8) of a
+    /// group into its first `lanes` trajectories starting at `states[0]`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn flush(buf: &[[F; 8]; 5], m: usize, t0: usize, w: usize, lanes: usize, states: &mut [f32]) {
+        let stride = 5 * w;
+        if m == 8 {
+            for (comp, rows) in buf.iter().enumerate() {
+                let o = transpose8(rows);
+                for (l, v) in o.iter().enumerate().take(lanes) {
+                    let at = l * stride + comp * w + t0;
+                    debug_assert!(at + 8 <= states.len());
+                    // SAFETY: the group's trajectories are in `states` (checked by run_block)
+                    // and t0 + 8 <= w.
+                    unsafe { _mm256_storeu_ps(states.as_mut_ptr().add(at), *v) };
+                }
+            }
+        } else {
+            let mut tmp = [0f32; 8];
+            for (comp, rows) in buf.iter().enumerate() {
+                for (i, r) in rows.iter().enumerate().take(m) {
+                    // SAFETY: tmp holds eight floats.
+                    unsafe { _mm256_storeu_ps(tmp.as_mut_ptr(), *r) };
+                    for (l, &v) in tmp.iter().enumerate().take(lanes) {
+                        states[l * stride + comp * w + t0 + i] = v;
+                    }
+                }
+            }
+        }
+    }
+
+    /// The fused noise-to-cost pass over one block (see [`super::run_block`]).
+    ///
+    /// # Safety
+    /// AVX2 + FMA; the buffer sizes checked by [`super::run_block`].
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn rollout_block<const M: u8>(
+        p: &FastBatch<'_>,
+        zero_first: bool,
+        z: &[f32],
+        dev: &mut [f32],
+        states: &mut [f32],
+        evals: &mut [Eval],
+    ) {
+        let n = evals.len();
+        let model = p.model;
+        // Constant per model, so the entry loop unrolls.
+        let dims = if M == 1 || M == 2 { 2 } else { 1 };
+        debug_assert_eq!(dims, model.dims());
+        let t_n = p.steps;
+        let row = t_n * dims;
+        let w = t_n + 1;
+        let stride = 5 * w;
+        let (vdt, kk, dt) = model.lane_consts();
+        let kc = (set(vdt), set(kk), set(dt));
+        let pc = p.cost.consts();
+        let cm = p.cost.costmap();
+        let (inv_res, off_x, off_y, width, height) = cm.index_consts();
+        let cells = cm.cells();
+        let k = Consts {
+            gx: set(pc.goal[0]),
+            gy: set(pc.goal[1]),
+            gc: set(pc.goal[2]),
+            gs: set(pc.goal[3]),
+            wx: set(pc.goal_w[0]),
+            wy: set(pc.goal_w[1]),
+            wh: set(pc.goal_w[2]),
+            tol2: set(pc.tol2),
+            cos_tol: set(pc.cos_tol),
+            w_obs: set(pc.w_obs),
+            w_goal: set(pc.w_goal),
+            coll_stage: set(pc.w_obs * pc.c_coll),
+            w_term: set(pc.w_term),
+            inv_res: set(inv_res),
+            off_x: set(off_x),
+            off_y: set(off_y),
+            // An empty map: every lane is outside.
+            width: _mm256_set1_epi32(if cells.is_empty() { 0 } else { width as i32 }),
+            height: _mm256_set1_epi32(if cells.is_empty() { 0 } else { height as i32 }),
+            outside: set(cm.outside_cost()),
+        };
+        let sig = [set(p.sigma[0]), set(p.sigma[1])];
+        let lo = [set(model.lo[0]), set(model.lo[1])];
+        let hi = [set(model.hi[0]), set(model.hi[1])];
+        let (x0f, y0f, th0) = (p.x0[0] as f32, p.x0[1] as f32, p.x0[2] as f32);
+        let (s0, c0) = p.x0[2].sin_cos();
+        let (s0, c0) = (s0 as f32, c0 as f32);
+        let start = pc.start;
+        let mut g = 0;
+        while g * GROUP < n {
+            let lanes = GROUP.min(n - g * GROUP);
+            // Lanes past a partial group's end read the last sample (never written out).
+            let mut offs = [0i32; GROUP];
+            for (l, o) in offs.iter_mut().enumerate() {
+                *o = (l.min(lanes - 1) * row) as i32;
+            }
+            // SAFETY: offs holds eight i32.
+            let offs = unsafe { _mm256_loadu_si256(offs.as_ptr() as *const I) };
+            let zmask = if zero_first && g == 0 {
+                _mm256_setr_ps(0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+            } else {
+                set(1.0)
+            };
+            let zb = &z[g * GROUP * row..];
+            let db = &mut dev[g * row * GROUP..(g + 1) * row * GROUP];
+            let sb = &mut states[g * GROUP * stride..];
+            let mut st = (set(x0f), set(y0f), set(th0), set(c0), set(s0));
+            let mut acc = Acc {
+                j: set(0.0),
+                min_goal: set(f32::INFINITY),
+                cost: set(0.0),
+                active: _mm256_castsi256_ps(_mm256_set1_epi32(-1)),
+                collided: set(0.0),
+            };
+            if start == 0 {
+                score(&k, cells, &mut acc, set(t_n as f32), st.0, st.1, st.3, st.4);
+            }
+            let mut buf = [[st.0; 8]; 5];
+            buf[0][0] = st.0;
+            buf[1][0] = st.1;
+            buf[2][0] = st.2;
+            buf[3][0] = st.3;
+            buf[4][0] = st.4;
+            let mut filled = 1;
+            let mut t_chunk = 0;
+            for t in 0..t_n {
+                let mut u = [set(0.0); 2];
+                for d in 0..dims {
+                    let j = t * dims + d;
+                    // SAFETY: lane offsets are < lanes * row within this group's rows of z
+                    // (z holds n * row floats and g * 8 + lanes <= n).
+                    let zv = unsafe { _mm256_i32gather_ps::<4>(zb.as_ptr().add(j), offs) };
+                    let e = _mm256_mul_ps(_mm256_mul_ps(sig[d], zv), zmask);
+                    // SAFETY: j < row <= uf.len() (checked by run_block).
+                    let ufj = set(unsafe { *p.uf.get_unchecked(j) });
+                    let uc = _mm256_min_ps(_mm256_max_ps(_mm256_add_ps(ufj, e), lo[d]), hi[d]);
+                    let dv = if p.clipped { _mm256_sub_ps(uc, ufj) } else { e };
+                    // SAFETY: db holds row * 8 floats.
+                    unsafe { _mm256_storeu_ps(db.as_mut_ptr().add(j * GROUP), dv) };
+                    u[d] = uc;
+                }
+                st = model_step::<M>(kc, u[0], u[1], st);
+                if t + 1 >= start {
+                    let later = set((t_n - (t + 1)) as f32);
+                    score(&k, cells, &mut acc, later, st.0, st.1, st.3, st.4);
+                }
+                buf[0][filled] = st.0;
+                buf[1][filled] = st.1;
+                buf[2][filled] = st.2;
+                buf[3][filled] = st.3;
+                buf[4][filled] = st.4;
+                filled += 1;
+                if filled == 8 {
+                    flush(&buf, 8, t_chunk, w, lanes, sb);
+                    t_chunk += 8;
+                    filled = 0;
+                }
+            }
+            if filled > 0 {
+                flush(&buf, filled, t_chunk, w, lanes, sb);
+            }
+            // Finish: active lanes add the terminal term of their smallest goal cost.
+            let mg = acc.min_goal;
+            let fin_mg = _mm256_and_ps(mg, _mm256_cmp_ps::<_CMP_LT_OQ>(mg, set(f32::INFINITY)));
+            let open = _mm256_fmadd_ps(k.w_term, fin_mg, acc.j);
+            let cost = _mm256_blendv_ps(acc.cost, open, acc.active);
+            let mut cs = [0f32; GROUP];
+            let mut fl = [0f32; GROUP];
+            // SAFETY: both arrays hold eight floats.
+            unsafe {
+                _mm256_storeu_ps(cs.as_mut_ptr(), cost);
+                _mm256_storeu_ps(fl.as_mut_ptr(), acc.collided);
+            }
+            for l in 0..lanes {
+                evals[g * GROUP + l] = Eval {
+                    cost: cs[l],
+                    collided: fl[l].to_bits() != 0,
+                };
+            }
+            g += 1;
+        }
+    }
+
+    /// The vectorised weights and update of [`super::weights_update`]; `costs` is padded with
+    /// +inf to a multiple of eight.
+    ///
+    /// # Safety
+    /// AVX2 + FMA; `dev.len() >= costs.len() * row`, `acc.len() >= row`.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn weights_update(
+        costs: &mut [f32],
+        inv_lambda: f32,
+        row: usize,
+        dev: &[f32],
+        acc: &mut [f64],
+    ) -> Option<(f64, f64)> {
+        let inf = set(f32::INFINITY);
+        let mut mn = inf;
+        for c in costs.chunks_exact(GROUP) {
+            // SAFETY: eight floats.
+            let v = unsafe { _mm256_loadu_ps(c.as_ptr()) };
+            // Non-finite (inf, NaN) costs do not take part in the minimum.
+            let fin = _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_andnot_ps(set(-0.0), v), inf);
+            mn = _mm256_min_ps(mn, _mm256_blendv_ps(inf, v, fin));
+        }
+        let mut m8 = [0f32; GROUP];
+        // SAFETY: eight floats.
+        unsafe { _mm256_storeu_ps(m8.as_mut_ptr(), mn) };
+        let min = m8.iter().copied().fold(f32::INFINITY, f32::min);
+        if !min.is_finite() {
+            return None;
+        }
+        let minv = set(min);
+        let il = set(inv_lambda);
+        // exp(-27.63) = 1e-12: smaller weights are dropped (flushed to 0, no denormals).
+        let cut = set(-27.631_021);
+        let mut sum = set(0.0);
+        let mut sq = set(0.0);
+        for c in costs.chunks_exact_mut(GROUP) {
+            // SAFETY: eight floats.
+            let v = unsafe { _mm256_loadu_ps(c.as_ptr()) };
+            let fin = _mm256_cmp_ps::<_CMP_LT_OQ>(_mm256_andnot_ps(set(-0.0), v), inf);
+            let a = _mm256_mul_ps(_mm256_sub_ps(minv, v), il);
+            let keep = _mm256_and_ps(fin, _mm256_cmp_ps::<_CMP_GE_OQ>(a, cut));
+            let wv = _mm256_and_ps(exp_neg(_mm256_max_ps(a, cut)), keep);
+            sum = _mm256_add_ps(sum, wv);
+            sq = _mm256_fmadd_ps(wv, wv, sq);
+            // SAFETY: eight floats.
+            unsafe { _mm256_storeu_ps(c.as_mut_ptr(), wv) };
+        }
+        let mut s8 = [0f32; GROUP];
+        let mut q8 = [0f32; GROUP];
+        // SAFETY: eight floats each.
+        unsafe {
+            _mm256_storeu_ps(s8.as_mut_ptr(), sum);
+            _mm256_storeu_ps(q8.as_mut_ptr(), sq);
+        }
+        let total: f64 = s8.iter().map(|&v| v as f64).sum();
+        let sqs: f64 = q8.iter().map(|&v| v as f64).sum();
+        // Lane-wise partial sums of w * dev per control entry, in f32 registers per group.
+        const ACC: usize = 64;
+        let mut part = [set(0.0); ACC];
+        for (j0, a) in (0..row).step_by(ACC).zip(acc.chunks_mut(ACC)) {
+            let m = ACC.min(row - j0);
+            part[..m].fill(set(0.0));
+            for (gi, c) in costs.chunks_exact(GROUP).enumerate() {
+                // SAFETY: eight floats.
+                let wv = unsafe { _mm256_loadu_ps(c.as_ptr()) };
+                if _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_GT_OQ>(wv, set(0.0))) == 0 {
+                    continue;
+                }
+                let base = (gi * row + j0) * GROUP;
+                let d = &dev[base..base + m * GROUP];
+                for (i, pv) in part.iter_mut().enumerate().take(m) {
+                    // SAFETY: d holds m * 8 floats.
+                    let dv = unsafe { _mm256_loadu_ps(d.as_ptr().add(i * GROUP)) };
+                    *pv = _mm256_fmadd_ps(wv, dv, *pv);
+                }
+            }
+            let mut tmp = [0f32; GROUP];
+            for (i, o) in a.iter_mut().enumerate().take(m) {
+                // SAFETY: eight floats.
+                unsafe { _mm256_storeu_ps(tmp.as_mut_ptr(), part[i]) };
+                *o = tmp.iter().map(|&v| v as f64).sum::<f64>() / total;
+            }
+        }
+        Some((min as f64, total * total / sqs))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sampler::noise::philox_normals;
+
+    #[test]
+    fn vector_math_is_accurate() {
+        if !available(SimdLevel::Avx2) {
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::x86_64::*;
+            #[target_feature(enable = "avx2,fma")]
+            fn check() {
+                let (mut es, mut el, mut ee) = (0f64, 0f64, 0f64);
+                for i in 0..20_000 {
+                    let v = (i as f32 / 20_000.0 - 0.5) * std::f32::consts::PI;
+                    let (s, c) = avx2::sincos(_mm256_set1_ps(v));
+                    let (s, c) = (_mm256_cvtss_f32(s) as f64, _mm256_cvtss_f32(c) as f64);
+                    let vd = v as f64;
+                    es = es.max((s - vd.sin()).abs()).max((c - vd.cos()).abs());
+                    let x = 1e-9 + i as f32 / 20_000.0;
+                    let l = _mm256_cvtss_f32(avx2::ln(_mm256_set1_ps(x))) as f64;
+                    let lr = (x as f64).ln();
+                    el = el.max((l - lr).abs() / lr.abs().max(1.0));
+                    let a = -(i as f32) / 20_000.0 * 90.0;
+                    let e = _mm256_cvtss_f32(avx2::exp_neg(_mm256_set1_ps(a))) as f64;
+                    let r = (a as f64).exp();
+                    if a >= -87.0 {
+                        ee = ee.max((e - r).abs() / r);
+                    } else {
+                        assert_eq!(e, 0.0);
+                    }
+                }
+                // Stated bounds: sin/cos 2e-7 absolute, ln 3e-7 absolute (relative past |ln| = 1),
+                // exp 3e-7 relative.
+                assert!(es < 2e-7, "sincos {es}");
+                assert!(el < 3e-7, "ln {el}");
+                assert!(ee < 3e-7, "exp {ee}");
+            }
+            // SAFETY: AVX2 + FMA detected.
+            unsafe { check() };
+        }
+    }
+
+    #[test]
+    fn fast_normals_match_the_philox_stream() {
+        if !available(SimdLevel::Avx2) {
+            return;
+        }
+        for n in [0usize, 3, 32, 100, 3840] {
+            let mut a = vec![0f32; n];
+            let mut b = vec![0f32; n];
+            philox_normals(SimdLevel::Scalar, 42, 7, 1, &mut a);
+            philox_normals_fast(42, 7, 1, &mut b);
+            for (x, y) in a.iter().zip(&b) {
+                assert!((x - y).abs() <= 2e-6 * x.abs().max(1.0), "{x} {y}");
+            }
+        }
+        let mut c = vec![0f32; 3840];
+        let mut d = vec![0f32; 3840];
+        philox_normals_fast(42, 7, 1, &mut c);
+        philox_normals_fast(42, 7, 1, &mut d);
+        assert_eq!(c, d);
+    }
+
+    fn every_vehicle() -> [Vehicle; 4] {
+        [
+            Vehicle::paper(),
+            Vehicle::BicycleSpeed {
+                wheelbase: 0.5,
+                max_steer: 0.45,
+                min_speed: -1.0,
+                max_speed: 2.0,
+            },
+            Vehicle::Unicycle {
+                max_turn_rate: 1.5,
+                min_speed: -0.5,
+                max_speed: 1.0,
+            },
+            Vehicle::Dubins {
+                speed: 1.0,
+                max_turn_rate: 1.0,
+            },
+        ]
+    }
+
+    /// The fused block against the reference path fed the same Philox normals (scaled,
+    /// clamped, rolled out by `rollout_block`, scored by `PathCost::evaluate`), for every
+    /// vehicle model, both `include_initial` settings, a partial lane group (37 samples) and a
+    /// horizon that is not a multiple of the 8-state transpose (T = 40).
+    /// Tolerance: states 1e-4 absolute, costs 1e-4 relative, identical collision flags,
+    /// deviations 1e-5.
+    #[test]
+    fn fused_block_matches_the_reference_for_every_model() {
+        use crate::control::rollout::{cost_block, rollout_block};
+        use crate::cost::{PathCost, PathCostParams};
+        use crate::trajectory::TrajBuffer;
+        use crate::world::{Circle, Costmap, InflationParams};
+        if !available(SimdLevel::Avx2) {
+            return;
+        }
+        let cm = Costmap::from_circles(
+            &[
+                Circle {
+                    x: 1.2,
+                    y: 0.2,
+                    r: 0.3,
+                },
+                Circle {
+                    x: 0.5,
+                    y: -0.8,
+                    r: 0.25,
+                },
+            ],
+            -2.0,
+            -3.0,
+            0.05,
+            100,
+            120,
+            &InflationParams::default(),
+        )
+        .unwrap();
+        let mut checked = 0;
+        for include_initial in [false, true] {
+            let params = PathCostParams {
+                include_initial,
+                ..PathCostParams::default()
+            };
+            let cost = PathCost::new(&cm, &[1.5, -0.5, 0.3], &params).unwrap();
+            for v in every_vehicle() {
+                let m = RolloutModel::for_vehicle(&v, 0.2).unwrap();
+                let d = m.dims();
+                let (t_n, n) = (40, 37);
+                let row = t_n * d;
+                let uf: Vec<f32> = (0..row)
+                    .map(|j| m.clamp_f32(j, ((j * 7919 % 101) as f32 / 50.0 - 1.0) * 0.8))
+                    .collect();
+                let sigma = [0.6f32, 0.5];
+                let x0 = [0.0, 0.0, 0.1];
+                for block in [0usize, 3] {
+                    let p = FastBatch {
+                        model: &m,
+                        x0,
+                        steps: t_n,
+                        uf: &uf,
+                        sigma,
+                        clipped: true,
+                        zero_first: true,
+                        seed: 11,
+                        cost: &cost,
+                    };
+                    let mut z = vec![0f32; n * row];
+                    let mut dev = vec![0f32; n.div_ceil(GROUP) * row * GROUP];
+                    let mut states = TrajBuffer::new(n, t_n);
+                    let mut evals = vec![Eval::default(); n];
+                    run_block(&p, block, &mut z, &mut dev, states.data_mut(), &mut evals);
+                    // The reference.
+                    let mut zr = vec![0f32; n * row];
+                    philox_normals(SimdLevel::Scalar, 11, block as u64, 0, &mut zr);
+                    let mut ctl = vec![0f32; n * row];
+                    for i in 0..n {
+                        for j in 0..row {
+                            let e = if block == 0 && i == 0 {
+                                0.0
+                            } else {
+                                sigma[j % d] * zr[i * row + j]
+                            };
+                            ctl[i * row + j] = (uf[j] + e).max(m.lo[j % d]).min(m.hi[j % d]);
+                        }
+                    }
+                    let mut rs = TrajBuffer::new(n, t_n);
+                    let mut re = vec![Eval::default(); n];
+                    rollout_block(&m, &x0, t_n, &ctl, rs.data_mut());
+                    cost_block(&cost, t_n, rs.data_mut(), &ctl, d, &mut re);
+                    assert!(re.iter().any(|e| e.collided), "{}", v.name());
+                    for (a, b) in states.data_mut().iter().zip(rs.data_mut().iter()) {
+                        assert!((a - b).abs() <= 1e-4, "{} {a} {b}", v.name());
+                    }
+                    for (i, (a, b)) in evals.iter().zip(&re).enumerate() {
+                        assert_eq!(a.collided, b.collided, "{} {i}", v.name());
+                        assert!(
+                            (a.cost - b.cost).abs() <= 1e-4 * b.cost.abs().max(1.0),
+                            "{} {i}: {} vs {}",
+                            v.name(),
+                            a.cost,
+                            b.cost
+                        );
+                    }
+                    for i in 0..n {
+                        for j in 0..row {
+                            let dv = dev[((i / GROUP) * row + j) * GROUP + i % GROUP];
+                            let want = ctl[i * row + j] - uf[j];
+                            assert!((dv - want).abs() <= 1e-5, "{} {i} {j}", v.name());
+                        }
+                    }
+                    checked += 1;
+                }
+            }
+        }
+        assert_eq!(checked, 16);
+    }
+
+    /// The MPPI step on the fast path against the Philox reference path (lane kernels at the
+    /// baseline level, f64 weights and update) on the bench scene: the command within 1e-4
+    /// rad; every run and every thread count give the same command bit for bit.
+    #[test]
+    fn fast_mppi_step_matches_the_philox_reference() {
+        use crate::control::{ControllerConfig, ControllerKind, MppiCore};
+        use crate::cost::{PathCost, PathCostParams};
+        use crate::sampler::noise::NoiseRng;
+        if !available(SimdLevel::Avx2) {
+            return;
+        }
+        let (cm, start, goal) = crate::control::bench::scene().unwrap();
+        let cost = PathCost::new(&cm, &goal, &PathCostParams::default()).unwrap();
+        let run = |level: SimdLevel, threads: usize| {
+            let mut cfg = ControllerConfig::new(ControllerKind::Mppi);
+            cfg.mppi.samples = 2500; // ten blocks, the last one partial
+            cfg.mppi.noise_rng = NoiseRng::Philox;
+            cfg.mppi.simd = Some(level);
+            let mut core = MppiCore::new(&cfg, cfg.mppi.gaussian_noise()).unwrap();
+            core.rollouts.threads = Some(threads);
+            let mut out = Vec::new();
+            let mut x = start;
+            for tick in 0..5 {
+                let info = core.solve(&x, &cost, 100 + tick);
+                out.push((core.u.clone(), info.min_cost, info.effective_samples));
+                x = core.model.step(&x, &core.u[..1]);
+            }
+            out
+        };
+        let fast = run(SimdLevel::Avx2, 1);
+        let reference = run(SimdLevel::Scalar, 1);
+        for ((uf, mf, ef), (ur, mr, er)) in fast.iter().zip(&reference) {
+            for (a, b) in uf.iter().zip(ur) {
+                assert!((a - b).abs() <= 1e-4, "{a} vs {b}");
+            }
+            assert!((mf - mr).abs() <= 1e-4 * mr.abs().max(1.0), "{mf} vs {mr}");
+            assert!((ef - er).abs() <= 1e-3 * er, "{ef} vs {er}");
+        }
+        assert_eq!(fast, run(SimdLevel::Avx2, 1));
+        assert_eq!(fast, run(SimdLevel::Avx2, 2));
+    }
+}
