@@ -100,7 +100,7 @@ impl CostTermConfig {
 /// kind = "obstacle"        # weight, collision_cost, include_initial
 /// [[cost]]
 /// kind = "footprint"       # weight, collision_cost, length, width, center_offset, circles,
-///                          # clearance, cost_scaling, max_inflated, include_initial
+///                          # padding, clearance, cost_scaling, max_inflated, include_initial
 /// [[cost]]
 /// kind = "path"            # file = "ref.csv" | points = [[x, y], ...]; weight,
 /// file = "ref.csv"         # progress_weight, include_initial

@@ -411,3 +411,115 @@ fn rollouts_hand_the_clamped_controls_to_the_cost() {
         );
     }
 }
+
+/// A BARN-like costmap (0.05 m cells, lethal radius 0.25 m, inflation 0.3 m) with one
+/// cylinder of radius 0.075 m off the front-left corner of the 0.57 m x 0.30 m car at the
+/// origin heading +x: its centre lies 0.372 m from the reference point along the corner's
+/// direction, so it overlaps the rectangle by 0.025 m while the reference point is 0.297 m
+/// from its edge (outside J's lethal radius).
+fn corner_post() -> (Costmap, Circle) {
+    let corner = 0.285f64.hypot(0.15);
+    let (ux, uy) = (0.285 / corner, 0.15 / corner);
+    let post = Circle {
+        x: 0.372 * ux,
+        y: 0.372 * uy,
+        r: 0.075,
+    };
+    let inf = InflationParams {
+        robot_radius: 0.25,
+        inflation_radius: 0.3,
+        outside_cost: 0.0,
+        ..InflationParams::default()
+    };
+    let cm = Costmap::from_circles(&[post], -2.0, -2.0, 0.05, 80, 80, &inf).unwrap();
+    (cm, post)
+}
+
+/// J followed by the footprint term (the BARN experiments' list).
+fn with_footprint(padding: f64) -> CostConfig {
+    let mut cfg = CostConfig::default();
+    cfg.terms
+        .push(CostTermConfig::Footprint(terms::FootprintTermConfig {
+            padding,
+            clearance: 0.0,
+            ..Default::default()
+        }));
+    cfg
+}
+
+#[test]
+fn footprint_term_sees_a_post_the_reference_point_misses() {
+    let (cm, post) = corner_post();
+    // Exact geometry: the rectangle overlaps the post, the point is outside the lethal disc.
+    let rect = crate::world::RectFootprint::from_center(0.57, 0.30, 0.0);
+    assert!(rect.hits_circle(&[0.0, 0.0, 0.0], &post));
+    assert!(!cm.collides(0.0, 0.0) && cm.cost_at(0.0, 0.0) > 0.0);
+    let goal = [5.0, 0.0, 0.0];
+    let point = CostConfig::default().build(&cm, &goal).unwrap();
+    // Approach along the x axis and stop at the origin.
+    let tr = Traj::new(&[
+        (-1.5, 0.0, 0.0),
+        (-1.0, 0.0, 0.0),
+        (-0.5, 0.0, 0.0),
+        (0.0, 0.0, 0.0),
+        (0.0, 0.0, 0.0),
+    ]);
+    let j = point.evaluate(&tr.view());
+    assert!(!j.collided);
+    for padding in [0.0, 0.05 * std::f64::consts::FRAC_1_SQRT_2] {
+        let stack = with_footprint(padding).build(&cm, &goal).unwrap();
+        assert_eq!(stack.names(), ["paper", "footprint"]);
+        let e = stack.evaluate(&tr.view());
+        assert!(e.collided, "padding {padding}");
+        // J's own cost plus 100 x (1 at state 3 + 1000 for state 4).
+        assert!(
+            (e.cost - j.cost - 100.0 * 1001.0).abs() < 1.0,
+            "{} vs {}",
+            e.cost,
+            j.cost
+        );
+        // Far from the post both agree exactly.
+        let far = Traj::line(6, 0.3, -1.5);
+        assert_eq!(stack.evaluate(&far.view()), point.evaluate(&far.view()));
+    }
+}
+
+#[test]
+fn a_footprint_stack_leaves_the_fused_lanes_and_scores_like_evaluate() {
+    use crate::control::rollout::{RolloutModel, Rollouts};
+    use crate::simd::SimdLevel;
+    let (cm, _) = corner_post();
+    let goal = [2.0, 0.5, 0.0];
+    let paper = CostConfig::default().build(&cm, &goal).unwrap();
+    let stack = with_footprint(0.035).build(&cm, &goal).unwrap();
+    assert!(paper.lanes().is_some());
+    assert!(
+        stack.lanes().is_none(),
+        "the fused J kernel must not score the footprint"
+    );
+    let model = RolloutModel::new(0.2, 1.0, 0.324, 0.5).unwrap();
+    let (k, steps) = (200, 15);
+    let fill = |_: usize, first: usize, _noise: &mut [f32], u: &mut [f32]| {
+        for (j, row) in u.chunks_mut(steps).enumerate() {
+            let a = ((first + j) as f32 / k as f32 - 0.5) * 0.9;
+            row.fill(a);
+        }
+    };
+    let x0 = [-1.0, 0.0, 0.0];
+    let mut collided = Vec::new();
+    for (cost, fused) in [(&paper as &dyn Cost, true), (&stack, false)] {
+        let mut ro = Rollouts::new(k, steps, 1);
+        ro.run(&model, &x0, cost, fill);
+        assert_eq!(
+            ro.timing.fused,
+            fused && ro.simd != SimdLevel::Reference,
+            "fused lanes"
+        );
+        for (i, e) in ro.evals().iter().enumerate() {
+            assert_eq!(*e, cost.evaluate(&ro.states.view(i)), "sample {i}");
+        }
+        collided.push(ro.evals().iter().filter(|e| e.collided).count());
+    }
+    // The footprint flags samples J lets through (the corner post).
+    assert!(collided[1] > collided[0], "{collided:?}");
+}

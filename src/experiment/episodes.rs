@@ -4,7 +4,7 @@
 //! jobs (a shard `i/n`) reproduces exactly the rows the full run would produce, and shards can
 //! run on different machines and be merged afterwards (`cuniform report merge`).
 
-use super::single::{scenario_cost, scenario_sim};
+use super::single::{scenario_cost_config, scenario_sim};
 use crate::control::ControllerConfig;
 use crate::cost::{CostConfig, PathCostParams};
 use crate::error::{Error, Result};
@@ -121,7 +121,7 @@ pub fn episode_seed(experiment: &str, scenario: &str, trial: usize, method: &str
 }
 
 /// Run this shard's jobs in parallel and return their rows in job order. Each episode runs
-/// with its scenario's cost ([`scenario_cost`]) and simulator settings ([`scenario_sim`]).
+/// with its scenario's cost ([`scenario_cost_config`]) and simulator settings ([`scenario_sim`]).
 pub fn run_jobs(
     experiment: &str,
     scenarios: &[Scenario],
@@ -182,7 +182,7 @@ fn run_one(
     record_path: bool,
 ) -> Result<(u64, crate::sim::Episode)> {
     let seed = episode_seed(experiment, &scenario.name, trial, &method.name);
-    let cost: CostConfig = scenario_cost(scenario, PathCostParams::default()).into();
+    let cost: CostConfig = scenario_cost_config(scenario, PathCostParams::default());
     let mut config = method.config.clone();
     config.seed = seed;
     config.cost = cost.clone();

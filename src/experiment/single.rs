@@ -1,7 +1,8 @@
 //! One closed-loop episode with a picture (what `cuniform run` and the demo show).
 
 use crate::control::{registry, Controller, ControllerConfig};
-use crate::cost::PathCostParams;
+use crate::cost::terms::FootprintTermConfig;
+use crate::cost::{CostConfig, CostTermConfig, PathCostParams};
 use crate::dynamics::State;
 use crate::error::Result;
 use crate::sampler::TrajectoryBank;
@@ -25,6 +26,44 @@ pub fn scenario_cost(scenario: &Scenario, base: PathCostParams) -> PathCostParam
     cost
 }
 
+/// The footprint cost term the experiments add on BARN worlds (Nav2's `consider_footprint`):
+/// the simulator's car rectangle `f` as 3 circles, padded by half the diagonal of a costmap
+/// cell of `resolution` m (the most a cell-centre distance can be off), scored as a collision
+/// only (`clearance` 0: the inflation gradient stays J's costmap cost of the reference point),
+/// with J's weight and collision cost. Chosen from the geometry, not tuned on the worlds.
+pub fn footprint_cost(f: &crate::sim::Footprint, resolution: f64) -> FootprintTermConfig {
+    FootprintTermConfig {
+        circles: 3,
+        padding: resolution * std::f64::consts::FRAC_1_SQRT_2,
+        clearance: 0.0,
+        ..FootprintTermConfig::for_rectangle(f.length, f.width, f.center_offset)
+    }
+}
+
+/// The cost list the experiments score `scenario` with: the paper's J on `base` with the
+/// scenario's goal rules ([`scenario_cost`]), followed on BARN worlds by the footprint term
+/// ([`footprint_cost`] for [`scenario_sim`]'s car and costmap).
+pub fn scenario_cost_config(scenario: &Scenario, base: PathCostParams) -> CostConfig {
+    let mut cost: CostConfig = scenario_cost(scenario, base).into();
+    add_footprint(&mut cost, scenario);
+    cost
+}
+
+/// Append the footprint term to `cost` on BARN worlds (unless it already has one).
+fn add_footprint(cost: &mut CostConfig, scenario: &Scenario) {
+    let has = cost
+        .terms
+        .iter()
+        .any(|t| matches!(t, CostTermConfig::Footprint(_)));
+    if scenario.profile == SimProfile::Barn && !has {
+        let sim = scenario_sim(scenario);
+        cost.terms.push(CostTermConfig::Footprint(footprint_cost(
+            &sim.footprint,
+            sim.costmap_resolution,
+        )));
+    }
+}
+
 /// The simulator settings the experiments use for `scenario`: [`SimParams::barn`] for BARN
 /// worlds, [`SimParams::dynamic`] for the sudden-obstacle corridors, the defaults otherwise.
 pub fn scenario_sim(scenario: &Scenario) -> SimParams {
@@ -37,7 +76,8 @@ pub fn scenario_sim(scenario: &Scenario) -> SimParams {
 
 /// The controller config the experiments use for `scenario`: the scenario's planning horizon
 /// ([`Scenario::horizon`], 4.5 s for C2C) and, for the paper's J, the scenario's goal
-/// tolerances ([`scenario_cost`]). With `user_config` (a config the user wrote) nothing the
+/// tolerances ([`scenario_cost`]) and on BARN worlds the footprint term
+/// ([`scenario_cost_config`]). With `user_config` (a config the user wrote) nothing the
 /// user set is overwritten: their horizon and cost terms are used as they are.
 pub fn configure(
     mut config: ControllerConfig,
@@ -52,6 +92,7 @@ pub fn configure(
     }
     if let Some(p) = config.cost.paper_mut() {
         *p = scenario_cost(scenario, *p);
+        add_footprint(&mut config.cost, scenario);
     }
     config
 }

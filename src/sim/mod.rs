@@ -59,10 +59,43 @@ impl Footprint {
         (lx - qx).powi(2) + (ly - qy).powi(2) < c.r * c.r
     }
 
+    /// Distance (m) from the nearest point of the footprint at `pose` to the edge of `circle`:
+    /// `|p - q| - r` with `p` the circle's centre and `q` the footprint point nearest to it
+    /// (exact for the rectangle). Negative when they overlap; `-r` when the centre lies inside
+    /// the rectangle.
+    pub fn distance_to_circle(&self, pose: &State, c: &Circle) -> f64 {
+        let (s, co) = pose[2].sin_cos();
+        let cx = pose[0] + co * self.center_offset;
+        let cy = pose[1] + s * self.center_offset;
+        let dx = c.x - cx;
+        let dy = c.y - cy;
+        let lx = co * dx + s * dy;
+        let ly = -s * dx + co * dy;
+        let qx = lx.clamp(-self.length / 2.0, self.length / 2.0);
+        let qy = ly.clamp(-self.width / 2.0, self.width / 2.0);
+        (lx - qx).hypot(ly - qy) - c.r
+    }
+
     /// Radius of the smallest disc around the reference point that holds the footprint.
     pub fn reach(&self) -> f64 {
         (self.center_offset.abs() + self.length / 2.0).hypot(self.width / 2.0)
     }
+}
+
+/// Where the sudden-obstacle reveal distance is measured from, and how often it is checked
+/// (a scenario's [`Scenario::reveal_distance`]). TOML / JSON: `"footprint"` or `"reference"`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RevealRule {
+    /// The default: an obstacle appears once the distance from the nearest point of the car's
+    /// footprint (the rectangle the collision check uses) to the obstacle's edge is at most
+    /// the threshold ([`Footprint::distance_to_circle`]), checked at every fine integration
+    /// step. The controller sees it from the next control tick on.
+    #[default]
+    Footprint,
+    /// The rule of the earlier results: the distance from the state's reference point to the
+    /// obstacle's edge, checked once per control tick (before sensing).
+    Reference,
 }
 
 /// Plant, timing and sensing parameters of an episode.
@@ -86,6 +119,8 @@ pub struct SimParams {
     pub costmap_resolution: f64,
     /// Inflation of the local costmap.
     pub inflation: InflationParams,
+    /// How the reveal distance of sudden obstacles is measured ([`RevealRule`]).
+    pub reveal: RevealRule,
 }
 
 impl Default for SimParams {
@@ -107,6 +142,7 @@ impl Default for SimParams {
                 outside_cost: 0.0,
                 ..InflationParams::default()
             },
+            reveal: RevealRule::Footprint,
         }
     }
 }
@@ -199,6 +235,10 @@ pub struct Episode {
     /// Ticks whose command was a fallback (no feasible sample, or a non-finite solution).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub fallback_ticks: usize,
+    /// Sudden obstacles: `(obstacle index, simulated time)` of each reveal, in reveal order
+    /// (obstacles never revealed are absent; empty without a reveal distance).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub reveals: Vec<(usize, f64)>,
     /// The true path, one state per control tick (plus the final state).
     #[serde(skip_serializing_if = "Vec::is_empty", default)]
     pub path: Vec<State>,
@@ -212,6 +252,26 @@ impl Episode {
     /// Whether the episode succeeded.
     pub fn success(&self) -> bool {
         self.outcome == Outcome::Success
+    }
+}
+
+/// Mark the hidden circles of `scenario` whose distance by `dist` is within its reveal
+/// threshold, recording `(index, time)` for each.
+fn reveal_within(
+    scenario: &Scenario,
+    time: f64,
+    revealed: &mut [bool],
+    reveals: &mut Vec<(usize, f64)>,
+    dist: impl Fn(&Circle) -> f64,
+) {
+    let Some(th) = scenario.reveal_distance else {
+        return;
+    };
+    for (i, (c, r)) in scenario.circles.iter().zip(revealed.iter_mut()).enumerate() {
+        if !*r && dist(c) <= th {
+            *r = true;
+            reveals.push((i, time));
+        }
     }
 }
 
@@ -247,6 +307,7 @@ pub fn run_episode(
 
     let mut state = scenario.start;
     let mut revealed = vec![scenario.reveal_distance.is_none(); scenario.circles.len()];
+    let mut reveals = Vec::new();
     let mut path = Vec::new();
     let mut timings = Vec::new();
     let mut path_length = 0.0;
@@ -268,13 +329,21 @@ pub fn run_episode(
         if time >= scenario.time_limit - 1e-9 {
             break Outcome::Timeout;
         }
-        // Sense: reveal obstacles within the threshold, keep those inside the window.
-        if let Some(th) = scenario.reveal_distance {
-            for (c, r) in scenario.circles.iter().zip(revealed.iter_mut()) {
-                if !*r && (c.x - state[0]).hypot(c.y - state[1]) - c.r <= th {
-                    *r = true;
-                }
+        // Sense: reveal obstacles within the threshold (the reference rule here, once per
+        // tick; the footprint rule at every fine step), keep those inside the window.
+        match params.reveal {
+            RevealRule::Reference => {
+                reveal_within(scenario, time, &mut revealed, &mut reveals, |c| {
+                    (c.x - state[0]).hypot(c.y - state[1]) - c.r
+                })
             }
+            // The start pose (later poses are checked after each fine step).
+            RevealRule::Footprint if tick == 0 => {
+                reveal_within(scenario, time, &mut revealed, &mut reveals, |c| {
+                    f.distance_to_circle(&state, c)
+                })
+            }
+            RevealRule::Footprint => {}
         }
         let half = params.window / 2.0;
         let visible: Vec<Circle> = scenario
@@ -345,6 +414,12 @@ pub fn run_episode(
             travelled_since_start += d;
             state = next;
             time += dt;
+            if params.reveal == RevealRule::Footprint {
+                let st = state;
+                reveal_within(scenario, time, &mut revealed, &mut reveals, |c| {
+                    f.distance_to_circle(&st, c)
+                });
+            }
             if scenario.circles.iter().any(|c| {
                 (c.x - state[0]).hypot(c.y - state[1]) <= c.r + reach
                     && params.footprint.hits(&state, c)
@@ -378,6 +453,7 @@ pub fn run_episode(
         control_max_ms: timings.last().copied().unwrap_or(0.0),
         all_collided_ticks,
         fallback_ticks,
+        reveals,
         path,
     })
 }
@@ -441,6 +517,146 @@ mod tests {
                 r: 0.1
             }
         ));
+    }
+
+    #[test]
+    fn footprint_distance_to_circles_is_exact() {
+        let f = Footprint::default();
+        let pose = [1.0, 2.0, 0.0];
+        let circle = |x: f64, y: f64, r: f64| Circle { x, y, r };
+        // Ahead on the axis: from the front edge (x = 1.285).
+        let d = f.distance_to_circle(&pose, &circle(2.0, 2.0, 0.2));
+        assert!((d - (2.0 - 1.285 - 0.2)).abs() < 1e-12, "{d}");
+        // Beside: from the side edge (y = 2.15).
+        let d = f.distance_to_circle(&pose, &circle(1.1, 3.0, 0.5));
+        assert!((d - (3.0 - 2.15 - 0.5)).abs() < 1e-12, "{d}");
+        // Diagonal: from the front-left corner (1.285, 2.15).
+        let d = f.distance_to_circle(&pose, &circle(1.585, 2.55, 0.1));
+        assert!((d - (0.3f64.hypot(0.4) - 0.1)).abs() < 1e-12, "{d}");
+        // Centre inside the rectangle: -r; overlapping the edge: negative.
+        assert_eq!(f.distance_to_circle(&pose, &circle(1.2, 2.1, 0.3)), -0.3);
+        assert!(f.distance_to_circle(&pose, &circle(1.3, 2.0, 0.1)) < 0.0);
+        // Rotated by 90 degrees, the front edge faces +y: the corner (0.85, 2.285) of the
+        // turned rectangle is nearest to a circle up and to the left.
+        let up = [1.0, 2.0, std::f64::consts::FRAC_PI_2];
+        let d = f.distance_to_circle(&up, &circle(0.45, 2.585, 0.1));
+        assert!((d - (0.4f64.hypot(0.3) - 0.1)).abs() < 1e-12, "{d}");
+        // Offset footprint: the rectangle moves forward with the centre.
+        let ahead = Footprint {
+            center_offset: 0.1,
+            ..f
+        };
+        let d = ahead.distance_to_circle(&pose, &circle(2.0, 2.0, 0.2));
+        assert!((d - (2.0 - 1.385 - 0.2)).abs() < 1e-12, "{d}");
+        // Overlap agrees with the collision test.
+        for (x, y) in [(1.4, 2.1), (1.5, 2.0), (0.6, 1.8), (1.3, 2.5)] {
+            let c = circle(x, y, 0.15);
+            assert_eq!(f.hits(&pose, &c), f.distance_to_circle(&pose, &c) < 0.0);
+        }
+    }
+
+    /// Drives straight ahead at the vehicle's speed whatever it sees.
+    struct Straight {
+        diag: crate::control::Diagnostics,
+        samples: crate::control::rollout::TrajBuffer,
+        model: crate::control::rollout::RolloutModel,
+    }
+
+    impl Controller for Straight {
+        fn name(&self) -> &'static str {
+            "straight"
+        }
+        fn step(&mut self, _s: &State, _p: &Problem<'_>) -> Result<crate::control::Command> {
+            Ok(crate::control::Command {
+                steering: 0.0,
+                speed: 1.0,
+                ..Default::default()
+            })
+        }
+        fn diagnostics(&self) -> &crate::control::Diagnostics {
+            &self.diag
+        }
+        fn samples(&self) -> &crate::control::rollout::TrajBuffer {
+            &self.samples
+        }
+        fn reset(&mut self) {}
+        fn model(&self) -> &crate::control::rollout::RolloutModel {
+            &self.model
+        }
+    }
+
+    /// The reveal times of a car driving straight along y = 0 from the origin at 1 m/s past
+    /// obstacle 0, ahead at (3, 0) with radius 1, and obstacle 1, beside at (1, 1) with
+    /// radius 0.5, with a 0.55 m reveal threshold.
+    fn reveal_times(rule: RevealRule) -> Vec<(usize, f64)> {
+        let mut sc = crate::scenario::goal_task([0.0; 3], [10.0, 0.0, 0.0], 0.5, None, 3.0);
+        sc.circles = vec![
+            Circle {
+                x: 3.0,
+                y: 0.0,
+                r: 1.0,
+            },
+            Circle {
+                x: 1.0,
+                y: 1.0,
+                r: 0.5,
+            },
+        ];
+        sc.reveal_distance = Some(0.55);
+        let params = SimParams {
+            reveal: rule,
+            ..SimParams::default()
+        };
+        let mut car = Straight {
+            diag: Default::default(),
+            samples: Default::default(),
+            model: crate::control::rollout::RolloutModel::for_vehicle(
+                &crate::dynamics::Vehicle::paper(),
+                0.2,
+            )
+            .unwrap(),
+        };
+        let ep = run_episode(
+            &mut car,
+            &sc,
+            &params,
+            &CostConfig::default(),
+            0,
+            false,
+            None,
+        )
+        .unwrap();
+        // The front bumper (0.285 m ahead) meets obstacle 0's edge at x = 1.715.
+        assert_eq!(ep.outcome, Outcome::Collision);
+        assert!((ep.time - 1.72).abs() < 1e-9, "{}", ep.time);
+        ep.reveals
+    }
+
+    #[test]
+    fn reveals_at_the_fine_step_from_the_footprint() {
+        let close = |got: &[(usize, f64)], want: &[(usize, f64)]| {
+            got.len() == want.len()
+                && got
+                    .iter()
+                    .zip(want)
+                    .all(|(a, b)| a.0 == b.0 && (a.1 - b.1).abs() < 1e-9)
+        };
+        // Footprint rule: the front bumper comes within 0.55 m of obstacle 0's edge at
+        // x = 3 - 1 - 0.55 - 0.285 = 1.165 m, first seen at the fine step t = 1.17 s (a
+        // per-tick check would see it only at 1.2 s). Obstacle 1 comes within reach of the
+        // front-left corner (x + 0.285, 0.15) once hypot(1 - x - 0.285, 0.85) <= 1.05, at
+        // x = 0.0986: the fine step t = 0.10 s.
+        let got = reveal_times(RevealRule::Footprint);
+        assert!(close(&got, &[(1, 0.10), (0, 1.17)]), "{got:?}");
+        // Reference rule, per tick: obstacle 1 once hypot(1 - x, 1) <= 1.05 (x >= 0.680,
+        // tick 0.7 s), obstacle 0 once 3 - x - 1 <= 0.55 (x >= 1.45, tick 1.5 s).
+        let got = reveal_times(RevealRule::Reference);
+        assert!(close(&got, &[(1, 0.7), (0, 1.5)]), "{got:?}");
+        // The default is the footprint rule; both names parse.
+        assert_eq!(SimParams::default().reveal, RevealRule::Footprint);
+        let r: RevealRule = serde_json::from_str("\"reference\"").unwrap();
+        assert_eq!(r, RevealRule::Reference);
+        assert!(serde_json::from_str::<RevealRule>("\"bumper\"").is_err());
     }
 
     #[test]

@@ -28,6 +28,10 @@ pub struct FootprintTermConfig {
     pub center_offset: f64,
     /// Number of circles covering the rectangle (1..=16), evenly spaced along its length.
     pub circles: usize,
+    /// Extra radius (m) added to every circle, as Nav2's `footprint_padding`: a margin for
+    /// the costmap's cell-centre distances (up to half a cell diagonal off) and for motion
+    /// between the sampled states.
+    pub padding: f64,
     /// Clearance (m, between a circle and the nearest obstacle) beyond which a state costs 0.
     pub clearance: f64,
     /// Exponential decay rate of the cost with clearance (1/m).
@@ -47,6 +51,7 @@ impl Default for FootprintTermConfig {
             width: 0.30,
             center_offset: 0.0,
             circles: 3,
+            padding: 0.0,
             clearance: 0.3,
             cost_scaling: 2.0,
             max_inflated: 0.99,
@@ -73,6 +78,12 @@ impl FootprintTermConfig {
         check_weight(field, "collision_cost", self.collision_cost)?;
         check_weight(field, "cost_scaling", self.cost_scaling)?;
         check_length(field, "clearance", self.clearance)?;
+        if !(self.padding.is_finite() && (0.0..=1.0).contains(&self.padding)) {
+            return Err(Error::config(
+                format!("{field}.padding"),
+                format!("must be in [0, 1] m (got {})", self.padding),
+            ));
+        }
         for (name, v) in [("length", self.length), ("width", self.width)] {
             if !(v.is_finite() && v > 0.0 && v <= 20.0) {
                 return Err(Error::config(
@@ -105,7 +116,8 @@ impl FootprintTermConfig {
 
 /// The footprint term. The rectangle is split into `circles` equal slices along its length,
 /// each covered by the circle through its corners (centre on the centreline, radius
-/// `hypot(length / (2 n), width / 2)`, so the union holds the rectangle). A state's clearance
+/// `hypot(length / (2 n), width / 2) + padding`, so the union holds the rectangle). A state's
+/// clearance
 /// is `min_i (sdf(centre_i) - radius)` with the costmap's cell signed distance
 /// ([`Costmap::sdf_at`]); it collides when the clearance is <= 0 (cost 1), and otherwise costs
 /// `max_inflated * exp(-cost_scaling * clearance)` while the clearance is below `clearance`,
@@ -139,7 +151,7 @@ impl<'a> FootprintTerm<'a> {
             costmap,
             offsets,
             n,
-            radius: (slice / 2.0).hypot(cfg.width / 2.0) as f32,
+            radius: ((slice / 2.0).hypot(cfg.width / 2.0) + cfg.padding) as f32,
             weight: cfg.weight as f32,
             collision_cost: cfg.collision_cost as f32,
             clearance: cfg.clearance as f32,
@@ -276,6 +288,42 @@ mod tests {
         assert!(d > 0.0 && d < 0.3, "{d}");
         let want = 0.99 * (-2.0 * d).exp();
         assert!((term.stage_cost(d) - want).abs() < 1e-6);
+    }
+
+    #[test]
+    fn padding_grows_the_circles() {
+        let post = Circle {
+            x: 0.45,
+            y: 0.0,
+            r: 0.02,
+        };
+        let cm = map(&[post], 0.0);
+        let plain = FootprintTerm::new(&cm, &FootprintTermConfig::default()).unwrap();
+        let cfg = FootprintTermConfig {
+            padding: 0.05,
+            ..FootprintTermConfig::default()
+        };
+        let padded = FootprintTerm::new(&cm, &cfg).unwrap();
+        let (r0, r1) = (
+            plain.circles().next().unwrap().1,
+            padded.circles().next().unwrap().1,
+        );
+        assert!((r1 - r0 - 0.05).abs() < 1e-6);
+        // The post is 0.26 m ahead of the front circle's centre (0.19): clear by about
+        // 0.26 - 0.02 - 0.178 = 0.062 m unpadded, 0.012 m padded.
+        let d0 = plain.clearance(0.0, 0.0, 1.0, 0.0);
+        let d1 = padded.clearance(0.0, 0.0, 1.0, 0.0);
+        assert!(
+            (d0 - d1 - 0.05).abs() < 1e-6 && d1 > 0.0 && d1 < 0.03,
+            "{d0} {d1}"
+        );
+        assert!(padded.stage_cost(d1) > plain.stage_cost(d0));
+        let bad = FootprintTermConfig {
+            padding: -0.1,
+            ..cfg
+        };
+        let e = FootprintTerm::new(&cm, &bad).unwrap_err();
+        assert!(e.to_string().contains("footprint.padding"), "{e}");
     }
 
     #[test]
