@@ -11,7 +11,7 @@
 //! the result equals an uninterrupted run's (the journalled rows keep their own wall-clock
 //! timings).
 
-use super::single::{scenario_cost, scenario_sim};
+use super::single::{scenario_cost_config, scenario_sim};
 use crate::control::ControllerConfig;
 use crate::cost::{CostConfig, PathCostParams};
 use crate::error::{Error, Result};
@@ -279,7 +279,7 @@ fn read_journal(
 }
 
 /// Run this shard's jobs in parallel and return their rows in job order. Each episode runs
-/// with its scenario's cost ([`scenario_cost`]) and simulator settings ([`scenario_sim`]).
+/// with its scenario's cost ([`scenario_cost_config`]) and simulator settings ([`scenario_sim`]).
 ///
 /// With a `journal` file, the rows already in it (from an earlier run of the same jobs that
 /// was killed) are kept and only the other jobs run; every completed row is appended to it
@@ -399,7 +399,7 @@ fn run_one(
     record_path: bool,
 ) -> Result<(u64, crate::sim::Episode)> {
     let seed = episode_seed(experiment, &scenario.name, trial, &method.name);
-    let cost: CostConfig = scenario_cost(scenario, PathCostParams::default()).into();
+    let cost: CostConfig = scenario_cost_config(scenario, PathCostParams::default());
     let mut config = method.config.clone();
     config.seed = seed;
     config.cost = cost.clone();
