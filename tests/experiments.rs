@@ -24,6 +24,7 @@ fn opts(out: &std::path::Path) -> SuiteOptions<'static> {
         layouts: None,
         sigmas: None,
         system: None,
+        ablation: false,
     }
 }
 
@@ -54,6 +55,7 @@ fn barn_quick_runs_on_speed_controlled_vehicles() {
             layouts: None,
             sigmas: None,
             system: Some(sys.clone()),
+            ablation: false,
         };
         let res = suite::barn(&o).unwrap();
         assert!(!res.rows.is_empty(), "{name}");
@@ -115,4 +117,30 @@ fn dynamic_quick() {
     let r = suite::dynamic(&opts(dir.path())).unwrap();
     assert_eq!(r.rows.len(), 2);
     eprintln!("{}", suite::table(&r));
+}
+
+#[test]
+fn c2c_quick_with_the_bank_ablation() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = SuiteOptions {
+        ablation: true,
+        ..opts(dir.path())
+    };
+    let r = suite::c2c(&o).unwrap();
+    let mut names: Vec<&str> = r.rows.iter().map(|r| r.method.as_str()).collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "cu_mppi+flow-balanced/s0.10/k2500/std",
+            "cu_mppi+flow/s0.10/k2500/std",
+            "cu_mppi+none/s0.10/k2500/std",
+            "cu_mppi+uniform/s0.10/k2500/std",
+            "cu_mppi/s0.10/k2500/std",
+            "mppi/s0.10/k2500/std",
+        ]
+    );
+    let md = std::fs::read_to_string(dir.path().join("table.md")).unwrap();
+    assert!(md.contains("## Bank ablation"), "{md}");
+    assert!(md.contains("| cu_mppi/s0.10/k2500/std | all |"), "{md}");
 }

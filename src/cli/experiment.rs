@@ -86,6 +86,12 @@ pub struct SuiteArgs {
     /// built for it from `--bank` (uniform, flow, or a model / bank file made for it).
     #[arg(long)]
     pub config: Option<String>,
+    /// Bank ablation: also run every CU method with banks from flow C-Uniform, the balanced
+    /// flow and uniform actions (`KIND+flow/...`, `+flow-balanced`, `+uniform`) and with no
+    /// bank (`KIND+none/...`: MPPI or log-MPPI with all K samples); the table gains a
+    /// "Bank ablation" section.
+    #[arg(long)]
+    pub ablation: bool,
 }
 
 /// Run `cuniform experiment uniformity`.
@@ -155,6 +161,7 @@ pub fn run(c: &ExperimentCommand) -> Result<()> {
         layouts: a.layouts,
         sigmas: a.sigmas.clone(),
         system,
+        ablation: a.ablation,
     };
     let res = match c {
         ExperimentCommand::C2c(_) => suite::c2c(&o)?,

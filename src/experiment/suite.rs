@@ -45,6 +45,78 @@ pub struct SuiteOptions<'a> {
     /// Run every method on this vehicle (its dynamics, action bounds and dt) instead of the
     /// paper's car; the bank builder must then build banks for it.
     pub system: Option<crate::config::System>,
+    /// Bank ablation: also run every CU method with each bank of [`ABLATION_BANKS`] and with
+    /// no bank at all ([`ablation_methods`]).
+    pub ablation: bool,
+}
+
+/// The bank sources of the bank ablation, besides the run's own `--bank` (the shipped neural
+/// model by default): flow C-Uniform, flow C-Uniform with balanced spreading, and uniformly
+/// random actions (not C-Uniform). `none` (no bank: plain MPPI or log-MPPI with all K
+/// samples) is added to them.
+pub const ABLATION_BANKS: [&str; 3] = ["flow", "flow-balanced", "uniform"];
+
+/// Trajectories in each ablation bank (the CLI's default `--bank-size`), drawn with the
+/// CLI's bank seed.
+pub const ABLATION_BANK_SIZE: usize = 100_000;
+
+/// The ablation variants of `base`'s CU methods: for each source of [`ABLATION_BANKS`] the
+/// same controller with a bank of [`ABLATION_BANK_SIZE`] trajectories from it, named
+/// `KIND+SOURCE/...` (`cu_mppi+flow-balanced/s0.10/k2500/std`), and `KIND+none/...`: the
+/// controller without its C-Uniform stage, i.e. MPPI (for CU-MPPI) or log-MPPI (for
+/// CU-LogMPPI) with all K samples. Banks are built once per (source, horizon).
+pub fn ablation_methods(
+    base: &[Method],
+    system: Option<&crate::config::System>,
+) -> Result<Vec<Method>> {
+    use crate::sampler::BankSource;
+    let mut banks: BTreeMap<(&str, usize), Arc<TrajectoryBank>> = BTreeMap::new();
+    let mut out = Vec::new();
+    for m in base.iter().filter(|m| registry::info(m.config.kind).needs_bank) {
+        let (kind, rest) = m.name.split_once('/').unwrap_or((m.name.as_str(), ""));
+        let steps = m.config.model.steps;
+        for src in ABLATION_BANKS {
+            let bank = match banks.get(&(src, steps)) {
+                Some(b) => b.clone(),
+                None => {
+                    let b = BankSource::parse(src)?.build_for(
+                        system,
+                        ABLATION_BANK_SIZE,
+                        steps,
+                        2025,
+                    )?;
+                    banks.insert((src, steps), b.clone());
+                    b
+                }
+            };
+            out.push(Method {
+                name: format!("{kind}+{src}/{rest}"),
+                config: m.config.clone(),
+                bank: Some(bank),
+            });
+        }
+        let mut plain = m.config.clone();
+        plain.kind = match m.config.kind {
+            ControllerKind::CuLogMppi => ControllerKind::LogMppi,
+            _ => ControllerKind::Mppi,
+        };
+        plain.mppi.samples = m.config.mppi.samples + m.config.cu.samples;
+        out.push(Method {
+            name: format!("{kind}+none/{rest}"),
+            config: plain,
+            bank: None,
+        });
+    }
+    Ok(out)
+}
+
+/// `ms` followed by their ablation variants when the options ask for them.
+fn with_ablation(o: &SuiteOptions<'_>, mut ms: Vec<Method>) -> Result<Vec<Method>> {
+    if o.ablation {
+        let extra = ablation_methods(&ms, o.system.as_ref())?;
+        ms.extend(extra);
+    }
+    Ok(ms)
 }
 
 impl SuiteOptions<'_> {
@@ -159,6 +231,7 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
         o.bank,
         o.system.as_ref(),
     )?;
+    let ms = with_ablation(o, ms)?;
     let trials = o.trials.unwrap_or(if o.quick { 1 } else { 10 });
     let rows = run_all(o, "c2c", &scenarios, &ms, trials)?;
     if o.shard.index == 1 {
@@ -166,7 +239,7 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
         for sc in &scenarios {
             let paths = ms
                 .iter()
-                .filter(|m| !m.name.ends_with("/var"))
+                .filter(|m| !m.name.ends_with("/var") && !m.name.contains('+'))
                 .map(|m| {
                     let ep = run_recorded("c2c", sc, m, 0)?;
                     Ok((format!("{} ({:?})", m.name, ep.outcome), ep.path))
@@ -199,6 +272,7 @@ pub fn dynamic(o: &SuiteOptions<'_>) -> Result<Results> {
         o.bank,
         o.system.as_ref(),
     )?;
+    let ms = with_ablation(o, ms)?;
     let trials = o.trials.unwrap_or(1);
     let rows = run_all(o, "dynamic", &scenarios, &ms, trials)?;
     finish(o, "dynamic", rows)
@@ -225,6 +299,7 @@ pub fn barn(o: &SuiteOptions<'_>) -> Result<Results> {
         o.bank,
         o.system.as_ref(),
     )?;
+    let ms = with_ablation(o, ms)?;
     let trials = o.trials.unwrap_or(1);
     let rows = run_all(o, "barn", &scenarios, &ms, trials)?;
     finish(o, "barn", rows)

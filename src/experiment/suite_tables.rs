@@ -139,7 +139,104 @@ pub fn table(res: &Results) -> String {
     if let Some(p) = paper_layout(res) {
         let _ = write!(s, "\n## In the paper's layout\n\n{p}");
     }
+    if let Some(a) = ablation_table(res) {
+        let _ = write!(s, "\n## Bank ablation\n\n{a}");
+    }
     s
+}
+
+/// The report group of a row: the BARN difficulty, the sudden-obstacle threshold, or the
+/// scenario (C2C goals).
+fn group_of(experiment: &str, r: &EpisodeRow) -> String {
+    match experiment {
+        "barn" => {
+            let idx: usize = r.scenario.trim_start_matches("barn/").parse().unwrap_or(0);
+            barn::difficulty(idx).to_string()
+        }
+        "dynamic" => r
+            .scenario
+            .rsplit_once("-t")
+            .map(|(_, t)| format!("threshold {t} m"))
+            .unwrap_or_default(),
+        _ => r.scenario.clone(),
+    }
+}
+
+/// The bank sources of the ablation table's columns after the run's own bank.
+const ABLATION_COLUMNS: [&str; 4] = ["flow", "flow-balanced", "uniform", "none"];
+
+/// The bank ablation (methods named `KIND+SOURCE/...`, see
+/// [`super::suite::ablation_methods`]): per CU method and group (and over all groups), the
+/// success rate with its 95 % Wilson interval for the run's own bank (`KIND/...`) and each
+/// ablation source; `*` marks a rate significantly different from the own bank's
+/// (Newcombe). `None` without ablation rows.
+pub fn ablation_table(res: &Results) -> Option<String> {
+    if !res.rows.iter().any(|r| r.method.contains('+')) {
+        return None;
+    }
+    // (kind, rest of the name) -> source -> group -> (successes, episodes).
+    type Cells = BTreeMap<String, BTreeMap<String, (usize, usize)>>;
+    let mut by: BTreeMap<(String, String), Cells> = BTreeMap::new();
+    for r in &res.rows {
+        let (head, rest) = r.method.split_once('/').unwrap_or((r.method.as_str(), ""));
+        let (kind, src) = head.split_once('+').unwrap_or((head, ""));
+        if !kind.starts_with("cu_") {
+            continue;
+        }
+        let cells = by
+            .entry((kind.to_string(), rest.to_string()))
+            .or_default()
+            .entry(src.to_string())
+            .or_default();
+        for g in [group_of(&res.experiment, r), "all".to_string()] {
+            let c = cells.entry(g).or_default();
+            c.0 += usize::from(r.success());
+            c.1 += 1;
+        }
+    }
+    let mut s = String::from(
+        "Success rate [95 % Wilson interval] of each CU method with its bank from the run's \
+         `--bank` (the shipped Neural C-Uniform model by default), from flow C-Uniform, from \
+         the balanced flow, from uniformly random actions (no C-Uniform), and with no bank \
+         (`none`: plain MPPI or log-MPPI with all K samples). `*`: significantly different \
+         from the own bank's rate (Newcombe's 95 % interval for the difference excludes 0).\n\n",
+    );
+    let _ = writeln!(
+        s,
+        "| method | group | own bank | {} |\n|---|---|---|{}",
+        ABLATION_COLUMNS.join(" | "),
+        "---|".repeat(ABLATION_COLUMNS.len())
+    );
+    for ((kind, rest), cells) in &by {
+        let Some(own) = cells.get("") else { continue };
+        let mut groups: Vec<&String> = own.keys().collect();
+        // "all" last.
+        groups.sort_by_key(|g| (g.as_str() == "all", g.to_string()));
+        for g in groups {
+            let (bo, bn) = own[g];
+            let cell = |src: &str| -> String {
+                match cells.get(src).and_then(|c| c.get(g)) {
+                    Some(&(ok, n)) => {
+                        let mark = if !src.is_empty() && differ(bo, bn, ok, n) {
+                            " *"
+                        } else {
+                            ""
+                        };
+                        format!("{}{mark}", rate_with_interval(ok, n))
+                    }
+                    None => "-".into(),
+                }
+            };
+            let cols: Vec<String> = ABLATION_COLUMNS.iter().map(|c| cell(c)).collect();
+            let _ = writeln!(
+                s,
+                "| {kind}/{rest} | {g} | {} | {} |",
+                cell(""),
+                cols.join(" | ")
+            );
+        }
+    }
+    Some(s)
 }
 
 fn detail_table(res: &Results) -> String {
@@ -148,20 +245,7 @@ fn detail_table(res: &Results) -> String {
     } else {
         None
     };
-    let group_of = |r: &EpisodeRow| -> String {
-        match res.experiment.as_str() {
-            "barn" => {
-                let idx: usize = r.scenario.trim_start_matches("barn/").parse().unwrap_or(0);
-                barn::difficulty(idx).to_string()
-            }
-            "dynamic" => r
-                .scenario
-                .rsplit_once("-t")
-                .map(|(_, t)| format!("threshold {t} m"))
-                .unwrap_or_default(),
-            _ => r.scenario.clone(),
-        }
-    };
+    let group_of = |r: &EpisodeRow| group_of(&res.experiment, r);
     // BARN groups in difficulty order; other groups alphabetically.
     let rank = |g: &str| match g {
         "easy" => 0,
@@ -279,4 +363,55 @@ fn significance(agg: &BTreeMap<(u8, String, String), Agg>) -> String {
         );
     }
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::Outcome;
+
+    fn rows(method: &str, ok: usize, n: usize) -> Vec<EpisodeRow> {
+        (0..n)
+            .map(|t| EpisodeRow {
+                experiment: "c2c".into(),
+                scenario: "c2c/u_turn".into(),
+                method: method.into(),
+                trial: t,
+                seed: 0,
+                outcome: if t < ok {
+                    Outcome::Success
+                } else {
+                    Outcome::Timeout
+                },
+                time: 1.0,
+                path_length: 1.0,
+                control_median_ms: 0.0,
+                control_max_ms: 0.0,
+                all_collided_ticks: 0,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn ablation_table_compares_each_bank_with_the_own_one() {
+        let plain = Results {
+            experiment: "c2c".into(),
+            shard: "1/1".into(),
+            rows: rows("cu_mppi/s0.10/k2500/std", 10, 10),
+        };
+        assert!(ablation_table(&plain).is_none());
+        let mut all = plain.rows.clone();
+        all.extend(rows("cu_mppi+uniform/s0.10/k2500/std", 2, 10));
+        all.extend(rows("cu_mppi+none/s0.10/k2500/std", 9, 10));
+        all.extend(rows("mppi/s0.10/k2500/std", 3, 10));
+        let res = Results { rows: all, ..plain };
+        let t = ablation_table(&res).unwrap();
+        // 10/10 against 2/10 differs significantly, against 9/10 not; flow runs are absent.
+        let want = "| cu_mppi/s0.10/k2500/std | all | 1.00 [0.72, 1.00] | - | - | \
+                    0.20 [0.06, 0.51] * | 0.90 [0.60, 0.98] |";
+        assert!(t.contains(want), "{t}");
+        assert!(t.contains("| cu_mppi/s0.10/k2500/std | c2c/u_turn | 1.00"), "{t}");
+        assert!(!t.contains("| mppi/"), "{t}");
+        assert!(table(&res).contains("## Bank ablation"));
+    }
 }
