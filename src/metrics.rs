@@ -186,7 +186,7 @@ pub fn mean(v: &[f64]) -> f64 {
 
 /// The uniformity evaluation of one sampler (what `cuniform uniformity` reports). Arrays are per level, index `t - 1`
 /// for level L_t, t = 1..=T (level 0 is a single cell and trivially uniform).
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct UniformityReport {
     /// Sampler name.
     pub sampler: String,

@@ -98,8 +98,10 @@ pub fn samples(
     max_trajectories: usize,
 ) -> Result<()> {
     render(path, |tmp| {
-        let root = BitMapBackend::new(tmp, (900, 800)).into_drawing_area();
-        root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
+        let full = BitMapBackend::new(tmp, (900, 860)).into_drawing_area();
+        full.fill(&WHITE).map_err(|e| draw_err(path, e))?;
+        let (root, key) = full.split_vertically(800);
+        heading_key(&key).map_err(|e| draw_err(path, e))?;
         let shown = trajs.n.min(max_trajectories);
         let pts = (0..shown).flat_map(|i| trajs.states_of(i).iter().copied());
         let all: Vec<State> = reachable.iter().copied().chain(pts.clone()).collect();
@@ -139,7 +141,9 @@ pub fn samples(
             .label("reachable area (level-set cells)")
             .legend(move |(x, y)| Circle::new((x, y), 4, grey.filled()));
         chart
-            .draw_series(pts.map(|s| Pixel::new((s[0], s[1]), heading_colour(s[2]))))
+            // 1-px discs, not single pixels: a flow sampler's states sit on cell centres, and
+            // one pixel per centre would be invisible.
+            .draw_series(pts.map(|s| Circle::new((s[0], s[1]), 1, heading_colour(s[2]).filled())))
             .map_err(|e| draw_err(path, e))?
             .label(format!("{shown} sampled trajectories (colour = heading)"))
             .legend(|(x, y)| Circle::new((x, y), 4, heading_colour(0.5).filled()));
@@ -150,11 +154,87 @@ pub fn samples(
             .position(SeriesLabelPosition::UpperLeft)
             .draw()
             .map_err(|e| draw_err(path, e))?;
-        root.present().map_err(|e| draw_err(path, e))
+        full.present().map_err(|e| draw_err(path, e))
     })
 }
 
-/// Grouped bar chart: one group per level (`levels` labels), one bar per series.
+/// The heading colour key under a Fig. 1 view: a strip of [`heading_colour`] from -180 to 180
+/// degrees, labelled.
+fn heading_key<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    let (w, _) = area.dim_in_pixel();
+    let (x0, x1, y0, y1) = (120, w as i32 - 120, 12, 30);
+    let n = 72;
+    let step = (x1 - x0) as f64 / n as f64;
+    for i in 0..n {
+        let h = -std::f64::consts::PI + (i as f64 + 0.5) * 2.0 * std::f64::consts::PI / n as f64;
+        let a = x0 + (i as f64 * step) as i32;
+        let b = x0 + ((i + 1) as f64 * step).ceil() as i32;
+        area.draw(&Rectangle::new(
+            [(a, y0), (b, y1)],
+            heading_colour(h).filled(),
+        ))?;
+    }
+    let font = ("sans-serif", 14).into_font();
+    area.draw(&Text::new("heading", (20, y0 + 2), font.clone()))?;
+    for (deg, frac) in [(-180, 0.0), (-90, 0.25), (0, 0.5), (90, 0.75), (180, 1.0)] {
+        let x = x0 + ((x1 - x0) as f64 * frac) as i32;
+        area.draw(&Text::new(
+            format!("{deg}\u{b0}"),
+            (x - 12, y1 + 4),
+            font.clone(),
+        ))?;
+    }
+    Ok(())
+}
+
+/// The fixed colour of a sampler or method family, so that one sampler has the same colour in
+/// every figure; names outside the known set get a palette colour from a hash of the name.
+pub fn sampler_colour(name: &str) -> RGBColor {
+    let known = [
+        "neural",
+        "neural-graph",
+        "flow",
+        "flow-balanced",
+        "flow-balanced-continuous",
+        "uniform",
+        "mppi_sigma0.05",
+        "mppi_sigma0.10",
+        "log_mppi",
+    ];
+    match known.iter().position(|k| *k == name) {
+        Some(i) => PALETTE[i],
+        None => {
+            // FNV-1a of the name: stable across runs and platforms.
+            let h = name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+                (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+            });
+            PALETTE[known.len() + (h % (PALETTE.len() - known.len()) as u64) as usize]
+        }
+    }
+}
+
+/// The y range of a uniformity bar chart: from a round value a little below the smallest bar
+/// (so differences of a few hundredths stay visible) to just above 1.
+fn bar_range(series: &[(String, Vec<f64>)]) -> (f64, f64) {
+    let finite = series
+        .iter()
+        .flat_map(|(_, v)| v.iter().copied())
+        .filter(|v| v.is_finite());
+    let (lo, hi) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    });
+    if !lo.is_finite() {
+        return (0.0, 1.05);
+    }
+    let floor = (((lo - 0.02) * 20.0).floor() / 20.0).clamp(0.0, 0.95);
+    (floor, hi.max(1.0) + 0.01)
+}
+
+/// Grouped bar chart: one group per level (`levels` labels), one bar per series, each series
+/// in its [`sampler_colour`]. The y axis starts a little below the smallest value (the tick
+/// labels show where), and the legend sits to the right of the plot, where it hides no bar.
 pub fn bars(
     path: &Path,
     title: &str,
@@ -163,15 +243,17 @@ pub fn bars(
     series: &[(String, Vec<f64>)],
 ) -> Result<()> {
     render(path, |tmp| {
-        let root = BitMapBackend::new(tmp, (1100, 600)).into_drawing_area();
+        let root = BitMapBackend::new(tmp, (1300, 600)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
+        let (plot_area, legend_area) = root.split_horizontally(1060);
         let groups = levels.len().max(1) as f64;
-        let mut chart = ChartBuilder::on(&root)
+        let (y0, y1) = bar_range(series);
+        let mut chart = ChartBuilder::on(&plot_area)
             .caption(title, ("sans-serif", 24))
             .margin(12)
             .x_label_area_size(40)
-            .y_label_area_size(55)
-            .build_cartesian_2d(-0.5..groups - 0.5, 0.0..1.05)
+            .y_label_area_size(60)
+            .build_cartesian_2d(-0.5..groups - 0.5, y0..y1)
             .map_err(|e| draw_err(path, e))?;
         let labels = levels.to_vec();
         chart
@@ -179,6 +261,8 @@ pub fn bars(
             .x_desc("level set")
             .y_desc(y_label)
             .x_labels(levels.len().min(25))
+            .y_labels(12)
+            .y_label_formatter(&|v| format!("{v:.2}"))
             .x_label_formatter(&|x| {
                 let i = x.round().max(0.0) as usize;
                 labels.get(i).map(|l| l.to_string()).unwrap_or_default()
@@ -188,28 +272,32 @@ pub fn bars(
         let ns = series.len().max(1) as f64;
         let width = 0.8 / ns;
         for (si, (name, values)) in series.iter().enumerate() {
-            let colour = PALETTE[si % PALETTE.len()];
+            let colour = sampler_colour(name);
             chart
                 .draw_series(values.iter().enumerate().map(|(g, &v)| {
                     let x0 = g as f64 - 0.4 + si as f64 * width;
-                    Rectangle::new(
-                        [(x0, 0.0), (x0 + width, v.clamp(0.0, 1.05))],
-                        colour.filled(),
-                    )
+                    let top = if v.is_finite() { v.clamp(y0, y1) } else { y0 };
+                    Rectangle::new([(x0, y0), (x0 + width, top)], colour.filled())
                 }))
-                .map_err(|e| draw_err(path, e))?
-                .label(name.clone())
-                .legend(move |(x, y)| {
-                    Rectangle::new([(x, y - 5), (x + 10, y + 5)], colour.filled())
-                });
+                .map_err(|e| draw_err(path, e))?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .position(SeriesLabelPosition::LowerRight)
-            .draw()
-            .map_err(|e| draw_err(path, e))?;
+        let font = ("sans-serif", 15).into_font();
+        for (si, (name, values)) in series.iter().enumerate() {
+            let colour = sampler_colour(name);
+            let y = 60 + 26 * si as i32;
+            legend_area
+                .draw(&Rectangle::new([(8, y - 7), (24, y + 7)], colour.filled()))
+                .map_err(|e| draw_err(path, e))?;
+            let finite: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+            let mean = finite.iter().sum::<f64>() / finite.len().max(1) as f64;
+            legend_area
+                .draw(&Text::new(
+                    format!("{name} (mean {mean:.3})"),
+                    (30, y - 8),
+                    font.clone(),
+                ))
+                .map_err(|e| draw_err(path, e))?;
+        }
         root.present().map_err(|e| draw_err(path, e))
     })
 }
@@ -317,6 +405,48 @@ fn draw_episode<DB: DrawingBackend>(
             BLACK.stroke_width(2),
         )))
         .map_err(|e| draw_err(path, e))?;
+    // The goal heading (an arrow of 0.5 m) when the task has one, and the success radius.
+    if scenario.heading_tolerance_deg.is_some() {
+        let tip = (g[0] + 0.5 * g[2].cos(), g[1] + 0.5 * g[2].sin());
+        let wing = |side: f64| {
+            let a = g[2] + std::f64::consts::PI + side * 0.45;
+            (tip.0 + 0.15 * a.cos(), tip.1 + 0.15 * a.sin())
+        };
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(g[0], g[1]), tip, wing(1.0), tip, wing(-1.0)],
+                BLACK.stroke_width(2),
+            )))
+            .map_err(|e| draw_err(path, e))?;
+    }
+    let ring: Vec<(f64, f64)> = (0..=48)
+        .map(|i| {
+            let a = i as f64 * std::f64::consts::TAU / 48.0;
+            let r = scenario.goal_tolerance;
+            (g[0] + r * a.cos(), g[1] + r * a.sin())
+        })
+        .collect();
+    chart
+        .draw_series(std::iter::once(PathElement::new(ring, BLACK.mix(0.5))))
+        .map_err(|e| draw_err(path, e))?;
+    // The car's footprint at the start (black) and at each path's last pose (its colour).
+    let footprint = crate::sim::Footprint::default();
+    chart
+        .draw_series(std::iter::once(PathElement::new(
+            footprint_outline(&footprint, &scenario.start),
+            BLACK.stroke_width(2),
+        )))
+        .map_err(|e| draw_err(path, e))?;
+    for (i, (_, p)) in paths.iter().enumerate() {
+        if let Some(last) = p.last() {
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    footprint_outline(&footprint, last),
+                    PALETTE[i % PALETTE.len()].stroke_width(1),
+                )))
+                .map_err(|e| draw_err(path, e))?;
+        }
+    }
     if !paths.is_empty() {
         chart
             .configure_series_labels()
@@ -327,6 +457,57 @@ fn draw_episode<DB: DrawingBackend>(
             .map_err(|e| draw_err(path, e))?;
     }
     root.present().map_err(|e| draw_err(path, e))
+}
+
+/// The closed outline of `footprint` at `pose` (world frame, five corners, the first repeated).
+fn footprint_outline(footprint: &crate::sim::Footprint, pose: &State) -> Vec<(f64, f64)> {
+    let (sin, cos) = pose[2].sin_cos();
+    let (hl, hw) = (footprint.length / 2.0, footprint.width / 2.0);
+    [(hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw), (hl, hw)]
+        .iter()
+        .map(|&(dx, dy)| {
+            let dx = dx + footprint.center_offset;
+            (pose[0] + dx * cos - dy * sin, pose[1] + dx * sin + dy * cos)
+        })
+        .collect()
+}
+
+/// One panel per path, on a grid of panels, each titled with its path's name, so that many
+/// methods' paths do not hide one another (the C2C figures).
+pub fn episode_panels(
+    path: &Path,
+    title: &str,
+    scenario: &crate::scenario::Scenario,
+    paths: &[(String, Vec<State>)],
+) -> Result<()> {
+    if paths.is_empty() {
+        return episodes(path, title, scenario, paths, &[]);
+    }
+    let cols = (paths.len() as f64).sqrt().ceil() as usize;
+    let rows = paths.len().div_ceil(cols);
+    let (pw, ph) = episode_size(scenario, 420);
+    render(path, |tmp| {
+        let size = (
+            (pw as usize * cols) as u32,
+            (ph as usize * rows + 40) as u32,
+        );
+        let root = BitMapBackend::new(tmp, size).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
+        let (head, body) = root.split_vertically(40);
+        head.titled(title, ("sans-serif", 24))
+            .map_err(|e| draw_err(path, e))?;
+        for (panel, (name, p)) in body.split_evenly((rows, cols)).iter().zip(paths) {
+            draw_episode(
+                panel,
+                path,
+                name,
+                scenario,
+                &[(name.clone(), p.as_slice())],
+                &[],
+            )?;
+        }
+        root.present().map_err(|e| draw_err(path, e))
+    })
 }
 
 /// One or more closed-loop paths over a scenario's obstacles, optionally with the last tick's

@@ -10,6 +10,20 @@ use std::path::PathBuf;
 pub enum PlotCommand {
     /// The paper's Fig. 1 view: reachable area, sampled states, heading as colour.
     Samples(PlotSamplesArgs),
+    /// Redraw the uniformity bar charts of a stored `uniformity.json` (no sampling).
+    Uniformity(PlotUniformityArgs),
+}
+
+/// Arguments of `cuniform plot uniformity`.
+#[derive(Args, Debug)]
+pub struct PlotUniformityArgs {
+    /// The `uniformity.json` of `cuniform experiment uniformity`.
+    #[arg(long)]
+    pub from: PathBuf,
+    /// Folder for `uniformity_one_step.png`, `uniformity_trajectory.png` and (when the file
+    /// has the overlapping reading) `uniformity_trajectory_overlapping.png`.
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 /// Arguments of `cuniform plot samples`.
@@ -45,6 +59,12 @@ pub fn run(c: &PlotCommand) -> Result<()> {
             );
             cuniform::plot::samples(&a.out, &title, &reachable, &trajs, a.n)?;
             println!("wrote {}", a.out.display());
+            Ok(())
+        }
+        PlotCommand::Uniformity(a) => {
+            let reports = cuniform::experiment::uniformity::read_reports(&a.from)?;
+            cuniform::experiment::uniformity::uniformity_figures(&a.out, &reports)?;
+            println!("wrote the uniformity figures to {}", a.out.display());
             Ok(())
         }
     }

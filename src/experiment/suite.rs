@@ -173,7 +173,7 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
                 })
                 .collect::<Result<Vec<_>>>()?;
             let file = o.out.join(format!("{}.png", sc.name.replace('/', "_")));
-            crate::plot::episodes(&file, &format!("{} (trial 0)", sc.name), sc, &paths, &[])?;
+            crate::plot::episode_panels(&file, &format!("{} (trial 0)", sc.name), sc, &paths)?;
         }
     }
     finish(o, "c2c", rows)

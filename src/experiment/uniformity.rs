@@ -136,40 +136,7 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
         crate::report::overlapping_markdown(&reports, &overlapping.sizes())
     );
     crate::fileio::write_atomic(&o.out.join("uniformity.md"), md.as_bytes())?;
-    let levels = reports[0].levels.clone();
-    for (file, title, label, pick) in [
-        (
-            "uniformity_one_step.png",
-            "One-step uniformity per level",
-            "H(p) / ln |L_t|",
-            0,
-        ),
-        (
-            "uniformity_trajectory.png",
-            "Trajectory-based uniformity per level",
-            "H / ln min(N, n_t)",
-            1,
-        ),
-        (
-            "uniformity_trajectory_overlapping.png",
-            "Trajectory-based uniformity on overlapping level sets",
-            "H / ln min(N, n_t)",
-            2,
-        ),
-    ] {
-        let series: Vec<(String, Vec<f64>)> = reports
-            .iter()
-            .map(|r| {
-                let v = match pick {
-                    0 => r.one_step.clone(),
-                    1 => r.trajectory.clone(),
-                    _ => r.trajectory_overlapping.clone().unwrap_or_default(),
-                };
-                (r.sampler.clone(), v)
-            })
-            .collect();
-        crate::plot::bars(&o.out.join(file), title, label, &levels, &series)?;
-    }
+    uniformity_figures(&o.out, &reports)?;
 
     // Fig. 1: 10 000 samples each over the reachable area of the trained horizon.
     let fig_sys = sys.with_steps(trained_steps.min(steps));
@@ -218,6 +185,95 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
             &t,
             10_000,
         )?;
+    }
+    Ok(reports)
+}
+
+/// The three uniformity bar charts (one-step, trajectory, trajectory on overlapping sets) of
+/// `reports` into `out`: written by the experiment, and redrawn from a stored
+/// `uniformity.json` by `cuniform plot uniformity`.
+pub fn uniformity_figures(out: &std::path::Path, reports: &[UniformityReport]) -> Result<()> {
+    let Some(first) = reports.first() else {
+        return Err(Error::Input("no sampler reports to draw".into()));
+    };
+    for r in reports {
+        let n = r.levels.len();
+        let overlapping = r.trajectory_overlapping.as_ref().map_or(n, Vec::len);
+        if r.levels != first.levels
+            || r.one_step.len() != n
+            || r.trajectory.len() != n
+            || overlapping != n
+        {
+            return Err(Error::Input(format!(
+                "sampler {:?}: its per-level arrays do not match the {} levels of {:?}",
+                r.sampler,
+                first.levels.len(),
+                first.sampler
+            )));
+        }
+    }
+    let levels = first.levels.clone();
+    for (file, title, label, pick) in [
+        (
+            "uniformity_one_step.png",
+            "One-step uniformity per level",
+            "H(p) / ln |L_t|",
+            0,
+        ),
+        (
+            "uniformity_trajectory.png",
+            "Trajectory-based uniformity per level",
+            "H / ln min(N, n_t)",
+            1,
+        ),
+        (
+            "uniformity_trajectory_overlapping.png",
+            "Trajectory-based uniformity on overlapping level sets",
+            "H / ln min(N, n_t)",
+            2,
+        ),
+    ] {
+        let series: Vec<(String, Vec<f64>)> = reports
+            .iter()
+            .map(|r| {
+                let v = match pick {
+                    0 => r.one_step.clone(),
+                    1 => r.trajectory.clone(),
+                    _ => r.trajectory_overlapping.clone().unwrap_or_default(),
+                };
+                (r.sampler.clone(), v)
+            })
+            .collect();
+        if pick == 2 && reports.iter().all(|r| r.trajectory_overlapping.is_none()) {
+            continue;
+        }
+        crate::plot::bars(&out.join(file), title, label, &levels, &series)?;
+    }
+    Ok(())
+}
+
+/// Largest `uniformity.json` [`read_reports`] reads (bytes): a full run's file is about 25 kB.
+pub const MAX_REPORTS_BYTES: u64 = 64 << 20;
+
+/// Read the sampler reports a uniformity run wrote (`uniformity.json`), for redrawing its
+/// figures. The file size is bounded before it is read; a malformed file is an error naming it.
+pub fn read_reports(path: &std::path::Path) -> Result<Vec<UniformityReport>> {
+    let len = std::fs::metadata(path)
+        .map_err(|e| Error::io(path, e))?
+        .len();
+    if len > MAX_REPORTS_BYTES {
+        return Err(Error::format(
+            path,
+            format!("{len} bytes, more than the {MAX_REPORTS_BYTES} a uniformity.json may hold"),
+        ));
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let reports: Vec<UniformityReport> = serde_json::from_str(&text).map_err(|e| Error::Parse {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    if reports.is_empty() {
+        return Err(Error::format(path, "holds no sampler reports"));
     }
     Ok(reports)
 }
