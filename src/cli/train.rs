@@ -4,7 +4,7 @@
 use cuniform::config;
 use cuniform::error::{Error, Result};
 use cuniform::levelset::LevelSets;
-use cuniform::neural::{self, Assignment, Norm, TrainConfig};
+use cuniform::neural::{self, Assignment, Engine, Norm, TrainConfig};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
@@ -73,6 +73,15 @@ pub struct TrainArgs {
     /// largest source level, as the release does).
     #[arg(long)]
     pub pad_to: Option<usize>,
+    /// Train every level on about this many states per epoch: smaller levels are padded to it
+    /// (replacing `--pad-to`), larger ones use a fresh seeded subset each epoch (default: off).
+    #[arg(long)]
+    pub level_states: Option<usize>,
+    /// Network implementation: `burn` (default; reproduces the shipped models bit for bit) or
+    /// `fused` (plain-Rust fused forward/backward and Adam: the same network and model format,
+    /// several times faster per batch, deterministic but not bit-identical to burn).
+    #[arg(long, value_parser = parse_engine)]
+    pub engine: Option<Engine>,
     /// Stop each level after this many batches (timing estimates on big grids).
     #[arg(long)]
     pub max_batches: Option<usize>,
@@ -159,6 +168,12 @@ impl TrainArgs {
         if self.pad_to.is_some() {
             cfg.pad_to = self.pad_to;
         }
+        if self.level_states.is_some() {
+            cfg.level_states = self.level_states;
+        }
+        if let Some(e) = self.engine {
+            cfg.engine = e;
+        }
         if self.max_batches.is_some() {
             cfg.max_batches = self.max_batches;
         }
@@ -184,6 +199,17 @@ fn parse_assignment(s: &str) -> std::result::Result<Assignment, String> {
         "grid" => Ok(Assignment::Grid),
         other => Err(format!(
             "unknown assignment `{other}` (expected sparse, dense or grid)"
+        )),
+    }
+}
+
+/// Parse an `--engine` value.
+fn parse_engine(s: &str) -> std::result::Result<Engine, String> {
+    match s {
+        "burn" => Ok(Engine::Burn),
+        "fused" => Ok(Engine::Fused),
+        other => Err(format!(
+            "unknown engine `{other}` (expected burn or fused)"
         )),
     }
 }
@@ -303,6 +329,12 @@ mod tests {
             Assignment::Dense
         );
         assert!(parse(&["--assignment", "bogus"]).is_err());
+        assert!(parse(&["--engine", "bogus"]).is_err());
+        assert_eq!(parse(&[]).unwrap().unwrap().engine, Engine::Burn);
+        assert_eq!(
+            parse(&["--engine", "fused"]).unwrap().unwrap().engine,
+            Engine::Fused
+        );
         assert_eq!(
             parse(&["--pad-to", "500"]).unwrap().unwrap().pad_to,
             Some(500)
@@ -313,6 +345,7 @@ mod tests {
             &["--refresh-fraction", "2"],
             &["--dense", "--assignment", "grid"],
             &["--pad-to", "0"],
+            &["--level-states", "10"],
         ] {
             match parse(bad).unwrap() {
                 Err(Error::Config { .. }) => {}

@@ -13,7 +13,7 @@ use super::assign::{
     feature_count, psi, push_features, Assignment, Counts, Objective, Pairs, RepIndex,
 };
 use super::lattice::{GridCounts, Lattice, Refresh, Stencil};
-use super::net::{NetSpec, Trainer, Weights};
+use super::net::{Engine, NetSpec, Trainer, Weights};
 use super::{PolicyActions, TrainConfig};
 use crate::config::{resolve, System};
 use crate::dynamics::{Dynamics, State};
@@ -39,7 +39,13 @@ struct Workload {
 }
 
 impl Workload {
-    fn new(config: &str, half: f64, batch: usize, rng: &mut ChaCha8Rng) -> Result<Self> {
+    fn new(
+        config: &str,
+        half: f64,
+        batch: usize,
+        engine: Engine,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<Self> {
         let system = resolve(config)?;
         let cfg = TrainConfig::default();
         let actions = PolicyActions::default().values(&system)?;
@@ -51,7 +57,7 @@ impl Workload {
         };
         let init = Weights::init(&spec, rng);
         let mut w = Self {
-            trainer: Trainer::new(&spec, &init, cfg.lr, cfg.adam_epsilon),
+            trainer: Trainer::new(&spec, &init, cfg.lr, cfg.adam_epsilon, engine),
             system,
             actions,
             sources: Vec::new(),
@@ -102,10 +108,10 @@ pub struct StepBench {
 
 impl StepBench {
     /// `reps` representatives, batches of `batch` states, the default action set (45 values)
-    /// and network (256 hidden, LayerNorm), everything drawn from `seed`.
-    pub fn new(reps: usize, batch: usize, seed: u64) -> Result<Self> {
+    /// and network (256 hidden, LayerNorm) trained on `engine`, everything drawn from `seed`.
+    pub fn new(reps: usize, batch: usize, engine: Engine, seed: u64) -> Result<Self> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let work = Workload::new("ks", HALF, batch, &mut rng)?;
+        let work = Workload::new("ks", HALF, batch, engine, &mut rng)?;
         let cfg = TrainConfig::default();
         let dims = work.system.model.dims();
         let points: Vec<[f32; 4]> = (0..reps.max(1))
@@ -155,10 +161,11 @@ pub struct GridStepBench {
 }
 
 impl GridStepBench {
-    /// `reps` representatives (at most the square's 384 000 cells), batches of `batch`.
-    pub fn new(reps: usize, batch: usize, seed: u64) -> Result<Self> {
+    /// `reps` representatives (at most the square's 384 000 cells), batches of `batch`, the
+    /// network trained on `engine`.
+    pub fn new(reps: usize, batch: usize, engine: Engine, seed: u64) -> Result<Self> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let work = Workload::new("ks", HALF / 2.0, batch, &mut rng)?;
+        let work = Workload::new("ks", HALF / 2.0, batch, engine, &mut rng)?;
         let cfg = TrainConfig::default();
         let grid = &work.system.grid;
         let mut keys = std::collections::BTreeSet::new();
@@ -203,21 +210,58 @@ impl GridStepBench {
     }
 }
 
+/// The network step alone (forward, backward of `sum(pi * G)` with a fixed `G`, Adam) on a
+/// batch of `batch` random states, 45 actions, 256 hidden units: what the training loop spends
+/// per batch outside the soft assignment.
+pub struct NetStepBench {
+    work: Workload,
+}
+
+impl NetStepBench {
+    /// Batches of `batch` states, the network trained on `engine`, drawn from `seed`.
+    pub fn new(batch: usize, engine: Engine, seed: u64) -> Result<Self> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        Ok(Self {
+            work: Workload::new("ks", HALF, batch, engine, &mut rng)?,
+        })
+    }
+
+    /// One step; returns `sum(pi * G)`.
+    pub fn step(&mut self) -> f64 {
+        let (x, n, _) = self.work.batch();
+        let g: Vec<f32> = (0..n * self.work.actions.len())
+            .map(|j| ((j % 13) as f32 - 6.0) * 0.01)
+            .collect();
+        let pi = self.work.trainer.step(&x, n, |_| g.clone());
+        pi.iter().zip(&g).map(|(&p, &g)| (p * g) as f64).sum()
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn steps_run_and_stay_finite() {
-        let mut b = StepBench::new(2_000, 8, 1).unwrap();
+        let mut b = StepBench::new(2_000, 8, Engine::Burn, 1).unwrap();
         for _ in 0..3 {
             assert!(b.step().is_finite());
         }
         assert!(b.mean_neighbours() > 0.0);
-        let mut g = GridStepBench::new(500, 8, 1).unwrap();
-        for _ in 0..3 {
-            assert!(g.step().is_finite());
+        for engine in [Engine::Burn, Engine::Fused] {
+            let mut g = GridStepBench::new(500, 8, engine, 1).unwrap();
+            for _ in 0..3 {
+                assert!(g.step().is_finite());
+            }
+            assert!(g.lattice_nodes() > 500);
+            let mut n = NetStepBench::new(8, engine, 1).unwrap();
+            let first = n.step();
+            // The fixed upstream gradient is descended: the surrogate falls.
+            let mut last = first;
+            for _ in 0..40 {
+                last = n.step();
+            }
+            assert!(first.is_finite() && last < first, "{engine:?}: {first} -> {last}");
         }
-        assert!(g.lattice_nodes() > 500);
     }
 }

@@ -23,6 +23,7 @@
 
 mod assign;
 pub mod bench;
+mod fused;
 mod lattice;
 mod model;
 mod net;
@@ -31,7 +32,7 @@ mod train;
 
 pub use assign::{Assignment, Objective};
 pub use model::{Model, ModelMeta, MODEL_FORMAT_VERSION};
-pub use net::Norm;
+pub use net::{Engine, Norm};
 pub use sampler::NeuralSampler;
 pub use train::{one_step_uniformity, train, EpochRecord, LevelRecord, TrainReport};
 
@@ -149,6 +150,12 @@ pub struct TrainConfig {
     pub hidden: usize,
     /// Normalisation layers ([`Norm::Layer`] by default; [`Norm::Batch`] is the paper's).
     pub norm: Norm,
+    /// The network implementation that trains: [`Engine::Burn`] (default; reproduces the
+    /// shipped models bit for bit) or [`Engine::Fused`] (the plain-Rust fused pass, several
+    /// times faster per batch, deterministic from the seed but not bit-identical to burn). A
+    /// missing field in a model file reads as `burn`.
+    #[serde(default)]
+    pub engine: Engine,
     /// Train L_0 -> L_1 as well (the reference does not, and draws the first action uniformly).
     pub train_first: bool,
     /// Pad small level sets with seeded sub-cell jitter up to about |L_{T-1}| states (or
@@ -161,6 +168,14 @@ pub struct TrainConfig {
     /// missing field in a model file reads as `None`.
     #[serde(default)]
     pub pad_to: Option<usize>,
+    /// Fixed states per level and epoch: source levels with fewer cells are padded to about this
+    /// many (as with [`TrainConfig::pad_to`], which this replaces), and larger ones train each
+    /// epoch on a fresh seeded subset of this many of their cells (the first states of the
+    /// epoch's shuffled order), so every level gets about the same number of batches and the
+    /// largest levels no longer take most of them. `None` (default): every state of every level.
+    /// A missing field in a model file reads as `None`.
+    #[serde(default)]
+    pub level_states: Option<usize>,
     /// Seed of the initial weights, the padding jitter and the batch order.
     pub seed: u64,
     /// Train only these transitions k (L_k -> L_{k+1}); `None` trains all of them.
@@ -193,9 +208,11 @@ impl Default for TrainConfig {
             actions: PolicyActions::default(),
             hidden: 256,
             norm: Norm::Layer,
+            engine: Engine::Burn,
             train_first: true,
             pad: true,
             pad_to: None,
+            level_states: None,
             seed: 0,
             levels: None,
             max_batches: None,
@@ -259,6 +276,14 @@ impl TrainConfig {
         if self.pad_to == Some(0) {
             return Err(Error::config("pad_to", "must be at least 1"));
         }
+        if let Some(n) = self.level_states {
+            if n < self.batch {
+                return Err(Error::config(
+                    "level_states",
+                    format!("must be at least the batch size {}, got {n}", self.batch),
+                ));
+            }
+        }
         if self.hidden == 0 {
             return Err(Error::config("hidden", "must be at least 1"));
         }
@@ -306,6 +331,7 @@ mod tests {
         assert_eq!(bad(|c| c.refine = 0), "refine");
         assert_eq!(bad(|c| c.refresh_fraction = f64::NAN), "refresh_fraction");
         assert_eq!(bad(|c| c.refresh_fraction = 1.5), "refresh_fraction");
+        assert_eq!(bad(|c| c.level_states = Some(10)), "level_states");
     }
 
     #[test]

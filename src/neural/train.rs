@@ -5,7 +5,7 @@ use super::assign::{
 };
 use super::lattice::{adaptive_refine, GridCounts, Lattice, Refresh, Stencil};
 use super::model::{Model, ModelMeta};
-use super::net::{Infer, NetSpec, Trainer, Weights};
+use super::net::{Net, NetSpec, Trainer, Weights};
 use super::TrainConfig;
 use crate::dynamics::{Dynamics, State};
 use crate::error::{Error, Result};
@@ -205,7 +205,8 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
         return Err(Error::Input("no level-set transition to train".into()));
     }
     let target = cfg
-        .pad_to
+        .level_states
+        .or(cfg.pad_to)
         .unwrap_or_else(|| ks.iter().map(|&k| ls.levels[k].len()).max().unwrap_or(1));
     let log_last = (ls.levels[big_t].len() as f64).ln();
     let transitions: Vec<Transition> = ks
@@ -239,7 +240,7 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
 
     let mut init_rng = rng_for(cfg.seed, 0);
     let init = Weights::init(&spec, &mut init_rng);
-    let mut trainer = Trainer::new(&spec, &init, cfg.lr, cfg.adam_epsilon);
+    let mut trainer = Trainer::new(&spec, &init, cfg.lr, cfg.adam_epsilon, cfg.engine);
     let mut log = match &cfg.log {
         Some(p) => {
             if let Some(d) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -260,7 +261,7 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
     };
 
     let eval = |w: &Weights, k: usize| {
-        let infer = Infer::new(&spec, w);
+        let infer = Net::new(&spec, w, cfg.engine);
         one_step_uniformity(ls, k, &actions, &|states: &[State]| {
             infer.probs(&features(states, dims), states.len())
         })
@@ -281,7 +282,10 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
     let total_batches: u64 = transitions
         .iter()
         .map(|t| {
-            let n = t.sources.len().div_ceil(cfg.batch);
+            let n = cfg
+                .level_states
+                .map_or(t.sources.len(), |m| t.sources.len().min(m))
+                .div_ceil(cfg.batch);
             cfg.max_batches.map_or(n, |m| n.min(m.max(1))) as u64
         })
         .sum();
@@ -297,6 +301,10 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
                 cfg.seed,
                 (1 << 32) + (epoch as u64) * 65_536 + tr.k as u64,
             ));
+            // A fixed number of states per level: this epoch's subset of a larger level.
+            if let Some(m) = cfg.level_states {
+                order.truncate(m);
+            }
             let mut bounds: Vec<(usize, usize)> = (0..order.len())
                 .step_by(cfg.batch)
                 .map(|s| (s, (s + cfg.batch).min(order.len())))
@@ -647,6 +655,45 @@ mod tests {
         assert!(e[0][2] < 0.05 && e[0][4] < 0.05, "{e:?}");
         assert!(e[1][1] < 0.03 && e[1][2] < 0.01 && e[1][4] < 0.02, "{e:?}");
         assert!(e[2][1] < 0.01 && e[2][2] < 2e-3 && e[2][4] < 5e-3, "{e:?}");
+    }
+
+    /// `level_states`: every level trains on about the same number of states per epoch, the
+    /// large ones on a subset; the fused engine trains deterministically from the seed.
+    #[test]
+    fn level_states_even_out_the_batches_and_fused_is_deterministic() {
+        let sys = resolve("ks-coarse").unwrap().with_steps(4);
+        let ls = LevelSets::compute(&sys, false).unwrap();
+        let cfg = TrainConfig {
+            epochs: 2,
+            level_states: Some(256),
+            engine: super::super::Engine::Fused,
+            evaluate: false,
+            actions: super::super::PolicyActions {
+                count: 9,
+                min: None,
+                max: None,
+            },
+            hidden: 32,
+            ..TrainConfig::default()
+        };
+        let (m, r) = train(&cfg, &ls, false).unwrap();
+        assert!(ls.levels[3].len() > 256, "{:?}", ls.sizes());
+        for rec in &r.levels {
+            let n = ls.levels[rec.level].len();
+            if n >= 256 {
+                assert_eq!(rec.batches, 4, "level {} ({n} cells)", rec.level);
+            } else {
+                // Padded to n (1 + r) states, r = round((256 - n) / n).
+                assert!(rec.batches <= 6, "level {} ({n} cells): {}", rec.level, rec.batches);
+            }
+        }
+        let (m2, r2) = train(&cfg, &ls, false).unwrap();
+        assert_eq!(m.weights, m2.weights);
+        let losses = |r: &TrainReport| r.levels.iter().map(|l| l.loss).collect::<Vec<_>>();
+        assert_eq!(losses(&r), losses(&r2));
+        // A different seed draws other subsets and another start.
+        let (m3, _) = train(&TrainConfig { seed: 1, ..cfg }, &ls, false).unwrap();
+        assert_ne!(m.weights, m3.weights);
     }
 
     #[test]
