@@ -3,7 +3,7 @@
 
 One command (from the repository root, after `cargo build --release`):
 
-    python3 benches/peers/run.py [--rounds 6] [--iters 40] [--json out.json]
+    python3 benches/peers/run.py [--rounds 6] [--iters 40] [--rust-iters 400] [--json out.json]
 
 Dependencies: numpy, torch (CPU) and pytorch_mppi. Install them into a virtual environment:
 
@@ -280,6 +280,9 @@ def main():
     ap.add_argument("--cuniform", help="path of the cuniform binary (default target/release)")
     ap.add_argument("--rounds", type=int, default=6)
     ap.add_argument("--iters", type=int, default=40, help="timed steps per method and round")
+    ap.add_argument("--rust-iters", type=int, default=400,
+                    help="timed steps per cuniform round (its CPU time comes from 10 ms /proc ticks "
+                         "over the whole call, so it needs many steps)")
     ap.add_argument("--warmup", type=int, default=5, help="untimed steps per round")
     ap.add_argument("--json", help="also write the figures to this file")
     a = ap.parse_args()
@@ -310,7 +313,7 @@ def main():
     for r in range(a.rounds):
         for m in (names if r % 2 == 0 else names[::-1]):
             if m in rust:
-                rep = cuniform_round(binary, rust[m], a.iters, a.warmup)
+                rep = cuniform_round(binary, rust[m], a.rust_iters, a.warmup)
                 cpu[m].append(rep["cpu_mean_ms"] / 1e3)
                 wall[m].append(rep["median_ms"] / 1e3)
                 simd[m] = f'{rep["simd"]}{" fused" if rep["fused"] else ""}, {rep["noise_rng"]}'
@@ -334,7 +337,7 @@ def main():
         pass
     print(f"commit {commit}; {cpu_model}, {os.cpu_count()} cores; load average {load[0]:.2f} "
           f"{load[1]:.2f} {load[2]:.2f} at the end; {a.rounds} interleaved rounds x ({a.warmup} "
-          f"untimed + {a.iters} timed) steps per method; one thread each; K = {K}, T = {T}; "
+          f"untimed + {a.iters} timed) steps per Python method, {a.rust_iters} per cuniform round; one thread each; K = {K}, T = {T}; "
           f"Python {platform.python_version()}, NumPy {np.__version__}"
           + (f", torch {__import__('torch').__version__}" if pt is not None else ""))
     print()
