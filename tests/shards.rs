@@ -28,6 +28,7 @@ fn opts(out: &Path, shard: Shard) -> SuiteOptions<'static> {
         layouts: None,
         sigmas: None,
         system: None,
+        ablation: false,
     }
 }
 

@@ -509,6 +509,14 @@ fn check_row(r: &EpisodeRow, experiment: &str, shard: &str) -> Result<()> {
             r.experiment
         )));
     }
+    if experiment == "barn" && crate::scenario::barn::world_index(&r.scenario).is_none() {
+        return Err(Error::Input(format!(
+            "{}: `{}` is not a BARN world (barn/0 to barn/{})",
+            what(),
+            r.scenario,
+            crate::scenario::barn::WORLD_COUNT - 1
+        )));
+    }
     for (name, v) in [
         ("time", r.time),
         ("path_length", r.path_length),
@@ -581,6 +589,10 @@ mod merge_tests {
         let mut other = row("barn/001", 0);
         other.experiment = "c2c".into();
         assert!(err(&[a.clone(), part("2/3", vec![other]), c.clone()]).contains("`c2c`"));
+        for bad in ["barn/x1", "barn/300", "world-1", "barn/", "barn/-1"] {
+            let e = err(&[a.clone(), part("2/3", vec![row(bad, 0)]), c.clone()]);
+            assert!(e.contains("is not a BARN world"), "{bad}: {e}");
+        }
         let mut clash = row("barn/000", 0);
         clash.seed = 8;
         assert!(err(&[a, part("2/3", vec![clash]), c]).contains("two different rows"));

@@ -55,9 +55,7 @@ pub fn paper_layout(res: &Results) -> Option<String> {
                     rows.iter()
                         .copied()
                         .filter(|r| {
-                            let idx: usize =
-                                r.scenario.trim_start_matches("barn/").parse().unwrap_or(0);
-                            barn::difficulty(idx) == g
+                            barn::world_index(&r.scenario).map(barn::difficulty) == Some(g)
                         })
                         .collect()
                 };
@@ -150,8 +148,7 @@ pub fn table(res: &Results) -> String {
 fn group_of(experiment: &str, r: &EpisodeRow) -> String {
     match experiment {
         "barn" => {
-            let idx: usize = r.scenario.trim_start_matches("barn/").parse().unwrap_or(0);
-            barn::difficulty(idx).to_string()
+            barn::world_index(&r.scenario).map_or("unknown world", barn::difficulty).to_string()
         }
         "dynamic" => r
             .scenario
@@ -268,8 +265,7 @@ fn detail_table(res: &Results) -> String {
             a.length += r.path_length;
         }
         if let Some(b) = &barn_data {
-            let idx: usize = r.scenario.trim_start_matches("barn/").parse().unwrap_or(0);
-            if let Some(w) = b.worlds.get(idx) {
+            if let Some(w) = barn::world_index(&r.scenario).and_then(|i| b.worlds.get(i)) {
                 a.score += barn::score(r.success(), r.time, w.optimal_time);
             }
         }

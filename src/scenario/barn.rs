@@ -130,6 +130,21 @@ impl Barn {
     }
 }
 
+/// Number of worlds in the BARN data set (indices 0 to 299).
+pub const WORLD_COUNT: usize = 300;
+
+/// The world index of a BARN scenario name (`barn/NNN`), or `None` when the name is not one
+/// (no prefix, not a number, or past the last world), so a malformed row is never counted as
+/// world 0.
+pub fn world_index(scenario: &str) -> Option<usize> {
+    let digits = scenario.strip_prefix("barn/")?;
+    if digits.is_empty() || !digits.bytes().all(|b| b.is_ascii_digit()) || digits.len() > 6 {
+        return None;
+    }
+    let i: usize = digits.parse().ok()?;
+    (i < WORLD_COUNT).then_some(i)
+}
+
 /// Difficulty group of a world index: easy 0-99, medium 100-199, hard 200-299.
 pub fn difficulty(index: usize) -> &'static str {
     match index {
@@ -184,6 +199,16 @@ impl BarnWorld {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn world_names_parse_strictly() {
+        assert_eq!(world_index("barn/000"), Some(0));
+        assert_eq!(world_index("barn/7"), Some(7));
+        assert_eq!(world_index("barn/299"), Some(299));
+        for bad in ["barn/300", "barn/", "barn/x", "barn/-1", "barn/+1", "c2c/1", "barn/1 ", "000"] {
+            assert_eq!(world_index(bad), None, "{bad}");
+        }
+    }
 
     #[test]
     fn loads_the_shipped_worlds() {
