@@ -208,9 +208,7 @@ fn parse_engine(s: &str) -> std::result::Result<Engine, String> {
     match s {
         "burn" => Ok(Engine::Burn),
         "fused" => Ok(Engine::Fused),
-        other => Err(format!(
-            "unknown engine `{other}` (expected burn or fused)"
-        )),
+        other => Err(format!("unknown engine `{other}` (expected burn or fused)")),
     }
 }
 

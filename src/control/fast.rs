@@ -28,7 +28,7 @@
 //! cost is off, the cost is J ([`crate::cost::Cost::lanes`]) and the SIMD level is AVX2 or
 //! better; the default (xoshiro) path and the committed experiment results are unchanged.
 
-use super::rollout::{RolloutModel, SAMPLE_BLOCK};
+use super::rollout::{RolloutModel, Rollouts, SAMPLE_BLOCK};
 use crate::cost::{Eval, PathCost};
 use crate::dynamics::{State, Vehicle};
 use crate::simd::SimdLevel;
@@ -101,6 +101,18 @@ pub fn philox_normals_fast(seed: u64, block: u64, stream: u32, out: &mut [f32]) 
     unsafe {
         avx2::philox_fill([seed as u32, (seed >> 32) as u32], block, stream, out)
     }
+}
+
+/// Run one batch of the fast path on `r`: unit Philox normals into its noise buffer (not
+/// scaled by the std), the fused rollout + J into its states and evaluations, and the
+/// lane-major deviations the update reads into `dev` (its controls are not written).
+///
+/// # Panics
+/// If AVX2 + FMA are not available ([`available`]) or `p` does not match `r`'s shape.
+pub fn run(r: &mut Rollouts, p: &FastBatch<'_>, dev: &mut Vec<f32>) {
+    assert_eq!(p.steps, r.steps());
+    assert_eq!(r.dims(), p.model.dims());
+    r.run_lane_major(GROUP, dev, &|b, z, d, s, e| run_block(p, b, z, d, s, e));
 }
 
 /// One block: the unit normals into `z` (`n * T * dims`, sample-major), then the fused

@@ -193,7 +193,7 @@ impl MppiCore {
                     seed: s,
                     cost: &j,
                 };
-                self.rollouts.run_fast(&p, &mut self.dev);
+                fast::run(&mut self.rollouts, &p, &mut self.dev);
                 let t1 = Instant::now();
                 let k = self.samples;
                 let evals = self.rollouts.evals();

@@ -791,13 +791,18 @@ impl Rollouts {
         self.threads.unwrap_or_else(Team::auto_threads).max(1)
     }
 
-    /// The AVX2 fast path of one batch ([`super::fast`]): unit Philox normals into `noise`
-    /// (not scaled by the std), the fused rollout + J into `states` and `evals`, and the
-    /// lane-major deviations the update reads into `dev` (`controls` is not written).
-    ///
-    /// # Panics
-    /// If AVX2 + FMA are not available ([`super::fast::available`]).
-    pub fn run_fast(&mut self, p: &super::fast::FastBatch<'_>, dev: &mut Vec<f32>) {
+    /// Run one batch through a fused block kernel that writes lane-major deviations (used by
+    /// the AVX2 fast path, `control::fast`): `block(b, noise, dev, states, evals)` fills block
+    /// `b`'s unit normals, deviations (`ceil(m / group)` groups of `group` lanes per row),
+    /// states and evaluations, and returns the nanoseconds it spent on noise. `dev` grows to
+    /// `ceil(k / group) * T * dims * group`; `controls` is not written. `group` must divide
+    /// [`SAMPLE_BLOCK`].
+    pub fn run_lane_major(
+        &mut self,
+        group: usize,
+        dev: &mut Vec<f32>,
+        block: &(dyn Fn(usize, &mut [f32], &mut [f32], &mut [f32], &mut [Eval]) -> u64 + Sync),
+    ) {
         let t_n = self.steps;
         let k = self.k;
         let dims = self.dims;
@@ -805,10 +810,9 @@ impl Rollouts {
         if k == 0 {
             return;
         }
-        assert_eq!(p.steps, t_n);
-        assert_eq!(dims, p.model.dims());
+        assert!(group > 0 && SAMPLE_BLOCK % group == 0);
         let stride = TrajBuffer::stride(t_n);
-        let dev_len = k.div_ceil(super::fast::GROUP) * row * super::fast::GROUP;
+        let dev_len = k.div_ceil(group) * row * group;
         if dev.len() < dev_len {
             dev.resize(dev_len, 0.0);
         }
@@ -825,20 +829,17 @@ impl Rollouts {
             let m = SAMPLE_BLOCK.min(k - first);
             let t0 = Instant::now();
             // SAFETY: block b's ranges are in bounds (the buffers hold k samples, dev
-            // ceil(k / 8) groups; SAMPLE_BLOCK is a multiple of 8) and disjoint from every
-            // other block's; each block index runs once.
+            // ceil(k / group) groups; SAMPLE_BLOCK is a multiple of group) and disjoint from
+            // every other block's; each block index runs once.
             let (z, d, s, e) = unsafe {
                 (
                     zp.slice(first * row, m * row),
-                    dp.slice(
-                        first * row,
-                        m.div_ceil(super::fast::GROUP) * row * super::fast::GROUP,
-                    ),
+                    dp.slice(first * row, m.div_ceil(group) * row * group),
                     sp.slice(first * stride, m * stride),
                     ep.slice(first, m),
                 )
             };
-            let noise_ns = super::fast::run_block(p, b, z, d, s, e);
+            let noise_ns = block(b, z, d, s, e);
             fill_ns.fetch_add(noise_ns, Ordering::Relaxed);
             roll_ns.fetch_add(
                 (t0.elapsed().as_nanos() as u64).saturating_sub(noise_ns),

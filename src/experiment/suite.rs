@@ -72,7 +72,10 @@ pub fn ablation_methods(
     use crate::sampler::BankSource;
     let mut banks: BTreeMap<(&str, usize), Arc<TrajectoryBank>> = BTreeMap::new();
     let mut out = Vec::new();
-    for m in base.iter().filter(|m| registry::info(m.config.kind).needs_bank) {
+    for m in base
+        .iter()
+        .filter(|m| registry::info(m.config.kind).needs_bank)
+    {
         let (kind, rest) = m.name.split_once('/').unwrap_or((m.name.as_str(), ""));
         let steps = m.config.model.steps;
         for src in ABLATION_BANKS {

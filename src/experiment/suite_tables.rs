@@ -54,9 +54,7 @@ pub fn paper_layout(res: &Results) -> Option<String> {
                 let group = |g: &str| -> Vec<&EpisodeRow> {
                     rows.iter()
                         .copied()
-                        .filter(|r| {
-                            barn::world_index(&r.scenario).map(barn::difficulty) == Some(g)
-                        })
+                        .filter(|r| barn::world_index(&r.scenario).map(barn::difficulty) == Some(g))
                         .collect()
                 };
                 let length = |rows: &[&EpisodeRow]| -> String {
@@ -147,9 +145,9 @@ pub fn table(res: &Results) -> String {
 /// scenario (C2C goals).
 fn group_of(experiment: &str, r: &EpisodeRow) -> String {
     match experiment {
-        "barn" => {
-            barn::world_index(&r.scenario).map_or("unknown world", barn::difficulty).to_string()
-        }
+        "barn" => barn::world_index(&r.scenario)
+            .map_or("unknown world", barn::difficulty)
+            .to_string(),
         "dynamic" => r
             .scenario
             .rsplit_once("-t")
@@ -406,7 +404,10 @@ mod tests {
         let want = "| cu_mppi/s0.10/k2500/std | all | 1.00 [0.72, 1.00] | - | - | \
                     0.20 [0.06, 0.51] * | 0.90 [0.60, 0.98] |";
         assert!(t.contains(want), "{t}");
-        assert!(t.contains("| cu_mppi/s0.10/k2500/std | c2c/u_turn | 1.00"), "{t}");
+        assert!(
+            t.contains("| cu_mppi/s0.10/k2500/std | c2c/u_turn | 1.00"),
+            "{t}"
+        );
         assert!(!t.contains("| mppi/"), "{t}");
         assert!(table(&res).contains("## Bank ablation"));
     }

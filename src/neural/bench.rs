@@ -12,8 +12,9 @@
 use super::assign::{
     feature_count, psi, push_features, Assignment, Counts, Objective, Pairs, RepIndex,
 };
+use super::engine::{Engine, Trainer};
 use super::lattice::{GridCounts, Lattice, Refresh, Stencil};
-use super::net::{Engine, NetSpec, Trainer, Weights};
+use super::net::{NetSpec, Weights};
 use super::{PolicyActions, TrainConfig};
 use crate::config::{resolve, System};
 use crate::dynamics::{Dynamics, State};
@@ -261,7 +262,10 @@ mod tests {
             for _ in 0..40 {
                 last = n.step();
             }
-            assert!(first.is_finite() && last < first, "{engine:?}: {first} -> {last}");
+            assert!(
+                first.is_finite() && last < first,
+                "{engine:?}: {first} -> {last}"
+            );
         }
     }
 }

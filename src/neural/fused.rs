@@ -62,10 +62,11 @@ fn matmul(
     if m == 0 || n == 0 || k == 0 {
         return;
     }
-    let gather = |src: &[f32], rows: usize, cols: usize, rs: usize, cs: usize, out: &mut Vec<f32>| {
-        out.clear();
-        out.extend((0..rows).flat_map(|r| (0..cols).map(move |c| src[r * rs + c * cs])));
-    };
+    let gather =
+        |src: &[f32], rows: usize, cols: usize, rs: usize, cs: usize, out: &mut Vec<f32>| {
+            out.clear();
+            out.extend((0..rows).flat_map(|r| (0..cols).map(move |c| src[r * rs + c * cs])));
+        };
     if lhs_cs == 1 && lhs_rs == k {
         if rhs_cs == 1 && rhs_rs == n {
             kernel::matmul(m, n, k, &lhs[..m * k], &rhs[..k * n], dst);
@@ -97,7 +98,10 @@ fn matmul(
 pub(crate) mod kernel {
     /// `c[m x n] += a[m x k] * b[k x n]`.
     pub fn matmul(m: usize, n: usize, k: usize, a: &[f32], b: &[f32], c: &mut [f32]) {
-        assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n, "matmul shapes");
+        assert!(
+            a.len() >= m * k && b.len() >= k * n && c.len() >= m * n,
+            "matmul shapes"
+        );
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
             // SAFETY: the CPU has AVX2 and FMA (checked above) and the slices cover the
@@ -150,7 +154,13 @@ pub(crate) mod kernel {
 
         #[target_feature(enable = "avx2,fma")]
         #[inline]
-        unsafe fn row_block<const R: usize>(n: usize, k: usize, a: *const f32, b: *const f32, c: *mut f32) {
+        unsafe fn row_block<const R: usize>(
+            n: usize,
+            k: usize,
+            a: *const f32,
+            b: *const f32,
+            c: *mut f32,
+        ) {
             let zero = _mm256_setzero_si256();
             let mut j = 0;
             while j + 16 <= n {
@@ -343,8 +353,12 @@ fn relu_norm(l: &mut Layer, n: usize, gamma: &[f32], beta: &[f32], mode: Mode) {
     }
     l.out.clear();
     for row in l.y.chunks_exact(h) {
-        l.out
-            .extend(row.iter().zip(gamma).zip(beta).map(|((&y, &g), &e)| y * g + e));
+        l.out.extend(
+            row.iter()
+                .zip(gamma)
+                .zip(beta)
+                .map(|((&y, &g), &e)| y * g + e),
+        );
     }
 }
 
@@ -430,9 +444,23 @@ impl FusedNet {
         };
         linear(x, n, i, (self.t(W1), self.t(B1)), &mut s.l1.z, &mut s.tmp);
         relu_norm(&mut s.l1, n, self.t(G1), self.t(E1), mode(0));
-        linear(&s.l1.out, n, h, (self.t(W2), self.t(B2)), &mut s.l2.z, &mut s.tmp);
+        linear(
+            &s.l1.out,
+            n,
+            h,
+            (self.t(W2), self.t(B2)),
+            &mut s.l2.z,
+            &mut s.tmp,
+        );
         relu_norm(&mut s.l2, n, self.t(G2), self.t(E2), mode(1));
-        linear(&s.l2.out, n, h, (self.t(W3), self.t(B3)), &mut s.p, &mut s.tmp);
+        linear(
+            &s.l2.out,
+            n,
+            h,
+            (self.t(W3), self.t(B3)),
+            &mut s.p,
+            &mut s.tmp,
+        );
         softmax_rows(&mut s.p, a);
     }
 
@@ -467,7 +495,16 @@ impl FusedNet {
         }
         // Layer 3: dW3 = out2^T dz3, db3 = colsum dz3, d(out2) = dz3 W3^T.
         let (gw, rest) = grad[off[W3]..off[B3 + 1]].split_at_mut(h * a);
-        matmul((h, a, n), gw, false, &s.l2.out, (1, h), &s.dz3, (a, 1), &mut s.tmp);
+        matmul(
+            (h, a, n),
+            gw,
+            false,
+            &s.l2.out,
+            (1, h),
+            &s.dz3,
+            (a, 1),
+            &mut s.tmp,
+        );
         col_sum(&s.dz3, a, rest);
         s.dh.resize(n * h, 0.0);
         matmul(
@@ -485,15 +522,42 @@ impl FusedNet {
         self.norm_backward(&s.l2, n, self.t(G2), &s.dh, gg, ge, &mut s.dz);
         // Layer 2.
         let (gw, gb) = grad[off[W2]..off[B2 + 1]].split_at_mut(h * h);
-        matmul((h, h, n), gw, false, &s.l1.out, (1, h), &s.dz, (h, 1), &mut s.tmp);
+        matmul(
+            (h, h, n),
+            gw,
+            false,
+            &s.l1.out,
+            (1, h),
+            &s.dz,
+            (h, 1),
+            &mut s.tmp,
+        );
         col_sum(&s.dz, h, gb);
-        matmul((n, h, h), &mut s.dh, false, &s.dz, (h, 1), self.t(W2), (1, h), &mut s.tmp);
+        matmul(
+            (n, h, h),
+            &mut s.dh,
+            false,
+            &s.dz,
+            (h, 1),
+            self.t(W2),
+            (1, h),
+            &mut s.tmp,
+        );
         // Norm 1 and ReLU 1.
         let (gg, ge) = grad[off[G1]..off[E1 + 1]].split_at_mut(h);
         self.norm_backward(&s.l1, n, self.t(G1), &s.dh, gg, ge, &mut s.dz);
         // Layer 1 (its input gradient is not needed).
         let (gw, gb) = grad[off[W1]..off[B1 + 1]].split_at_mut(inp * h);
-        matmul((inp, h, n), gw, false, x, (1, inp), &s.dz, (h, 1), &mut s.tmp);
+        matmul(
+            (inp, h, n),
+            gw,
+            false,
+            x,
+            (1, inp),
+            &s.dz,
+            (h, 1),
+            &mut s.tmp,
+        );
         col_sum(&s.dz, h, gb);
     }
 
@@ -699,7 +763,8 @@ mod tests {
             // Non-trivial gamma and beta.
             for (name, _, d) in w.0.iter_mut() {
                 if name.ends_with("gamma") || name.ends_with("beta") {
-                    d.iter_mut().for_each(|v| *v += rng.random_range(-0.3f32..0.3));
+                    d.iter_mut()
+                        .for_each(|v| *v += rng.random_range(-0.3f32..0.3));
                 }
             }
             let n = 6;
@@ -763,7 +828,10 @@ mod tests {
             let mut fused = FusedTrainer::new(&sp, &w0, 1e4, 1e4);
             let pb = burn.step(&batches[0], 16, upstream);
             let pf = fused.step(&batches[0], 16, upstream);
-            let dp = pb.iter().zip(&pf).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+            let dp = pb
+                .iter()
+                .zip(&pf)
+                .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
             assert!(dp < 1e-6, "{norm:?} first probabilities differ by {dp}");
             let (wb, wf) = (burn.weights(), fused.net().weights());
             for ((name, _, b), (_, _, f)) in wb.0.iter().zip(&wf.0) {
@@ -772,7 +840,10 @@ mod tests {
                     .iter()
                     .zip(start)
                     .fold(0.0f32, |m, (b, s)| m.max((b - s).abs()));
-                let d = b.iter().zip(f).fold(0.0f32, |m, (a, c)| m.max((a - c).abs()));
+                let d = b
+                    .iter()
+                    .zip(f)
+                    .fold(0.0f32, |m, (a, c)| m.max((a - c).abs()));
                 assert!(
                     d <= 1e-3 * scale + 1e-6,
                     "{norm:?} {name}: update differs by {d} (update size {scale})"
@@ -800,8 +871,14 @@ mod tests {
                 } else {
                     2e-4
                 };
-                let d = b.iter().zip(f).fold(0.0f32, |m, (a, c)| m.max((a - c).abs()));
-                assert!(d < tol, "{norm:?} {name}: weights differ by {d} after 30 steps");
+                let d = b
+                    .iter()
+                    .zip(f)
+                    .fold(0.0f32, |m, (a, c)| m.max((a - c).abs()));
+                assert!(
+                    d < tol,
+                    "{norm:?} {name}: weights differ by {d} after 30 steps"
+                );
             }
             let probe = batch(40, &mut rng);
             let pb = Infer::new(&sp, &wb).probs(&probe, 40);
@@ -810,7 +887,10 @@ mod tests {
             // BatchNorm evaluates with the running statistics, which carry the drift above.
             let tol = if norm == Norm::Batch { 1e-3 } else { 1e-4 };
             for (name, other) in [("fused net", &pf), ("burn on fused weights", &pf_burn)] {
-                let d = pb.iter().zip(other).fold(0.0f32, |m, (a, c)| m.max((a - c).abs()));
+                let d = pb
+                    .iter()
+                    .zip(other)
+                    .fold(0.0f32, |m, (a, c)| m.max((a - c).abs()));
                 assert!(d < tol, "{norm:?} {name}: probabilities differ by {d}");
             }
         }
@@ -821,7 +901,14 @@ mod tests {
     #[test]
     fn matmul_kernels_match_a_reference() {
         let mut rng = ChaCha8Rng::seed_from_u64(9);
-        for &(m, n, k) in &[(1, 1, 1), (3, 5, 2), (4, 16, 7), (7, 45, 13), (64, 256, 4), (9, 23, 64)] {
+        for &(m, n, k) in &[
+            (1, 1, 1),
+            (3, 5, 2),
+            (4, 16, 7),
+            (7, 45, 13),
+            (64, 256, 4),
+            (9, 23, 64),
+        ] {
             let a: Vec<f32> = (0..m * k).map(|_| rng.random_range(-1.0f32..1.0)).collect();
             let b: Vec<f32> = (0..k * n).map(|_| rng.random_range(-1.0f32..1.0)).collect();
             let c0: Vec<f32> = (0..m * n).map(|_| rng.random_range(-1.0f32..1.0)).collect();
@@ -829,7 +916,9 @@ mod tests {
                 .map(|ij| {
                     let (i, j) = (ij / n, ij % n);
                     c0[ij] as f64
-                        + (0..k).map(|p| a[i * k + p] as f64 * b[p * n + j] as f64).sum::<f64>()
+                        + (0..k)
+                            .map(|p| a[i * k + p] as f64 * b[p * n + j] as f64)
+                            .sum::<f64>()
                 })
                 .collect();
             let mut fast = c0.clone();

@@ -23,6 +23,7 @@
 
 mod assign;
 pub mod bench;
+mod engine;
 mod fused;
 mod lattice;
 mod model;
@@ -31,8 +32,9 @@ mod sampler;
 mod train;
 
 pub use assign::{Assignment, Objective};
+pub use engine::Engine;
 pub use model::{Model, ModelMeta, MODEL_FORMAT_VERSION};
-pub use net::{Engine, Norm};
+pub use net::Norm;
 pub use sampler::NeuralSampler;
 pub use train::{one_step_uniformity, train, EpochRecord, LevelRecord, TrainReport};
 

@@ -3,9 +3,10 @@
 use super::assign::{
     feature_count, psi, push_features, Assignment, Counts, Objective, Pairs, RepIndex,
 };
+use super::engine::{Net, Trainer};
 use super::lattice::{adaptive_refine, GridCounts, Lattice, Refresh, Stencil};
 use super::model::{Model, ModelMeta};
-use super::net::{Net, NetSpec, Trainer, Weights};
+use super::net::{NetSpec, Weights};
 use super::TrainConfig;
 use crate::dynamics::{Dynamics, State};
 use crate::error::{Error, Result};
@@ -684,7 +685,12 @@ mod tests {
                 assert_eq!(rec.batches, 4, "level {} ({n} cells)", rec.level);
             } else {
                 // Padded to n (1 + r) states, r = round((256 - n) / n).
-                assert!(rec.batches <= 6, "level {} ({n} cells): {}", rec.level, rec.batches);
+                assert!(
+                    rec.batches <= 6,
+                    "level {} ({n} cells): {}",
+                    rec.level,
+                    rec.batches
+                );
             }
         }
         let (m2, r2) = train(&cfg, &ls, false).unwrap();

@@ -205,7 +205,9 @@ mod tests {
         assert_eq!(world_index("barn/000"), Some(0));
         assert_eq!(world_index("barn/7"), Some(7));
         assert_eq!(world_index("barn/299"), Some(299));
-        for bad in ["barn/300", "barn/", "barn/x", "barn/-1", "barn/+1", "c2c/1", "barn/1 ", "000"] {
+        for bad in [
+            "barn/300", "barn/", "barn/x", "barn/-1", "barn/+1", "c2c/1", "barn/1 ", "000",
+        ] {
             assert_eq!(world_index(bad), None, "{bad}");
         }
     }
