@@ -215,26 +215,30 @@ pub fn sampler_colour(name: &str) -> RGBColor {
     }
 }
 
-/// The y range of a uniformity bar chart: from a round value a little below the smallest bar
-/// (so differences of a few hundredths stay visible) to just above 1.
+/// The y range of a bar chart: from a little below the smallest value (rounded down to 0.05)
+/// to just above 1. The lowest 5 % of the bars (the first levels, where every sampler is far
+/// below the rest) are left out of the floor so the axis shows the 0.90-0.97 differences of
+/// the others; [`bars`] lists the bars it cuts off.
 fn bar_range(series: &[(String, Vec<f64>)]) -> (f64, f64) {
-    let finite = series
+    let mut finite: Vec<f64> = series
         .iter()
         .flat_map(|(_, v)| v.iter().copied())
-        .filter(|v| v.is_finite());
-    let (lo, hi) = finite.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-        (lo.min(v), hi.max(v))
-    });
-    if !lo.is_finite() {
+        .filter(|v| v.is_finite())
+        .collect();
+    if finite.is_empty() {
         return (0.0, 1.05);
     }
+    finite.sort_by(f64::total_cmp);
+    let lo = finite[finite.len() / 20];
+    let hi = finite[finite.len() - 1];
     let floor = (((lo - 0.02) * 20.0).floor() / 20.0).clamp(0.0, 0.95);
     (floor, hi.max(1.0) + 0.01)
 }
 
 /// Grouped bar chart: one group per level (`levels` labels), one bar per series, each series
-/// in its [`sampler_colour`]. The y axis starts a little below the smallest value (the tick
-/// labels show where), and the legend sits to the right of the plot, where it hides no bar.
+/// in its [`sampler_colour`]. The y axis starts a little below the smallest value but for the
+/// lowest 5 % of bars ([`bar_range`]; those are drawn to the axis and listed with their values
+/// under the legend), and the legend sits to the right of the plot, where it hides no bar.
 pub fn bars(
     path: &Path,
     title: &str,
@@ -243,7 +247,7 @@ pub fn bars(
     series: &[(String, Vec<f64>)],
 ) -> Result<()> {
     render(path, |tmp| {
-        let root = BitMapBackend::new(tmp, (1300, 600)).into_drawing_area();
+        let root = BitMapBackend::new(tmp, (1400, 600)).into_drawing_area();
         root.fill(&WHITE).map_err(|e| draw_err(path, e))?;
         let (plot_area, legend_area) = root.split_horizontally(1060);
         let groups = levels.len().max(1) as f64;
@@ -281,8 +285,15 @@ pub fn bars(
                 }))
                 .map_err(|e| draw_err(path, e))?;
         }
-        let font = ("sans-serif", 15).into_font();
+        let font = ("sans-serif", 14).into_font();
+        let mut cut = Vec::new();
         for (si, (name, values)) in series.iter().enumerate() {
+            for (g, &v) in values.iter().enumerate() {
+                if v.is_finite() && v < y0 {
+                    let level = levels.get(g).copied().unwrap_or(g);
+                    cut.push(format!("L{level} {name} {v:.3}"));
+                }
+            }
             let colour = sampler_colour(name);
             let y = 60 + 26 * si as i32;
             legend_area
@@ -297,6 +308,19 @@ pub fn bars(
                     font.clone(),
                 ))
                 .map_err(|e| draw_err(path, e))?;
+        }
+        if !cut.is_empty() {
+            let y = 80 + 26 * series.len() as i32;
+            let head = format!("below the axis ({y0:.2}):");
+            let more = cut.len().saturating_sub(12);
+            let lines = std::iter::once(head)
+                .chain(cut.into_iter().take(12))
+                .chain((more > 0).then(|| format!("and {more} more")));
+            for (i, line) in lines.enumerate() {
+                legend_area
+                    .draw(&Text::new(line, (8, y + 18 * i as i32), font.clone()))
+                    .map_err(|e| draw_err(path, e))?;
+            }
         }
         root.present().map_err(|e| draw_err(path, e))
     })
@@ -594,6 +618,34 @@ mod tests {
     fn heading_colours_are_distinct() {
         assert_ne!(heading_colour(0.0), heading_colour(std::f64::consts::PI));
         assert_eq!(hsl_to_rgb(0.0, 0.0, 1.0), (255, 255, 255));
+    }
+
+    #[test]
+    fn sampler_colours_are_fixed_and_distinct() {
+        let names = ["neural", "flow", "flow-balanced", "uniform", "mppi"];
+        for (i, a) in names.iter().enumerate() {
+            assert_eq!(sampler_colour(a), sampler_colour(a));
+            for b in &names[i + 1..] {
+                assert_ne!(sampler_colour(a), sampler_colour(b), "{a} / {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_bar_axis_ignores_the_lowest_bars_and_shows_small_differences() {
+        // 20 levels: the first far below, the rest 0.90-0.97.
+        let mut v: Vec<f64> = (0..20).map(|i| 0.90 + 0.07 * i as f64 / 19.0).collect();
+        v[0] = 0.39;
+        let series = vec![("neural".to_string(), v.clone()), ("uniform".to_string(), v)];
+        let (lo, hi) = bar_range(&series);
+        assert!((0.80..=0.88).contains(&lo), "{lo}");
+        assert!(hi > 1.0 && hi < 1.05);
+        let (lo, _) = bar_range(&[("x".to_string(), vec![f64::NAN])]);
+        assert_eq!(lo, 0.0);
+        let dir = tempfile::tempdir().unwrap();
+        let levels: Vec<usize> = (1..=20).collect();
+        bars(&dir.path().join("b.png"), "t", "y", &levels, &series).unwrap();
+        assert!(dir.path().join("b.png").exists());
     }
 
     #[test]

@@ -554,3 +554,40 @@ fn uniformity_experiment_writes_tables_and_figures() {
         }
     }
 }
+
+/// `plot uniformity --from` redraws a run's bar charts from its `uniformity.json` (the
+/// committed one here) and refuses a malformed or empty file with exit 2, writing nothing.
+#[test]
+fn plot_uniformity_redraws_a_runs_bars() {
+    let dir = tempfile::tempdir().unwrap();
+    let src = concat!(env!("CARGO_MANIFEST_DIR"), "/results/uniformity/uniformity.json");
+    let out = dir.path().join("figs");
+    let o = cuniform(&[
+        "plot",
+        "uniformity",
+        "--from",
+        src,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for f in ["uniformity_one_step.png", "uniformity_trajectory.png"] {
+        assert!(std::fs::read(out.join(f)).unwrap().starts_with(b"\x89PNG"), "{f}");
+    }
+    for (name, body) in [("bad.json", "{\"x\": 1"), ("empty.json", "[]")] {
+        let bad = dir.path().join(name);
+        std::fs::write(&bad, body).unwrap();
+        let out2 = dir.path().join(format!("out-{name}"));
+        let o = cuniform(&[
+            "plot",
+            "uniformity",
+            "--from",
+            bad.to_str().unwrap(),
+            "--out",
+            out2.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{name}: {}", stderr(&o));
+        assert!(stderr(&o).contains(name), "{}", stderr(&o));
+        assert!(!out2.join("uniformity_one_step.png").exists());
+    }
+}

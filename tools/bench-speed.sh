@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# The speed figures of the README's "Speed" section, in one run: the full MPPI step (noise,
+# rollouts + cost, weights and update) at K = 5000, T = 15 on one thread for every SIMD path
+# and both noise generators, CU-MPPI 2500 + 2500 x 15 with the shipped neural bank, and the
+# 1 -> 2 thread speedup at K = 5000, 20 000 and 80 000. Prints one line per run (median and
+# p99 wall ms, ns per sample-step and its parts) and the machine's load.
+#
+#   cargo build --release && tools/bench-speed.sh [ITERS]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bin=target/release/cuniform
+iters=${1:-300}
+[[ -x $bin ]] || { echo "build first: cargo build --release" >&2; exit 2; }
+line() {
+    python3 -c '
+import json, sys
+r = json.load(sys.stdin)
+p = r["parts"]
+print(f"{sys.argv[1]:<44} median {r["median_ms"]:.3f} ms  p99 {r["p99_ms"]:.3f} ms  "
+      f"{r["ns_per_sample_step"]:.2f} ns/sample-step (noise {p["noise"]:.2f}, rollout+cost "
+      f"{p["rollout_cost"]:.2f}, update {p["update"]:.2f}, select {p["select"]:.2f})  "
+      f"simd {r["simd"]}{" fused" if r["fused"] else ""}, {r["noise_rng"]}, {r["threads"]} thr, "
+      f"{r["rollouts_per_step"]} rollouts, bank {r["bank"]}")' "$1"
+}
+echo "commit $(git rev-parse --short HEAD 2>/dev/null || echo '?'); $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2); load $(cut -d' ' -f1-3 /proc/loadavg)"
+for simd in avx512 avx2 scalar reference; do
+    for noise in "" --fast-noise; do
+        if RAYON_NUM_THREADS=1 $bin bench --controller mppi --samples 5000 --steps 15 \
+            --iters "$iters" --simd $simd $noise --json >/tmp/bench.$$ 2>/dev/null; then
+            line "mppi K=5000 1 thread $simd ${noise:-xoshiro}" </tmp/bench.$$
+        else
+            echo "mppi $simd ${noise:-xoshiro}: not available on this CPU"
+        fi
+    done
+done
+for noise in "" --fast-noise; do
+    RAYON_NUM_THREADS=1 $bin bench --controller cu_mppi --samples 2500 --cu-samples 2500 \
+        --bank neural --bank-size 100000 --iters "$iters" $noise --json >/tmp/bench.$$
+    line "cu_mppi 2500+2500 neural 1 thread ${noise:-xoshiro}" </tmp/bench.$$
+done
+for k in 5000 20000 80000; do
+    for t in 1 2; do
+        RAYON_NUM_THREADS=$t $bin bench --controller mppi --samples $k --steps 15 \
+            --iters $((iters * 5000 / k + 20)) --fast-noise --json >/tmp/bench.$$
+        line "mppi K=$k $t threads fast-noise" </tmp/bench.$$
+    done
+done
+rm -f /tmp/bench.$$
+echo "load at the end $(cut -d' ' -f1-3 /proc/loadavg)"
