@@ -16,11 +16,12 @@ line() {
 import json, sys
 r = json.load(sys.stdin)
 p = r["parts"]
-print(f"{sys.argv[1]:<44} median {r["median_ms"]:.3f} ms  p99 {r["p99_ms"]:.3f} ms  "
-      f"{r["ns_per_sample_step"]:.2f} ns/sample-step (noise {p["noise"]:.2f}, rollout+cost "
-      f"{p["rollout_cost"]:.2f}, update {p["update"]:.2f}, select {p["select"]:.2f})  "
-      f"simd {r["simd"]}{" fused" if r["fused"] else ""}, {r["noise_rng"]}, {r["threads"]} thr, "
-      f"{r["rollouts_per_step"]} rollouts, bank {r["bank"]}")' "$1"
+fused = " fused" if r["fused"] else ""
+print("%-44s median %.3f ms  p99 %.3f ms  %.2f ns/sample-step (noise %.2f, rollout+cost %.2f, "
+      "update %.2f, select %.2f)  simd %s%s, %s, %d thr, %d rollouts, bank %s" % (
+          sys.argv[1], r["median_ms"], r["p99_ms"], r["ns_per_sample_step"], p["noise"],
+          p["rollout_cost"], p["update"], p["select"], r["simd"], fused, r["noise_rng"],
+          r["threads"], r["rollouts_per_step"], r["bank"]))' "$1"
 }
 echo "commit $(git rev-parse --short HEAD 2>/dev/null || echo '?'); $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2); load $(cut -d' ' -f1-3 /proc/loadavg)"
 for simd in avx512 avx2 scalar reference; do
