@@ -636,7 +636,10 @@ mod tests {
         // 20 levels: the first far below, the rest 0.90-0.97.
         let mut v: Vec<f64> = (0..20).map(|i| 0.90 + 0.07 * i as f64 / 19.0).collect();
         v[0] = 0.39;
-        let series = vec![("neural".to_string(), v.clone()), ("uniform".to_string(), v)];
+        let series = vec![
+            ("neural".to_string(), v.clone()),
+            ("uniform".to_string(), v),
+        ];
         let (lo, hi) = bar_range(&series);
         assert!((0.80..=0.88).contains(&lo), "{lo}");
         assert!(hi > 1.0 && hi < 1.05);

@@ -258,6 +258,31 @@ pub unsafe fn gather_f32<const HW: bool>(
     }
 }
 
+/// Ask the CPU to start loading `data` into its caches (a hint: no effect on results, never a
+/// fault). Bank candidates are gathered from random places of a bank of tens of MB, so each
+/// one is a chain of cache misses; issuing the loads of the next few candidates while placing
+/// the current one overlaps those misses. No-op off x86-64.
+#[inline]
+pub fn prefetch(data: &[f32]) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        // One hint per 64-byte line (16 f32).
+        for line in data.chunks(16) {
+            // SAFETY: prefetching is a hint that never faults, whatever the address; the
+            // pointer comes from a live slice anyway.
+            #[allow(unused_unsafe)]
+            unsafe {
+                _mm_prefetch::<_MM_HINT_T0>(line.as_ptr().cast());
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = data;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -560,7 +560,10 @@ fn uniformity_experiment_writes_tables_and_figures() {
 #[test]
 fn plot_uniformity_redraws_a_runs_bars() {
     let dir = tempfile::tempdir().unwrap();
-    let src = concat!(env!("CARGO_MANIFEST_DIR"), "/results/uniformity/uniformity.json");
+    let src = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/results/uniformity/uniformity.json"
+    );
     let out = dir.path().join("figs");
     let o = cuniform(&[
         "plot",
@@ -572,7 +575,10 @@ fn plot_uniformity_redraws_a_runs_bars() {
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
     for f in ["uniformity_one_step.png", "uniformity_trajectory.png"] {
-        assert!(std::fs::read(out.join(f)).unwrap().starts_with(b"\x89PNG"), "{f}");
+        assert!(
+            std::fs::read(out.join(f)).unwrap().starts_with(b"\x89PNG"),
+            "{f}"
+        );
     }
     for (name, body) in [("bad.json", "{\"x\": 1"), ("empty.json", "[]")] {
         let bad = dir.path().join(name);

@@ -143,7 +143,11 @@ impl Controller for CuMppi {
         let stride = TrajBuffer::stride(steps);
         // The candidates' controls, so cost terms that see controls score them too.
         self.placed_u.clear();
-        for &i in &self.idx {
+        let ahead = TrajectoryBank::PREFETCH_AHEAD;
+        for (j, &i) in self.idx.iter().enumerate() {
+            if let Some(&next) = self.idx.get(j + ahead) {
+                crate::simd::prefetch(self.bank.actions_of(next));
+            }
             self.placed_u
                 .extend_from_slice(&self.bank.actions_of(i)[..steps * dims]);
         }

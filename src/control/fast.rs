@@ -215,6 +215,9 @@ pub mod avx2 {
 
     /// sin and cos for |x| <= pi/2: the Taylor series of [`crate::simd::sincos_small`]
     /// evaluated with FMA (max error about 1e-7 against libm over [-pi/2, pi/2], tested).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA ([`super::available`]).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub fn sincos(x: F) -> (F, F) {
@@ -237,6 +240,9 @@ pub mod avx2 {
     }
 
     /// Natural log of positive normal f32 ([`crate::sampler::noise::ln_f32`] with FMA).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA ([`super::available`]).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub fn ln(x: F) -> F {
@@ -272,6 +278,9 @@ pub mod avx2 {
 
     /// e^x for x <= 0 (Cephes `expf`: 2^n split and a degree-5 polynomial; about 2e-7
     /// relative, tested); x below -87 gives 0.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA ([`super::available`]).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub fn exp_neg(x: F) -> F {
@@ -287,7 +296,7 @@ pub mod avx2 {
         p = _mm256_fmadd_ps(p, r, set(8.333_452e-3));
         p = _mm256_fmadd_ps(p, r, set(4.166_579_6e-2));
         p = _mm256_fmadd_ps(p, r, set(1.666_666_5e-1));
-        p = _mm256_fmadd_ps(p, r, set(5.000_000_1e-1));
+        p = _mm256_fmadd_ps(p, r, set(0.500_000_1));
         let r2 = _mm256_mul_ps(r, r);
         let y = _mm256_add_ps(_mm256_fmadd_ps(p, r2, r), set(1.0));
         let pow = _mm256_slli_epi32(
@@ -311,6 +320,9 @@ pub mod avx2 {
 
     /// Philox4x32-10 of eight counters (word 0 varies per lane), the other words and the key
     /// broadcast: the same words as [`crate::sampler::noise::philox4x32`].
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA ([`super::available`]).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub fn philox8(c0: I, c1: u32, c2: u32, c3: u32, keys: &PhiloxKeys) -> [I; 4] {
@@ -340,6 +352,9 @@ pub mod avx2 {
 
     impl PhiloxKeys {
         /// The round keys of `key`.
+        ///
+        /// # Safety
+        /// The CPU must have AVX2 and FMA ([`super::available`]).
         #[inline]
         #[target_feature(enable = "avx2,fma")]
         pub fn new(key: [u32; 2]) -> Self {
@@ -359,6 +374,9 @@ pub mod avx2 {
     }
 
     /// Box-Muller of two word vectors, as [`crate::sampler::noise::box_muller`].
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA ([`super::available`]).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub fn box_muller(a: I, b: I) -> (F, F) {

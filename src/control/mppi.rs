@@ -169,15 +169,18 @@ impl MppiCore {
                 }
             }
             let lanes_cost = cost.lanes();
-            if rng_kind == NoiseRng::Philox
+            let fast_cost = if rng_kind == NoiseRng::Philox
                 && !two
                 && self.control_cost <= 0.0
                 && fast::available(level)
-                && lanes_cost.is_some()
             {
+                lanes_cost
+            } else {
+                None
+            };
+            if let Some(j) = fast_cost {
                 // The AVX2 fast path: fused noise, rollout and J, then vectorised weights and
                 // update (same results to a tolerance, see `control::fast`).
-                let j = lanes_cost.expect("checked");
                 let sigma = |d: usize| match noise[d] {
                     Noise::Gaussian { sigma } => sigma,
                     Noise::NormalLogNormal { sigma, .. } => sigma,

@@ -801,7 +801,7 @@ impl Rollouts {
         &mut self,
         group: usize,
         dev: &mut Vec<f32>,
-        block: &(dyn Fn(usize, &mut [f32], &mut [f32], &mut [f32], &mut [Eval]) -> u64 + Sync),
+        block: &LaneBlockKernel<'_>,
     ) {
         let t_n = self.steps;
         let k = self.k;
@@ -854,6 +854,11 @@ impl Rollouts {
         };
     }
 }
+
+/// A fused block kernel for [`Rollouts::run_lane_major`]: `(block, noise, dev, states, evals)`
+/// to nanoseconds spent on noise.
+pub type LaneBlockKernel<'a> =
+    dyn Fn(usize, &mut [f32], &mut [f32], &mut [f32], &mut [Eval]) -> u64 + Sync + 'a;
 
 /// Whether a batch of `k` samples should run on the calling thread (for callers that use
 /// rayon directly): a single block, or a single thread ([`Team::auto_threads`]).

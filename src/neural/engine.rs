@@ -25,7 +25,7 @@ pub enum Engine {
 /// engine.
 pub(crate) enum Trainer {
     /// burn autodiff.
-    Burn(BurnTrainer),
+    Burn(Box<BurnTrainer>),
     /// The fused plain-Rust pass.
     Fused(Box<FusedTrainer>),
 }
@@ -34,7 +34,7 @@ impl Trainer {
     /// Start from `w` with Adam (`lr`, `epsilon`, default betas, no weight decay) on `engine`.
     pub fn new(spec: &NetSpec, w: &Weights, lr: f64, epsilon: f64, engine: Engine) -> Self {
         match engine {
-            Engine::Burn => Self::Burn(BurnTrainer::new(spec, w, lr, epsilon)),
+            Engine::Burn => Self::Burn(Box::new(BurnTrainer::new(spec, w, lr, epsilon))),
             Engine::Fused => Self::Fused(Box::new(FusedTrainer::new(spec, w, lr, epsilon))),
         }
     }
@@ -65,17 +65,17 @@ impl Trainer {
 /// trains with; the sampler always uses [`Infer`]).
 pub(crate) enum Net {
     /// burn.
-    Burn(Infer),
+    Burn(Box<Infer>),
     /// The fused plain-Rust pass (parallel over row chunks).
-    Fused(FusedNet),
+    Fused(Box<FusedNet>),
 }
 
 impl Net {
     /// A network evaluating `w` (checked against `spec`) on `engine`.
     pub fn new(spec: &NetSpec, w: &Weights, engine: Engine) -> Self {
         match engine {
-            Engine::Burn => Self::Burn(Infer::new(spec, w)),
-            Engine::Fused => Self::Fused(FusedNet::new(spec, w)),
+            Engine::Burn => Self::Burn(Box::new(Infer::new(spec, w))),
+            Engine::Fused => Self::Fused(Box::new(FusedNet::new(spec, w))),
         }
     }
 

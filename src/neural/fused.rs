@@ -770,7 +770,7 @@ mod tests {
             let n = 6;
             let x = batch(n, &mut rng);
             let mut t = FusedTrainer::new(&sp, &w, 1e-3, 1e-8);
-            let pi = t.gradient(&x, n, |p| upstream(p));
+            let pi = t.gradient(&x, n, upstream);
             let g = upstream(&pi);
             let analytic = t.grad.clone();
             let loss = |params: &[f32]| {

@@ -150,6 +150,9 @@ impl TrajectoryBank {
         )))
     }
 
+    /// Prefetch the candidate this many places ahead of the one being placed or copied.
+    pub const PREFETCH_AHEAD: usize = 8;
+
     /// Draw `min(k, len)` distinct indices uniformly at random. `scratch` holds a permutation of
     /// `0..len` between calls (initialised on first use) and is partially shuffled in place, so
     /// drawing allocates nothing after the first call; the drawn indices are `&scratch[..k]`.
@@ -159,7 +162,10 @@ impl TrajectoryBank {
         rng: &mut R,
         scratch: &'s mut Vec<usize>,
     ) -> &'s [usize] {
-        if scratch.len() != self.n || scratch.iter().any(|&i| i >= self.n) {
+        // A permutation of 0..n stays one under the swaps below, so only a scratch of another
+        // length needs refilling (checking every entry cost a pass over the whole bank per
+        // draw); `place` refuses any index out of range anyway.
+        if scratch.len() != self.n {
             scratch.clear();
             scratch.extend(0..self.n);
         }
@@ -213,6 +219,9 @@ impl TrajectoryBank {
         );
         let data = out.data_mut();
         for (j, &i) in idx.iter().enumerate() {
+            if let Some(&next) = idx.get(j + Self::PREFETCH_AHEAD) {
+                crate::simd::prefetch(&self.local[next * src_stride..(next + 1) * src_stride]);
+            }
             let src = &self.local[i * src_stride..(i + 1) * src_stride];
             let dst = &mut data[j * stride..(j + 1) * stride];
             let lx = &src[..w];
