@@ -368,6 +368,7 @@ fn draw_episode<DB: DrawingBackend>(
     scenario: &crate::scenario::Scenario,
     paths: &[(String, &[State])],
     samples: &[Vec<(f64, f64)>],
+    overlay: &Overlay,
 ) -> Result<()> {
     let [x0, y0, x1, y1] = scenario.extent;
     let (w, _) = root.dim_in_pixel();
@@ -399,6 +400,29 @@ fn draw_episode<DB: DrawingBackend>(
             Circle::new((c.x, c.y), px, obstacle.filled())
         }))
         .map_err(|e| draw_err(path, e))?;
+    // The sensing window of the tick drawn (the local costmap's square), in blue.
+    if let Some([wx0, wy0, wx1, wy1]) = overlay.window {
+        let blue = RGBColor(40, 90, 200);
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(wx0, wy0), (wx1, wy0), (wx1, wy1), (wx0, wy1), (wx0, wy0)],
+                blue.stroke_width(1),
+            )))
+            .map_err(|e| draw_err(path, e))?
+            .label("sensing window")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], blue));
+    }
+    // The nominal the controller chose at that tick (CU variants: the best bank candidate).
+    if overlay.nominal.len() > 1 {
+        chart
+            .draw_series(LineSeries::new(
+                overlay.nominal.iter().copied(),
+                BLACK.stroke_width(3),
+            ))
+            .map_err(|e| draw_err(path, e))?
+            .label("chosen nominal")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.stroke_width(3)));
+    }
     for (i, (name, p)) in paths.iter().enumerate() {
         let colour = PALETTE[i % PALETTE.len()];
         chart
@@ -471,7 +495,7 @@ fn draw_episode<DB: DrawingBackend>(
                 .map_err(|e| draw_err(path, e))?;
         }
     }
-    if !paths.is_empty() {
+    if !paths.is_empty() || overlay.window.is_some() || overlay.nominal.len() > 1 {
         chart
             .configure_series_labels()
             .background_style(WHITE.mix(0.85))
@@ -528,6 +552,7 @@ pub fn episode_panels(
                 scenario,
                 &[(name.clone(), p.as_slice())],
                 &[],
+                &Overlay::default(),
             )?;
         }
         root.present().map_err(|e| draw_err(path, e))
@@ -543,14 +568,37 @@ pub fn episodes(
     paths: &[(String, Vec<State>)],
     samples: &[Vec<(f64, f64)>],
 ) -> Result<()> {
+    episodes_with(path, title, scenario, paths, samples, &Overlay::default())
+}
+
+/// [`episodes`] with one tick's sensing window and chosen nominal drawn over it.
+pub fn episodes_with(
+    path: &Path,
+    title: &str,
+    scenario: &crate::scenario::Scenario,
+    paths: &[(String, Vec<State>)],
+    samples: &[Vec<(f64, f64)>],
+    overlay: &Overlay,
+) -> Result<()> {
     render(path, |tmp| {
         let root = BitMapBackend::new(tmp, episode_size(scenario, 1000)).into_drawing_area();
         let views: Vec<(String, &[State])> = paths
             .iter()
             .map(|(n, p)| (n.clone(), p.as_slice()))
             .collect();
-        draw_episode(&root, path, title, scenario, &views, samples)
+        draw_episode(&root, path, title, scenario, &views, samples, overlay)
     })
+}
+
+/// What an episode picture shows of one control tick besides the samples: the sensing window
+/// (the local costmap's extent `[x0, y0, x1, y1]`, m) and the nominal the controller chose
+/// (x, y points; empty when it has none to show).
+#[derive(Debug, Clone, Default)]
+pub struct Overlay {
+    /// The sensing window of the tick.
+    pub window: Option<[f64; 4]>,
+    /// The chosen nominal's path.
+    pub nominal: Vec<(f64, f64)>,
 }
 
 /// One frame of an episode animation: the tick, how much of the path has been driven, and the
@@ -563,6 +611,8 @@ pub struct Frame {
     pub path_len: usize,
     /// Sampled trajectories (x, y) at that tick.
     pub samples: Vec<Vec<(f64, f64)>>,
+    /// The tick's sensing window and chosen nominal.
+    pub overlay: Overlay,
 }
 
 /// Error unless `path` names a `.gif` file (checked before an episode runs, so a bad name
@@ -599,6 +649,7 @@ pub fn episode_gif(
                 scenario,
                 &[(name.to_string(), driven)],
                 &f.samples,
+                &f.overlay,
             )?;
         }
         Ok(())

@@ -126,8 +126,30 @@ fn sample_lines(c: &dyn Controller) -> Vec<Vec<(f64, f64)>> {
         .collect()
 }
 
+/// The sensing window of a tick (the extent of the local costmap the controller saw) and the
+/// nominal it chose: for CU variants the selected bank candidate (none when the previous
+/// optimum won or nothing was selected), for the others nothing.
+fn tick_overlay(c: &dyn Controller, m: &Costmap) -> crate::plot::Overlay {
+    let (ox, oy) = m.origin();
+    let (w, h) = m.size();
+    let r = m.resolution();
+    let nominal = match (c.candidates(), c.diagnostics().selected) {
+        (Some(buf), Some(i)) if i < buf.len() => (0..=buf.steps())
+            .map(|t| {
+                let s = buf.state(i, t);
+                (s[0], s[1])
+            })
+            .collect(),
+        _ => Vec::new(),
+    };
+    crate::plot::Overlay {
+        window: Some([ox, oy, ox + w as f64 * r, oy + h as f64 * r]),
+        nominal,
+    }
+}
+
 /// Run `config` on `scenario` with path recording and draw the path, the last tick's sampled
-/// trajectories and the obstacles into `png` (and, with `gif`, an animation of the run).
+/// trajectories, sensing window and chosen nominal, and the obstacles into `png` (and, with `gif`, an animation of the run).
 /// `bank` builds the C-Uniform bank for CU variants.
 #[allow(clippy::too_many_arguments)]
 pub fn run_with_picture(
@@ -164,8 +186,10 @@ pub fn run_with_picture(
     let mut frames: Vec<crate::plot::Frame> = Vec::new();
     let sim = scenario_sim(scenario);
     let period = sim.control_period;
-    let mut observe = |tick: usize, s: &State, c: &dyn Controller, _m: &Costmap| {
+    let mut overlay = crate::plot::Overlay::default();
+    let mut observe = |tick: usize, s: &State, c: &dyn Controller, m: &Costmap| {
         samples = sample_lines(c);
+        overlay = tick_overlay(c, m);
         driven.push(*s);
         if let Some(a) = gif {
             if tick % a.every == 0 {
@@ -173,6 +197,7 @@ pub fn run_with_picture(
                     time: tick as f64 * period,
                     path_len: driven.len(),
                     samples: samples[..samples.len().min(DRAWN_SAMPLES / 2)].to_vec(),
+                    overlay: overlay.clone(),
                 });
             }
         }
@@ -194,12 +219,13 @@ pub fn run_with_picture(
         ep.time,
         ep.path_length
     );
-    crate::plot::episodes(
+    crate::plot::episodes_with(
         png,
         &title,
         scenario,
         &[(ctrl.name().to_string(), ep.path.clone())],
         &samples,
+        &overlay,
     )?;
     if let Some(a) = gif {
         // The final frame shows the whole driven path.
@@ -207,6 +233,7 @@ pub fn run_with_picture(
             time: ep.time,
             path_len: driven.len(),
             samples: Vec::new(),
+            overlay: crate::plot::Overlay::default(),
         });
         let heading = format!("{} on {}", ctrl.name(), scenario.name);
         crate::plot::episode_gif(
