@@ -401,10 +401,14 @@ impl SystemConfig {
         let ls = &self.levelset;
         if !ls.subcell_divisor.is_finite()
             || (ls.subcell_divisor != 0.0 && ls.subcell_divisor < 2.0)
+            || ls.subcell_divisor > 1000.0
         {
             return Err(Error::config(
                 "levelset.subcell_divisor",
-                "must be 0 (centres only) or >= 2 (samples inside the cell)",
+                format!(
+                    "must be 0 (centres only) or in [2, 1000] (samples inside the cell), got {}",
+                    ls.subcell_divisor
+                ),
             ));
         }
         let max_angle = a.min.abs().max(a.max.abs());

@@ -134,3 +134,90 @@ fn demo_checks_its_arguments_before_any_work() {
     assert!(t.elapsed().as_secs() < 5, "took {:?}", t.elapsed());
     assert!(!out.exists(), "a partial output folder was left");
 }
+
+/// Finite values far past any physical meaning (found by `tools/fuzz-cli.py` accepted with
+/// exit 0) are refused, naming the field and its bound: temperatures, periods, covariances,
+/// tolerances and vehicle parameters.
+#[test]
+fn absurd_magnitudes_in_configs_and_flags_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let base = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/controllers/cu-mppi.toml"
+    ))
+    .unwrap();
+    let png = dir.path().join("o.png");
+    let png = png.to_str().unwrap();
+    // (line as in the file, its replacement, words the error must hold)
+    let cases: [(&str, &str, &[&str]); 6] = [
+        ("lambda = 0.5", "lambda = 1e308", &["mppi.lambda", "1e9"]),
+        (
+            "control_period = 0.1",
+            "control_period = 1e19",
+            &["model.control_period", "3600"],
+        ),
+        ("max_cov = 0.1", "max_cov = 1e38", &["svg.max_cov", "1e6"]),
+        ("lambda = 3.0", "lambda = 1e38", &["svg.lambda"]),
+        (
+            "tie_tolerance = 0.0",
+            "tie_tolerance = 1e38",
+            &["cu.tie_tolerance"],
+        ),
+        (
+            "wheelbase = 0.324",
+            "wheelbase = 1e38",
+            &["wheelbase", "1e6"],
+        ),
+    ];
+    for (i, (old, new, words)) in cases.iter().enumerate() {
+        assert!(base.contains(old), "{old}");
+        let text = base.replacen(old, new, 1);
+        let cfg = dir.path().join(format!("c{i}.toml"));
+        std::fs::write(&cfg, text).unwrap();
+        let out = cuniform(&[
+            "run",
+            "--goal",
+            "1,0,0",
+            "--time-limit",
+            "1",
+            "--controller-config",
+            cfg.to_str().unwrap(),
+            "--bank",
+            "uniform",
+            "--out",
+            png,
+        ]);
+        refused(&out, words);
+        assert!(!std::path::Path::new(png).exists(), "{new} wrote a picture");
+    }
+    let sys = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/ks-coarse.toml"
+    ))
+    .unwrap()
+    .replacen("subcell_divisor = 2.01", "subcell_divisor = 1e308", 1);
+    let cfg = dir.path().join("sys.toml");
+    std::fs::write(&cfg, sys).unwrap();
+    let ls = dir.path().join("o.cunls");
+    refused(
+        &cuniform(&[
+            "levelsets",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--out",
+            ls.to_str().unwrap(),
+        ]),
+        &["subcell_divisor", "1000"],
+    );
+    for (flag, v) in [
+        ("--heading-tolerance", "1e308"),
+        ("--heading-tolerance", "99999999999"),
+        ("--goal-tolerance", "18446744073709551615"),
+        ("--goal-tolerance", "1e308"),
+    ] {
+        refused(
+            &cuniform(&["run", "--goal", "1,0,0", flag, v, "--out", png]),
+            &[flag],
+        );
+    }
+}

@@ -99,6 +99,8 @@ def toml_nonsense(key, old, new):
     anywhere, magnitudes past 1e18 anywhere, and a negative value where the original was a
     non-negative integer (a count) or a positive number."""
     n = new.strip().lower()
+    if key == "seed":
+        return None  # any u64 is a valid seed
     if n in ("nan", "inf", "-inf"):
         return "%s = %s" % (key, new)
     try:
@@ -112,7 +114,8 @@ def toml_nonsense(key, old, new):
         ov = float(o)
     except ValueError:
         return None
-    if v < 0 and ov > 0:
+    # An action range may be one-sided (min = -30, max = -1 is a valid set of left turns).
+    if v < 0 and ov > 0 and key not in ("min", "max"):
         return "%s = %s (was %s)" % (key, new, o)
     return None
 
@@ -129,6 +132,8 @@ def mutate_toml(rng, text):
         new = rng.choice(HOSTILE)
         lines[i] = key + " = " + new
         why = toml_nonsense(key.strip(), old, new)
+        if why:
+            why = (why, lines[i])
     elif k == 7:
         del lines[rng.randrange(len(lines))]
     elif k == 8:
@@ -220,7 +225,10 @@ def mutated_toml(rng, t):
         t, why = mutate_toml(rng, t)
         if why:
             whys.append(why)
-    return t, whys
+    # A nonsense value counts only if its line survived the later mutations (a deleted line,
+    # or byte noise over it, leaves a valid file or a different error).
+    lines = set(t.split("\n"))
+    return t, [why for why, line in whys if line in lines]
 
 
 def make_case(seeds, rng, d, i):

@@ -132,14 +132,20 @@ fn task(a: &RunArgs) -> Result<Scenario> {
     };
     let goal = parse_pose("goal", goal)?;
     let start = parse_pose("start", &a.start)?;
-    if !(a.goal_tolerance.is_finite() && a.goal_tolerance > 0.0) {
-        return Err(Error::Input("--goal-tolerance must be positive".into()));
+    if !(a.goal_tolerance.is_finite() && a.goal_tolerance > 0.0 && a.goal_tolerance <= 1000.0) {
+        return Err(Error::Input(format!(
+            "--goal-tolerance must be in (0, 1000] m, got {}",
+            a.goal_tolerance
+        )));
     }
     if !(a.time_limit.is_finite() && a.time_limit > 0.0 && a.time_limit <= 3600.0) {
         return Err(Error::Input("--time-limit must be in (0, 3600] s".into()));
     }
-    if !a.heading_tolerance.is_finite() {
-        return Err(Error::Input("--heading-tolerance must be finite".into()));
+    if !(a.heading_tolerance.is_finite() && a.heading_tolerance <= 180.0) {
+        return Err(Error::Input(format!(
+            "--heading-tolerance must be at most 180 degrees (negative ignores the heading), got {}",
+            a.heading_tolerance
+        )));
     }
     let heading = (a.heading_tolerance >= 0.0).then_some(a.heading_tolerance);
     let mut sc = scenario::goal_task(start, goal, a.goal_tolerance, heading, a.time_limit);

@@ -12,6 +12,13 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::sync::Arc;
 
+/// Largest softmax temperature (`mppi.lambda`, `svg.*lambda`), control-cost weight and tie
+/// tolerance accepted: costs are f32 sums of at most a few million, so a larger value only
+/// flattens the weights (and one above f32's range would turn into infinity in the f32 paths).
+pub const MAX_TEMPERATURE: f64 = 1e9;
+/// Largest covariance or step size of SVG-MPPI accepted (rad^2 and rad; steering is bounded
+/// by a few radians, so anything larger is a typo).
+pub const MAX_COVARIANCE: f64 = 1e6;
 /// Which controller a config builds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -79,14 +86,17 @@ impl ModelParams {
 
     /// Validate the timing fields.
     pub fn validate(&self) -> Result<()> {
-        if !(self.control_period.is_finite() && self.control_period >= 0.0) {
+        if !(self.control_period.is_finite() && (0.0..=3600.0).contains(&self.control_period)) {
             return Err(Error::config(
                 "model.control_period",
-                "must be finite and >= 0",
+                format!("must be in [0, 3600] s, got {}", self.control_period),
             ));
         }
-        if !(self.dt.is_finite() && self.dt > 0.0) {
-            return Err(Error::config("model.dt", "must be finite and > 0"));
+        if !(self.dt.is_finite() && self.dt > 0.0 && self.dt <= 3600.0) {
+            return Err(Error::config(
+                "model.dt",
+                format!("must be in (0, 3600] s, got {}", self.dt),
+            ));
         }
         if self.steps == 0 || self.steps > MAX_STEPS {
             return Err(Error::config(
@@ -266,16 +276,23 @@ impl MppiParams {
                 return Err(Error::config(name, format!("must be in [0, 1e6], got {v}")));
             }
         }
-        if !(self.lambda.is_finite() && self.lambda > 0.0) {
-            return Err(Error::config("mppi.lambda", "must be finite and > 0"));
+        if !(self.lambda.is_finite() && self.lambda > 0.0 && self.lambda <= MAX_TEMPERATURE) {
+            return Err(Error::config(
+                "mppi.lambda",
+                format!("must be in (0, {MAX_TEMPERATURE:e}], got {}", self.lambda),
+            ));
         }
         if self.iterations == 0 || self.iterations > 1000 {
             return Err(Error::config("mppi.iterations", "must be 1 to 1000"));
         }
-        if !(self.control_cost.is_finite() && self.control_cost >= 0.0) {
+        if !(self.control_cost.is_finite() && (0.0..=MAX_TEMPERATURE).contains(&self.control_cost))
+        {
             return Err(Error::config(
                 "mppi.control_cost",
-                "must be finite and >= 0",
+                format!(
+                    "must be in [0, {MAX_TEMPERATURE:e}], got {}",
+                    self.control_cost
+                ),
             ));
         }
         Ok(())
@@ -309,8 +326,16 @@ impl CuParams {
                 format!("must be at most {MAX_SAMPLES}"),
             ));
         }
-        if !(self.tie_tolerance.is_finite() && self.tie_tolerance >= 0.0) {
-            return Err(Error::config("cu.tie_tolerance", "must be finite and >= 0"));
+        if !(self.tie_tolerance.is_finite()
+            && (0.0..=MAX_TEMPERATURE).contains(&self.tie_tolerance))
+        {
+            return Err(Error::config(
+                "cu.tie_tolerance",
+                format!(
+                    "must be in [0, {MAX_TEMPERATURE:e}], got {}",
+                    self.tie_tolerance
+                ),
+            ));
         }
         Ok(())
     }
@@ -416,8 +441,17 @@ impl SvgParams {
             ("svg.max_cov", self.max_cov),
         ];
         for (name, v) in pos {
-            if !(v.is_finite() && v > 0.0) {
-                return Err(Error::config(name, "must be finite and > 0"));
+            // Temperatures up to MAX_TEMPERATURE, covariances up to MAX_COVARIANCE.
+            let max = if name.ends_with("lambda") {
+                MAX_TEMPERATURE
+            } else {
+                MAX_COVARIANCE
+            };
+            if !(v.is_finite() && v > 0.0 && v <= max) {
+                return Err(Error::config(
+                    name,
+                    format!("must be in (0, {max:e}], got {v}"),
+                ));
             }
         }
         if !(0.0..=1.0).contains(&self.alpha) || !(0.0..1.0).contains(&self.non_biased_rate) {
@@ -426,8 +460,11 @@ impl SvgParams {
                 "alpha must be in [0, 1] and non_biased_rate in [0, 1)",
             ));
         }
-        if !(self.step_size.is_finite() && self.step_size >= 0.0) {
-            return Err(Error::config("svg.step_size", "must be finite and >= 0"));
+        if !(self.step_size.is_finite() && (0.0..=MAX_COVARIANCE).contains(&self.step_size)) {
+            return Err(Error::config(
+                "svg.step_size",
+                format!("must be in [0, {MAX_COVARIANCE:e}], got {}", self.step_size),
+            ));
         }
         if self.samples > MAX_SAMPLES
             || self.grad_samples > MAX_SAMPLES

@@ -99,8 +99,23 @@ impl PathCostParams {
                 ));
             }
         }
-        if !self.goal_tolerance.is_finite() || !self.heading_tolerance_deg.is_finite() {
-            return Err(Error::config("cost.goal_tolerance", "must be finite"));
+        if !(self.goal_tolerance.is_finite() && self.goal_tolerance <= 1000.0) {
+            return Err(Error::config(
+                "cost.goal_tolerance",
+                format!(
+                    "must be finite and at most 1000 m (negative = off), got {}",
+                    self.goal_tolerance
+                ),
+            ));
+        }
+        if !(self.heading_tolerance_deg.is_finite() && self.heading_tolerance_deg <= 180.0) {
+            return Err(Error::config(
+                "cost.heading_tolerance_deg",
+                format!(
+                    "must be finite and at most 180 (negative = off), got {}",
+                    self.heading_tolerance_deg
+                ),
+            ));
         }
         Ok(())
     }

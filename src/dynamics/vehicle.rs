@@ -11,6 +11,9 @@ use super::State;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 
+/// Largest magnitude of a vehicle parameter (wheelbase in m, speeds in m/s, turn rates in
+/// rad/s) accepted by [`Vehicle::validate`].
+pub const MAX_PHYSICAL: f64 = 1e6;
 /// Most control entries any vehicle has.
 pub const MAX_CONTROLS: usize = 2;
 
@@ -196,12 +199,14 @@ impl Vehicle {
     /// non-empty speed range, and at most pi/2 of heading change per step of `dt` (the range
     /// where the rollout engine's polynomial sin/cos is exact to f32 precision).
     pub fn validate(&self, dt: f64) -> Result<()> {
+        // Lengths (m), speeds (m/s) and rates (rad/s) above 1e6 are typos, and the f32
+        // rollout would lose them to overflow or rounding.
         let check = |name: &str, v: f64, positive: bool| -> Result<()> {
-            if !v.is_finite() || (positive && v <= 0.0) {
+            if !v.is_finite() || (positive && v <= 0.0) || v.abs() > MAX_PHYSICAL {
                 return Err(Error::config(
                     name,
                     format!(
-                        "must be finite{}, got {v}",
+                        "must be finite{} with magnitude at most {MAX_PHYSICAL:e}, got {v}",
                         if positive { " and > 0" } else { "" }
                     ),
                 ));

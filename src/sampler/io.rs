@@ -110,6 +110,9 @@ pub fn read_trajectories(path: &Path) -> Result<TrajectoryFile> {
     {
         return Err(r.error("non-finite state or action"));
     }
+    if let Some(v) = &system.vehicle {
+        check_kinematics(&t, v, system.dt).map_err(|m| r.error(m))?;
+    }
     Ok(TrajectoryFile {
         config,
         sampler,
@@ -118,11 +121,95 @@ pub fn read_trajectories(path: &Path) -> Result<TrajectoryFile> {
     })
 }
 
+/// Check that trajectories are ones the vehicle can drive: each starts at the origin (banks
+/// hold local trajectories), every action lies within the vehicle's bounds, and no step moves
+/// farther than the fastest speed times `dt` or turns more than the largest heading change of
+/// one step. A file whose checksum was re-sealed over edited values fails here instead of
+/// placing impossible candidates in front of the controller.
+fn check_kinematics(
+    t: &Trajectories,
+    v: &crate::dynamics::Vehicle,
+    dt: f64,
+) -> std::result::Result<(), String> {
+    use std::f64::consts::{PI, TAU};
+    let slack = |b: f64| b * (1.0 + 1e-6) + 1e-6;
+    let (lo, hi) = v.bounds();
+    let max_move = slack(v.max_abs_speed() * dt);
+    let max_turn = slack(v.max_heading_step(dt));
+    let dims = t.dims;
+    for i in 0..t.n {
+        let s = t.states_of(i);
+        if s[0].iter().any(|x| x.abs() > 1e-6) {
+            return Err(format!(
+                "trajectory {i} starts at {:?}, not at the origin",
+                s[0]
+            ));
+        }
+        for (k, u) in t.actions_of(i).chunks(dims).enumerate() {
+            for (d, &a) in u.iter().enumerate() {
+                let tol = 1e-6 * lo[d].abs().max(hi[d].abs()).max(1.0);
+                if !(lo[d] - tol..=hi[d] + tol).contains(&a) {
+                    return Err(format!(
+                        "trajectory {i}, step {k}: control {d} = {a} is outside the vehicle's \
+                         bounds [{}, {}]",
+                        lo[d], hi[d]
+                    ));
+                }
+            }
+        }
+        for (k, w) in s.windows(2).enumerate() {
+            let dist = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+            let turn = ((w[1][2] - w[0][2] + PI).rem_euclid(TAU) - PI).abs();
+            if dist > max_move || turn > max_turn {
+                return Err(format!(
+                    "trajectory {i}, step {k}: moves {dist:.6} m and turns {turn:.6} rad, more \
+                     than the vehicle can in {dt} s ({max_move:.6} m, {max_turn:.6} rad)"
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::config::resolve;
     use crate::sampler::{Sampler, UniformSampler};
+
+    /// Values a vehicle cannot drive are refused even with a valid checksum: a start away
+    /// from the origin, an action past the steering limit, a step that teleports.
+    #[test]
+    fn trajectories_the_vehicle_cannot_drive_are_refused() {
+        let sys = resolve("ks-coarse").unwrap();
+        let t = UniformSampler::new(&sys).sample(20, 15, 3).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("bank.traj");
+        let write = |t: &Trajectories| {
+            let f = TrajectoryFile {
+                config: sys.config.clone(),
+                sampler: "uniform".into(),
+                seed: 3,
+                trajectories: t.clone(),
+            };
+            write_trajectories(&f, &p).unwrap();
+            read_trajectories(&p)
+        };
+        assert!(write(&t).is_ok());
+        let w = t.steps + 1;
+        let mut start = t.clone();
+        start.states[3 * w][0] = 0.5;
+        let e = write(&start).unwrap_err().to_string();
+        assert!(e.contains("not at the origin"), "{e}");
+        let mut steer = t.clone();
+        steer.actions[5] = 1.0;
+        let e = write(&steer).unwrap_err().to_string();
+        assert!(e.contains("outside the vehicle's bounds"), "{e}");
+        let mut jump = t.clone();
+        jump.states[7 * w + 4][1] += 3.0;
+        let e = write(&jump).unwrap_err().to_string();
+        assert!(e.contains("more than the vehicle can"), "{e}");
+    }
 
     #[test]
     fn roundtrip_and_bad_files() {
