@@ -115,7 +115,8 @@ def toml_nonsense(key, old, new):
     except ValueError:
         return None
     # An action range may be one-sided (min = -30, max = -1 is a valid set of left turns).
-    if v < 0 and ov > 0 and key not in ("min", "max"):
+    # ... and a negative goal or heading tolerance is documented as "off".
+    if v < 0 and ov > 0 and key not in ("min", "max", "goal_tolerance", "heading_tolerance_deg"):
         return "%s = %s (was %s)" % (key, new, o)
     return None
 
@@ -280,7 +281,9 @@ def make_case(seeds, rng, d, i):
     v = rng.choice(HOSTILE_FLAG)
     args[j] = v
     args = [a.replace("OUTDIR", out("d")).replace("OUT.", out("x") + ".") for a in args]
-    nonsense = v in NONSENSE and args[j - 1] not in ("--seed",)
+    # Any u64 is a seed; a negative --heading-tolerance is documented as "ignore the heading".
+    nonsense = v in NONSENSE and args[j - 1] not in ("--seed",) and not (
+        args[j - 1] == "--heading-tolerance" and v == "-1")
     return "flag:" + args[0], args, ["%s %s" % (args[j - 1], v)] if nonsense else []
 
 
