@@ -412,6 +412,20 @@ impl SystemConfig {
             ));
         }
         let max_angle = a.min.abs().max(a.max.abs());
+        // The vehicles' controllers and simulator bound the steering (turn rate) by one limit,
+        // +-max; an asymmetric range would be silently widened there while the level sets use
+        // it as given, so it is refused.
+        if matches!(d.model.as_str(), "bicycle" | "unicycle" | "dubins")
+            && (a.min + a.max).abs() > 1e-9 * max_angle.max(1.0)
+        {
+            return Err(Error::config(
+                "actions.min",
+                format!(
+                    "the {} vehicle needs a symmetric range (min = -max), got [{}, {}]",
+                    d.model, a.min, a.max
+                ),
+            ));
+        }
         let vehicle = match d.model.as_str() {
             "bicycle" if speeds.is_empty() => Some(Vehicle::Bicycle {
                 speed,
@@ -699,6 +713,26 @@ mod tests {
         let d = resolve("dubins").unwrap();
         assert_eq!(d.steps, 10);
         assert_eq!(d.actions.len(), 5);
+    }
+
+    /// A vehicle's steering range is one limit, +-max: an asymmetric range, which the
+    /// controllers would widen, is refused (the planar random walk keeps any range).
+    #[test]
+    fn vehicles_refuse_an_asymmetric_range() {
+        let text =
+            include_str!("../configs/ks-coarse.toml").replacen("max = 30.0", "max = -1.0", 1);
+        let e = SystemConfig::from_toml(&text, Path::new("x.toml"))
+            .unwrap()
+            .build()
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("symmetric range"), "{e}");
+        let text =
+            include_str!("../configs/random-walk.toml").replacen("max = 1.0", "max = 0.5", 1);
+        assert!(SystemConfig::from_toml(&text, Path::new("x.toml"))
+            .unwrap()
+            .build()
+            .is_ok());
     }
 
     #[test]
