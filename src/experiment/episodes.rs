@@ -77,6 +77,23 @@ pub struct EpisodeRow {
 }
 
 impl EpisodeRow {
+    /// The first measured figure (time, path length, control times) that is not finite and
+    /// non-negative, as a message; `None` for a valid row. Journals and `report merge` both
+    /// refuse such rows.
+    pub fn bad_figure(&self) -> Option<String> {
+        [
+            ("time", self.time),
+            ("path_length", self.path_length),
+            ("control_median_ms", self.control_median_ms),
+            ("control_max_ms", self.control_max_ms),
+        ]
+        .into_iter()
+        .find(|(_, v)| !(v.is_finite() && *v >= 0.0))
+        .map(|(name, v)| format!("{name} {v} is not finite and >= 0"))
+    }
+}
+
+impl EpisodeRow {
     /// Whether the episode succeeded.
     pub fn success(&self) -> bool {
         self.outcome == Outcome::Success
@@ -261,15 +278,8 @@ fn read_journal(
                 ),
             ));
         }
-        for (name, v) in [
-            ("time", r.time),
-            ("path_length", r.path_length),
-            ("control_median_ms", r.control_median_ms),
-            ("control_max_ms", r.control_max_ms),
-        ] {
-            if !(v.is_finite() && v >= 0.0) {
-                return Err(bad(n, format!("{name} {v} is not finite and >= 0")));
-            }
+        if let Some(why) = r.bad_figure() {
+            return Err(bad(n, why));
         }
         if done.insert(l.job, l.row).is_some() {
             return Err(bad(n, format!("job {} appears twice", l.job)));

@@ -520,18 +520,8 @@ fn check_row(r: &EpisodeRow, experiment: &str, shard: &str) -> Result<()> {
             crate::scenario::barn::WORLD_COUNT - 1
         )));
     }
-    for (name, v) in [
-        ("time", r.time),
-        ("path_length", r.path_length),
-        ("control_median_ms", r.control_median_ms),
-        ("control_max_ms", r.control_max_ms),
-    ] {
-        if !(v.is_finite() && v >= 0.0) {
-            return Err(Error::Input(format!(
-                "{}: {name} {v} is not finite and >= 0",
-                what()
-            )));
-        }
+    if let Some(why) = r.bad_figure() {
+        return Err(Error::Input(format!("{}: {why}", what())));
     }
     Ok(())
 }

@@ -44,8 +44,9 @@ impl Default for Footprint {
 }
 
 impl Footprint {
-    /// Whether the footprint at `pose` overlaps `circle`.
-    pub fn hits(&self, pose: &State, c: &Circle) -> bool {
+    /// The vector from the footprint point nearest to `c`'s centre to that centre, in the
+    /// rectangle's frame (zero when the centre lies inside the rectangle).
+    fn gap_to_centre(&self, pose: &State, c: &Circle) -> (f64, f64) {
         let (s, co) = pose[2].sin_cos();
         let cx = pose[0] + co * self.center_offset;
         let cy = pose[1] + s * self.center_offset;
@@ -56,7 +57,13 @@ impl Footprint {
         let ly = -s * dx + co * dy;
         let qx = lx.clamp(-self.length / 2.0, self.length / 2.0);
         let qy = ly.clamp(-self.width / 2.0, self.width / 2.0);
-        (lx - qx).powi(2) + (ly - qy).powi(2) < c.r * c.r
+        (lx - qx, ly - qy)
+    }
+
+    /// Whether the footprint at `pose` overlaps `circle`.
+    pub fn hits(&self, pose: &State, c: &Circle) -> bool {
+        let (gx, gy) = self.gap_to_centre(pose, c);
+        gx.powi(2) + gy.powi(2) < c.r * c.r
     }
 
     /// Distance (m) from the nearest point of the footprint at `pose` to the edge of `circle`:
@@ -64,16 +71,8 @@ impl Footprint {
     /// (exact for the rectangle). Negative when they overlap; `-r` when the centre lies inside
     /// the rectangle.
     pub fn distance_to_circle(&self, pose: &State, c: &Circle) -> f64 {
-        let (s, co) = pose[2].sin_cos();
-        let cx = pose[0] + co * self.center_offset;
-        let cy = pose[1] + s * self.center_offset;
-        let dx = c.x - cx;
-        let dy = c.y - cy;
-        let lx = co * dx + s * dy;
-        let ly = -s * dx + co * dy;
-        let qx = lx.clamp(-self.length / 2.0, self.length / 2.0);
-        let qy = ly.clamp(-self.width / 2.0, self.width / 2.0);
-        (lx - qx).hypot(ly - qy) - c.r
+        let (gx, gy) = self.gap_to_centre(pose, c);
+        gx.hypot(gy) - c.r
     }
 
     /// Radius of the smallest disc around the reference point that holds the footprint.
