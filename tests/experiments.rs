@@ -15,16 +15,7 @@ fn bank(steps: usize) -> cuniform::Result<Arc<TrajectoryBank>> {
 fn opts(out: &std::path::Path) -> SuiteOptions<'static> {
     SuiteOptions {
         quick: true,
-        shard: Shard::ALL,
-        out: out.to_path_buf(),
-        show: false,
-        bank: &bank,
-        trials: None,
-        kinds: None,
-        layouts: None,
-        sigmas: None,
-        system: None,
-        ablation: false,
+        ..SuiteOptions::new(out, &bank)
     }
 }
 
@@ -46,16 +37,10 @@ fn barn_quick_runs_on_speed_controlled_vehicles() {
         let builder = |steps: usize| uniform_bank_for(&sys, steps);
         let o = SuiteOptions {
             quick: true,
-            shard: Shard::ALL,
-            out: dir.path().to_path_buf(),
-            show: false,
-            bank: &builder,
             trials: Some(1),
             kinds: Some(vec![ControllerKind::Mppi, ControllerKind::CuMppi]),
-            layouts: None,
-            sigmas: None,
             system: Some(sys.clone()),
-            ablation: false,
+            ..SuiteOptions::new(dir.path(), &builder)
         };
         let res = suite::barn(&o).unwrap();
         assert!(!res.rows.is_empty(), "{name}");
@@ -117,6 +102,46 @@ fn dynamic_quick() {
     let r = suite::dynamic(&opts(dir.path())).unwrap();
     assert_eq!(r.rows.len(), 2);
     eprintln!("{}", suite::table(&r));
+}
+
+#[test]
+fn sample_and_sigma_filters_pick_the_methods_and_bad_values_are_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let o = SuiteOptions {
+        samples: Some(vec![300, 400]),
+        sigmas: Some(vec![0.2]),
+        ..opts(dir.path())
+    };
+    let r = suite::dynamic(&o).unwrap();
+    let mut names: Vec<&str> = r.rows.iter().map(|r| r.method.as_str()).collect();
+    names.sort();
+    assert_eq!(
+        names,
+        [
+            "cu_mppi/s0.20/k300/std",
+            "cu_mppi/s0.20/k400/std",
+            "mppi/s0.20/k300/std",
+            "mppi/s0.20/k400/std",
+        ]
+    );
+    for (samples, sigmas, want) in [
+        (vec![1], vec![0.1], "sample count"),
+        (vec![usize::MAX], vec![0.1], "sample count"),
+        (vec![], vec![0.1], "must not be empty"),
+        (vec![300], vec![f64::NAN], "mppi.sigma"),
+        (vec![300], vec![-1.0], "mppi.sigma"),
+    ] {
+        let bad = tempfile::tempdir().unwrap();
+        let o = SuiteOptions {
+            samples: Some(samples.clone()),
+            sigmas: Some(sigmas.clone()),
+            ..opts(bad.path())
+        };
+        let e = suite::dynamic(&o).unwrap_err().to_string();
+        assert!(e.contains(want), "{samples:?} {sigmas:?}: {e}");
+        // Nothing ran, so nothing was written.
+        assert_eq!(std::fs::read_dir(bad.path()).unwrap().count(), 0, "{e}");
+    }
 }
 
 #[test]

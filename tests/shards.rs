@@ -20,15 +20,7 @@ fn opts(out: &Path, shard: Shard) -> SuiteOptions<'static> {
     SuiteOptions {
         quick: true,
         shard,
-        out: out.to_path_buf(),
-        show: false,
-        bank: &bank,
-        trials: None,
-        kinds: None,
-        layouts: None,
-        sigmas: None,
-        system: None,
-        ablation: false,
+        ..SuiteOptions::new(out, &bank)
     }
 }
 

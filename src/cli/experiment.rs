@@ -79,6 +79,11 @@ pub struct SuiteArgs {
     /// Only these Sigma values (comma-separated), instead of the experiment's.
     #[arg(long, value_delimiter = ',')]
     pub sigmas: Option<Vec<f64>>,
+    /// Only these sample counts K (comma-separated, each 2 to 4 194 304), instead of the
+    /// experiment's (C2C 2500, sudden obstacles 5000 and 2500, BARN 1500). A CU method
+    /// gives half of K to its C-Uniform candidates and half to MPPI.
+    #[arg(long, value_delimiter = ',')]
+    pub samples: Option<Vec<usize>>,
     /// Only these controllers (comma-separated).
     #[arg(long, value_delimiter = ',', value_parser = ControllerParser)]
     pub controllers: Option<Vec<ControllerKind>>,
@@ -160,6 +165,7 @@ pub fn run(c: &ExperimentCommand) -> Result<()> {
         kinds: a.controllers.clone(),
         layouts: a.layouts,
         sigmas: a.sigmas.clone(),
+        samples: a.samples.clone(),
         system,
         ablation: a.ablation,
     };

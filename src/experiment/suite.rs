@@ -42,6 +42,9 @@ pub struct SuiteOptions<'a> {
     pub layouts: Option<usize>,
     /// Restrict the Sigma values (`None`: the experiment's).
     pub sigmas: Option<Vec<f64>>,
+    /// Restrict the sample counts K (`None`: the experiment's, e.g. 5000 and 2500 in the
+    /// sudden-obstacle experiment).
+    pub samples: Option<Vec<usize>>,
     /// Run every method on this vehicle (its dynamics, action bounds and dt) instead of the
     /// paper's car; the bank builder must then build banks for it.
     pub system: Option<crate::config::System>,
@@ -122,7 +125,31 @@ fn with_ablation(o: &SuiteOptions<'_>, mut ms: Vec<Method>) -> Result<Vec<Method
     Ok(ms)
 }
 
-impl SuiteOptions<'_> {
+impl<'a> SuiteOptions<'a> {
+    /// The paper's full experiment into `out` with CU banks from `bank`: every method, Sigma,
+    /// sample count and trial, one shard, no progress bars, no ablation. Change fields with
+    /// struct-update syntax (`SuiteOptions { quick: true, ..SuiteOptions::new(out, &bank) }`).
+    pub fn new(out: impl Into<PathBuf>, bank: &'a BankBuilder<'a>) -> Self {
+        SuiteOptions {
+            quick: false,
+            shard: Shard::ALL,
+            out: out.into(),
+            show: false,
+            bank,
+            trials: None,
+            kinds: None,
+            layouts: None,
+            sigmas: None,
+            samples: None,
+            system: None,
+            ablation: false,
+        }
+    }
+
+    fn samples<'k>(&'k self, default: &'k [usize]) -> &'k [usize] {
+        self.samples.as_deref().unwrap_or(default)
+    }
+
     fn kinds<'k>(&'k self, default: &'k [ControllerKind]) -> &'k [ControllerKind] {
         self.kinds.as_deref().unwrap_or(default)
     }
@@ -147,6 +174,20 @@ fn methods(
         Some(s) => crate::config::steps_for(steps as f64 * 0.2, s.dt).max(1),
         None => steps,
     };
+    if sigmas.is_empty() || samples.is_empty() {
+        return Err(Error::Input(
+            "the Sigma and sample-count lists must not be empty".into(),
+        ));
+    }
+    if let Some(&k) = samples
+        .iter()
+        .find(|&&k| !(2..=crate::control::MAX_SAMPLES).contains(&k))
+    {
+        return Err(Error::Input(format!(
+            "a sample count K must be 2 to {} (a CU method splits it in two), got {k}",
+            crate::control::MAX_SAMPLES
+        )));
+    }
     let mut out = Vec::new();
     let mut shared: Option<Arc<TrajectoryBank>> = None;
     for &kind in kinds {
@@ -160,19 +201,23 @@ fn methods(
                     c.model.steps = steps;
                     c.mppi.sigma = sigma;
                     c.mppi.sigma_is_variance = variance;
-                    let b = if registry::info(kind).needs_bank {
-                        // K trajectories in all: half C-Uniform candidates, half MPPI samples.
+                    if registry::info(kind).needs_bank {
                         c.cu.samples = k / 2;
                         c.mppi.samples = k - k / 2;
+                    } else if kind == ControllerKind::SvgMppi {
+                        c.svg.samples = k;
+                    } else {
+                        c.mppi.samples = k;
+                    }
+                    // Every value is checked before a bank is built or an episode runs.
+                    c.validate()?;
+                    let b = if registry::info(kind).needs_bank {
+                        // K trajectories in all: half C-Uniform candidates, half MPPI samples.
                         if shared.is_none() {
                             shared = Some(bank(steps)?);
                         }
                         shared.clone()
-                    } else if kind == ControllerKind::SvgMppi {
-                        c.svg.samples = k;
-                        None
                     } else {
-                        c.mppi.samples = k;
                         None
                     };
                     let reading = if variance { "var" } else { "std" };
@@ -228,7 +273,7 @@ pub fn c2c(o: &SuiteOptions<'_>) -> Result<Results> {
     let ms = methods(
         o.kinds(&kinds),
         o.sigmas(sigmas),
-        &[2500],
+        o.samples(&[2500]),
         readings,
         steps,
         o.bank,
@@ -269,7 +314,7 @@ pub fn dynamic(o: &SuiteOptions<'_>) -> Result<Results> {
     let ms = methods(
         o.kinds(&kinds),
         o.sigmas(sigmas),
-        samples,
+        o.samples(samples),
         &[false],
         15,
         o.bank,
@@ -296,7 +341,7 @@ pub fn barn(o: &SuiteOptions<'_>) -> Result<Results> {
     let ms = methods(
         o.kinds(&kinds),
         o.sigmas(sigmas),
-        &[1500],
+        o.samples(&[1500]),
         &[false],
         15,
         o.bank,
