@@ -8,10 +8,12 @@
 //! controller's model; both skip state 0 by default so the costs are comparable. A bank
 //! shorter than the horizon has its last control repeated for the nominal.
 
+use super::fast;
 use super::mppi::MppiCore;
-use super::noise::{FastRng, Noise};
+use super::noise::{FastRng, Noise, NoiseRng};
 use super::rollout::{
-    cost_block, cost_lanes_block, run_inline, RolloutModel, Rollouts, TrajBuffer, SAMPLE_BLOCK,
+    cost_block, cost_placed_lanes_block, run_inline, RolloutModel, Rollouts, TrajBuffer,
+    SAMPLE_BLOCK,
 };
 use super::{
     check_state, mix_seed, shift_by_dims, Command, Controller, ControllerConfig, CuParams,
@@ -23,7 +25,7 @@ use crate::error::{Error, Result};
 use crate::sampler::TrajectoryBank;
 use rand::Rng;
 use rayon::prelude::*;
-use std::sync::Arc;
+use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
 /// CU-MPPI with Gaussian noise; [`super::CuLogMppi`] uses the same code with log-MPPI noise.
@@ -38,7 +40,13 @@ pub struct CuMppi {
     tick: u64,
     scratch: Vec<usize>,
     idx: Vec<usize>,
-    placed: TrajBuffer,
+    /// The pose the last tick's candidates were drawn at.
+    pose: State,
+    /// The last tick's candidates placed at `pose`, written when first asked for (the lane
+    /// kernels score them without placing them in memory).
+    placed: OnceLock<TrajBuffer>,
+    /// The last placed buffer, kept for its allocation.
+    spare: TrajBuffer,
     placed_u: Vec<f32>,
     evals: Vec<Eval>,
     prev: Vec<f64>,
@@ -88,7 +96,9 @@ impl CuMppi {
             tick: 0,
             scratch: Vec::new(),
             idx: Vec::with_capacity(n),
-            placed: TrajBuffer::new(n, t),
+            pose: [0.0; 3],
+            placed: OnceLock::new(),
+            spare: TrajBuffer::new(n, t),
             placed_u: Vec::with_capacity(n * t * dims),
             evals: vec![Eval::default(); n + 1],
             prev,
@@ -135,45 +145,81 @@ impl Controller for CuMppi {
             self.idx.extend(0..n_req.min(self.bank.len()));
         }
         let n = self.idx.len();
-        let horizon = self.core.steps();
-        self.bank
-            .place_prefix(&self.idx, state, horizon, &mut self.placed)?;
-        let steps = self.placed.steps();
+        self.bank.check_place(&self.idx, state)?;
+        self.pose = *state;
+        let steps = self.core.steps().min(self.bank.steps());
         let dims = self.core.dims;
-        let stride = TrajBuffer::stride(steps);
-        // The candidates' controls, so cost terms that see controls score them too.
-        self.placed_u.clear();
-        let ahead = TrajectoryBank::PREFETCH_AHEAD;
-        for (j, &i) in self.idx.iter().enumerate() {
-            if let Some(&next) = self.idx.get(j + ahead) {
-                crate::simd::prefetch(self.bank.actions_of(next));
-            }
-            self.placed_u
-                .extend_from_slice(&self.bank.actions_of(i)[..steps * dims]);
-        }
         self.evals.resize(n + 1, Eval::default());
-        let placed = self.placed.data_mut();
-        let evals = &mut self.evals[..n];
-        let row = SAMPLE_BLOCK * steps * dims;
         let level = self.core.rollouts.simd;
-        let lanes = cost.lanes();
-        let work = |((s, u), e): ((&[f32], &[f32]), &mut [Eval])| match &lanes {
-            // J in SIMD lanes (bit-identical to the per-trajectory path).
-            Some(j) => cost_lanes_block(level, j, steps, s, e),
-            None => cost_block(cost, steps, s, u, dims, e),
-        };
-        if run_inline(n) {
-            placed
-                .chunks(SAMPLE_BLOCK * stride)
-                .zip(self.placed_u.chunks(row))
-                .zip(evals.chunks_mut(SAMPLE_BLOCK))
-                .for_each(work);
-        } else {
-            placed
-                .par_chunks(SAMPLE_BLOCK * stride)
-                .zip(self.placed_u.par_chunks(row))
-                .zip(evals.par_chunks_mut(SAMPLE_BLOCK))
-                .for_each(work);
+        let inline = run_inline(n);
+        let bank = &*self.bank;
+        let idx = &self.idx[..];
+        let evals = &mut self.evals[..n];
+        let b = SAMPLE_BLOCK;
+        match cost.lanes() {
+            // J in SIMD lanes, each candidate placed in registers as it is scored
+            // (bit-identical to placing, then the per-trajectory path); the placed states
+            // are only written if `candidates` asks for them.
+            Some(j) => {
+                let mut spare = self.placed.take().unwrap_or_default();
+                spare.resize(0, steps);
+                self.spare = spare;
+                let (local, bank_steps) = (bank.local_states(), bank.steps());
+                // With the fast path on (`mppi.noise_rng = "philox"` on an AVX2 CPU) the
+                // candidates are scored by its FMA kernel, the same to a tolerance.
+                let fast = self.core.noise_rng == NoiseRng::Philox && fast::available(level);
+                let work = |(ids, e): (&[usize], &mut [Eval])| {
+                    if fast {
+                        fast::score_placed(&j, local, bank_steps, ids, state, steps, e);
+                    } else {
+                        cost_placed_lanes_block(level, &j, local, bank_steps, ids, state, steps, e);
+                    }
+                };
+                if inline {
+                    idx.chunks(b).zip(evals.chunks_mut(b)).for_each(work);
+                } else {
+                    idx.par_chunks(b)
+                        .zip(evals.par_chunks_mut(b))
+                        .for_each(work);
+                }
+            }
+            // Cost terms that see controls: each block of candidates is placed, its controls
+            // copied, and scored while it is still in cache.
+            None => {
+                let mut placed = self
+                    .placed
+                    .take()
+                    .unwrap_or_else(|| std::mem::take(&mut self.spare));
+                placed.resize(n, steps);
+                let stride = TrajBuffer::stride(steps);
+                let bs = b * stride;
+                let row = steps * dims;
+                self.placed_u.resize(n * row, 0.0);
+                let us = &mut self.placed_u[..];
+                let data = placed.data_mut();
+                // One block: (indices, placed states, controls), evaluations.
+                type Block<'b> = ((&'b [usize], &'b mut [f32]), &'b mut [f32]);
+                let work = |((ids_s, u), e): (Block<'_>, &mut [Eval])| {
+                    let (ids, s) = ids_s;
+                    bank.place_rows(ids, state, steps, s);
+                    bank.copy_actions(ids, row, u);
+                    cost_block(cost, steps, s, u, dims, e);
+                };
+                if inline {
+                    idx.chunks(b)
+                        .zip(data.chunks_mut(bs))
+                        .zip(us.chunks_mut(b * row))
+                        .zip(evals.chunks_mut(b))
+                        .for_each(work);
+                } else {
+                    idx.par_chunks(b)
+                        .zip(data.par_chunks_mut(bs))
+                        .zip(us.par_chunks_mut(b * row))
+                        .zip(evals.par_chunks_mut(b))
+                        .for_each(work);
+                }
+                self.placed = OnceLock::from(placed);
+            }
         }
 
         // 2. The previous optimum, shifted, as candidate N.
@@ -258,7 +304,15 @@ impl Controller for CuMppi {
     }
 
     fn candidates(&self) -> Option<&TrajBuffer> {
-        Some(&self.placed)
+        Some(self.placed.get_or_init(|| {
+            let mut out = TrajBuffer::new(0, self.core.steps().min(self.bank.steps()));
+            // The last tick checked its indices and pose (none before the first tick).
+            let placed = self
+                .bank
+                .place_prefix(&self.idx, &self.pose, self.core.steps(), &mut out);
+            debug_assert!(placed.is_ok(), "{placed:?}");
+            out
+        }))
     }
 
     fn reset(&mut self) {

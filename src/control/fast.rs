@@ -162,6 +162,35 @@ pub fn run_block(
     noise_ns
 }
 
+/// Score bank trajectories `idx` of a bank's robot-frame states `local` (the
+/// [`crate::trajectory::TrajBuffer`] layout with `bank_steps` steps) placed at `pose`, over
+/// their first `steps` steps, with the fast path's J: the candidate scoring of CU-MPPI when
+/// the fast path is on. Same to a tolerance as placing them (`TrajectoryBank::place`) and
+/// [`super::rollout::cost_lanes_block`] (FMA in the placement and in J).
+///
+/// # Panics
+/// If AVX2 + FMA are not available, or an index or `steps` is out of the bank's range.
+#[allow(clippy::too_many_arguments)]
+pub fn score_placed(
+    cost: &PathCost<'_>,
+    local: &[f32],
+    bank_steps: usize,
+    idx: &[usize],
+    pose: &State,
+    steps: usize,
+    evals: &mut [Eval],
+) {
+    assert!(available(SimdLevel::Avx2), "the fast path needs AVX2 + FMA");
+    let src = 5 * (bank_steps + 1);
+    assert!(steps <= bank_steps && evals.len() <= idx.len());
+    assert!(idx.iter().all(|&i| (i + 1) * src <= local.len()));
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX2 and FMA were detected above; the ranges were checked.
+    unsafe {
+        avx2::score_placed(cost, local, bank_steps, idx, *pose, steps, evals)
+    }
+}
+
 /// Softmax weights of `evals` (temperature `lambda`, f32, vectorised) and the update
 /// `acc[j] = sum_k w_k dev[k][j]` over the lane-major deviations of [`run_block`]
 /// (`dev[((k / 8) * row + j) * 8 + k % 8]`). Weights whose un-normalised value is below 1e-12
@@ -200,7 +229,8 @@ pub fn weights_update(
 #[allow(clippy::too_many_arguments)]
 pub mod avx2 {
     use super::{FastBatch, GROUP};
-    use crate::cost::Eval;
+    use crate::cost::{Eval, PathCost};
+    use crate::dynamics::State;
     use std::arch::x86_64::*;
 
     /// A vector of eight f32.
@@ -608,6 +638,161 @@ pub mod avx2 {
         acc.active = _mm256_andnot_ps(stop, a);
     }
 
+    /// J's constants of `cost`, broadcast.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn consts(cost: &PathCost<'_>) -> Consts {
+        let pc = cost.consts();
+        let cm = cost.costmap();
+        let (inv_res, off_x, off_y, width, height) = cm.index_consts();
+        let cells = cm.cells();
+        Consts {
+            gx: set(pc.goal[0]),
+            gy: set(pc.goal[1]),
+            gc: set(pc.goal[2]),
+            gs: set(pc.goal[3]),
+            wx: set(pc.goal_w[0]),
+            wy: set(pc.goal_w[1]),
+            wh: set(pc.goal_w[2]),
+            tol2: set(pc.tol2),
+            cos_tol: set(pc.cos_tol),
+            w_obs: set(pc.w_obs),
+            w_goal: set(pc.w_goal),
+            coll_stage: set(pc.w_obs * pc.c_coll),
+            w_term: set(pc.w_term),
+            inv_res: set(inv_res),
+            off_x: set(off_x),
+            off_y: set(off_y),
+            // An empty map: every lane is outside.
+            width: _mm256_set1_epi32(if cells.is_empty() { 0 } else { width as i32 }),
+            height: _mm256_set1_epi32(if cells.is_empty() { 0 } else { height as i32 }),
+            outside: set(cm.outside_cost()),
+        }
+    }
+
+    /// Write the finished cost and collision flag of a group's first `lanes` lanes.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn finish(k: &Consts, acc: &Acc, lanes: usize, evals: &mut [Eval]) {
+        // Active lanes add the terminal term of their smallest goal cost.
+        let mg = acc.min_goal;
+        let fin_mg = _mm256_and_ps(mg, _mm256_cmp_ps::<_CMP_LT_OQ>(mg, set(f32::INFINITY)));
+        let open = _mm256_fmadd_ps(k.w_term, fin_mg, acc.j);
+        let cost = _mm256_blendv_ps(acc.cost, open, acc.active);
+        let mut cs = [0f32; GROUP];
+        let mut fl = [0f32; GROUP];
+        // SAFETY: both arrays hold eight floats.
+        unsafe {
+            _mm256_storeu_ps(cs.as_mut_ptr(), cost);
+            _mm256_storeu_ps(fl.as_mut_ptr(), acc.collided);
+        }
+        for l in 0..lanes {
+            evals[l] = Eval {
+                cost: cs[l],
+                collided: fl[l].to_bits() != 0,
+            };
+        }
+    }
+
+    /// The fresh accumulator of a group: every lane active, nothing scored.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn fresh() -> Acc {
+        Acc {
+            j: set(0.0),
+            min_goal: set(f32::INFINITY),
+            cost: set(0.0),
+            active: _mm256_castsi256_ps(_mm256_set1_epi32(-1)),
+            collided: set(0.0),
+        }
+    }
+
+    /// The bank-candidate scoring of [`super::score_placed`]: each group of eight
+    /// trajectories is read eight steps at a time per channel, transposed in registers,
+    /// placed at the pose with FMA and scored.
+    ///
+    /// # Safety
+    /// AVX2 + FMA; every `idx` below `local.len() / (5 * (bank_steps + 1))`,
+    /// `steps <= bank_steps`, `evals.len() <= idx.len()`.
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn score_placed(
+        cost: &PathCost<'_>,
+        local: &[f32],
+        bank_steps: usize,
+        idx: &[usize],
+        pose: State,
+        steps: usize,
+        evals: &mut [Eval],
+    ) {
+        let k = consts(cost);
+        let cells = cost.costmap().cells();
+        let start = cost.consts().start;
+        let (sw, w) = (bank_steps + 1, steps + 1);
+        let src = 5 * sw;
+        let (ps, pc) = pose[2].sin_cos();
+        let (px, py, ps, pc) = (
+            set(pose[0] as f32),
+            set(pose[1] as f32),
+            set(ps as f32),
+            set(pc as f32),
+        );
+        let n = evals.len();
+        let offsets = [0, sw, 3 * sw, 4 * sw];
+        let mut g = 0;
+        while g < n {
+            let lanes = GROUP.min(n - g);
+            // Requests for the rows of the group after next (random places of a large bank).
+            for &i in idx.iter().skip(g + 2 * GROUP).take(GROUP) {
+                crate::simd::prefetch(&local[i * src..(i + 1) * src]);
+            }
+            // Lanes past a partial group's end read its last trajectory (never written out).
+            let mut rows = [0usize; GROUP];
+            for (l, r) in rows.iter_mut().enumerate() {
+                *r = idx[g + l.min(lanes - 1)] * src;
+            }
+            let mut acc = fresh();
+            let mut t0 = 0;
+            while t0 < w && _mm256_movemask_ps(acc.active) != 0 {
+                let m = GROUP.min(w - t0);
+                // ch[c][i]: channel c (x, y, cos, sin) of step t0 + i, one lane per trajectory.
+                let mut ch = [[set(0.0); GROUP]; 4];
+                for (c, &off) in offsets.iter().enumerate() {
+                    let mut r = [set(0.0); GROUP];
+                    for (l, v) in r.iter_mut().enumerate() {
+                        let at = rows[l] + off + t0;
+                        *v = if m == GROUP {
+                            // SAFETY: at + 8 <= rows[l] + off + w <= the row's end.
+                            unsafe { _mm256_loadu_ps(local.as_ptr().add(at)) }
+                        } else {
+                            let mut tmp = [0f32; GROUP];
+                            tmp[..m].copy_from_slice(&local[at..at + m]);
+                            // SAFETY: tmp holds eight floats.
+                            unsafe { _mm256_loadu_ps(tmp.as_ptr()) }
+                        };
+                    }
+                    ch[c] = transpose8(&r);
+                }
+                let [cx, cy, cc, cs] = &ch;
+                for (i, (((&a, &b), &lc), &ls)) in
+                    cx.iter().zip(cy).zip(cc).zip(cs).take(m).enumerate()
+                {
+                    let t = t0 + i;
+                    if t < start {
+                        continue;
+                    }
+                    let x = _mm256_fnmadd_ps(ps, b, _mm256_fmadd_ps(pc, a, px));
+                    let y = _mm256_fmadd_ps(pc, b, _mm256_fmadd_ps(ps, a, py));
+                    let c = _mm256_fmsub_ps(pc, lc, _mm256_mul_ps(ps, ls));
+                    let s = _mm256_fmadd_ps(ps, lc, _mm256_mul_ps(pc, ls));
+                    score(&k, cells, &mut acc, set((steps - t) as f32), x, y, c, s);
+                }
+                t0 += m;
+            }
+            finish(&k, &acc, lanes, &mut evals[g..g + lanes]);
+            g += lanes;
+        }
+    }
+
     /// Transpose an 8 x 8 block: `r[i]` lane `l` becomes output `l` lane `i`.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
@@ -695,32 +880,9 @@ pub mod avx2 {
         let stride = 5 * w;
         let (vdt, kk, dt) = model.lane_consts();
         let kc = (set(vdt), set(kk), set(dt));
+        let k = consts(p.cost);
         let pc = p.cost.consts();
-        let cm = p.cost.costmap();
-        let (inv_res, off_x, off_y, width, height) = cm.index_consts();
-        let cells = cm.cells();
-        let k = Consts {
-            gx: set(pc.goal[0]),
-            gy: set(pc.goal[1]),
-            gc: set(pc.goal[2]),
-            gs: set(pc.goal[3]),
-            wx: set(pc.goal_w[0]),
-            wy: set(pc.goal_w[1]),
-            wh: set(pc.goal_w[2]),
-            tol2: set(pc.tol2),
-            cos_tol: set(pc.cos_tol),
-            w_obs: set(pc.w_obs),
-            w_goal: set(pc.w_goal),
-            coll_stage: set(pc.w_obs * pc.c_coll),
-            w_term: set(pc.w_term),
-            inv_res: set(inv_res),
-            off_x: set(off_x),
-            off_y: set(off_y),
-            // An empty map: every lane is outside.
-            width: _mm256_set1_epi32(if cells.is_empty() { 0 } else { width as i32 }),
-            height: _mm256_set1_epi32(if cells.is_empty() { 0 } else { height as i32 }),
-            outside: set(cm.outside_cost()),
-        };
+        let cells = p.cost.costmap().cells();
         let sig = [set(p.sigma[0]), set(p.sigma[1])];
         let lo = [set(model.lo[0]), set(model.lo[1])];
         let hi = [set(model.hi[0]), set(model.hi[1])];
@@ -747,13 +909,7 @@ pub mod avx2 {
             let db = &mut dev[g * row * GROUP..(g + 1) * row * GROUP];
             let sb = &mut states[g * GROUP * stride..];
             let mut st = (set(x0f), set(y0f), set(th0), set(c0), set(s0));
-            let mut acc = Acc {
-                j: set(0.0),
-                min_goal: set(f32::INFINITY),
-                cost: set(0.0),
-                active: _mm256_castsi256_ps(_mm256_set1_epi32(-1)),
-                collided: set(0.0),
-            };
+            let mut acc = fresh();
             if start == 0 {
                 score(&k, cells, &mut acc, set(t_n as f32), st.0, st.1, st.3, st.4);
             }
@@ -801,24 +957,7 @@ pub mod avx2 {
             if filled > 0 {
                 flush(&buf, filled, t_chunk, w, lanes, sb);
             }
-            // Finish: active lanes add the terminal term of their smallest goal cost.
-            let mg = acc.min_goal;
-            let fin_mg = _mm256_and_ps(mg, _mm256_cmp_ps::<_CMP_LT_OQ>(mg, set(f32::INFINITY)));
-            let open = _mm256_fmadd_ps(k.w_term, fin_mg, acc.j);
-            let cost = _mm256_blendv_ps(acc.cost, open, acc.active);
-            let mut cs = [0f32; GROUP];
-            let mut fl = [0f32; GROUP];
-            // SAFETY: both arrays hold eight floats.
-            unsafe {
-                _mm256_storeu_ps(cs.as_mut_ptr(), cost);
-                _mm256_storeu_ps(fl.as_mut_ptr(), acc.collided);
-            }
-            for l in 0..lanes {
-                evals[g * GROUP + l] = Eval {
-                    cost: cs[l],
-                    collided: fl[l].to_bits() != 0,
-                };
-            }
+            finish(&k, &acc, lanes, &mut evals[g * GROUP..]);
             g += 1;
         }
     }

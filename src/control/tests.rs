@@ -475,3 +475,108 @@ fn philox_noise_is_thread_count_independent() {
     };
     assert_eq!(run(1), run(2));
 }
+
+/// CU-MPPI's candidate scoring without placed states in memory: at every SIMD level the
+/// lane kernel gives the very costs of placing the candidates and then scoring them, and the
+/// fast path's FMA kernel the same to 1e-4 relative with the same collision flags; for bank
+/// prefixes, partial lane groups, repeated indices and both settings of `include_initial`.
+#[test]
+fn placed_candidate_scoring_matches_placing_then_scoring() {
+    use super::rollout::{cost_block, cost_placed_lanes_block, TrajBuffer};
+    use crate::simd::SimdLevel;
+    let sys = resolve("ks-coarse").unwrap().with_steps(20);
+    let tr = UniformSampler::new(&sys).sample(45, 20, 3).unwrap();
+    let bank = TrajectoryBank::new(&tr, &sys).unwrap();
+    let cm = Costmap::from_circles(
+        &[Circle {
+            x: -0.955,
+            y: 1.224,
+            r: 0.6,
+        }],
+        -5.0,
+        -5.0,
+        0.05,
+        200,
+        200,
+        &InflationParams::default(),
+    )
+    .unwrap();
+    let idx: Vec<usize> = (0..37).map(|i| (i * 13 + i / 5) % 45).collect();
+    let pose = [0.4, -0.3, 2.1];
+    let mut checked = 0;
+    for include_initial in [false, true] {
+        let params = PathCostParams {
+            include_initial,
+            ..PathCostParams::default()
+        };
+        let cost = PathCost::new(&cm, &[-1.0, 2.0, 1.0], &params).unwrap();
+        for steps in [20, 15, 7] {
+            let mut buf = TrajBuffer::new(0, steps);
+            bank.place_prefix(&idx, &pose, steps, &mut buf).unwrap();
+            let mut want = vec![Eval::default(); idx.len()];
+            cost_block(&cost, steps, buf.data_mut(), &[], 1, &mut want);
+            let hits = want.iter().filter(|e| e.collided).count();
+            assert!(
+                hits > 0 && hits < want.len(),
+                "{hits} of {} collided",
+                want.len()
+            );
+            let local = bank.local_states();
+            for level in SimdLevel::ALL.into_iter().filter(|l| l.supported()) {
+                let mut got = vec![Eval::default(); idx.len()];
+                cost_placed_lanes_block(level, &cost, local, 20, &idx, &pose, steps, &mut got);
+                for (i, (a, b)) in got.iter().zip(&want).enumerate() {
+                    assert_eq!(a.collided, b.collided, "{level:?} {steps} {i}");
+                    assert_eq!(a.cost.to_bits(), b.cost.to_bits(), "{level:?} {steps} {i}");
+                }
+                checked += 1;
+            }
+            if fast::available(SimdLevel::Avx2) {
+                let mut got = vec![Eval::default(); idx.len()];
+                fast::score_placed(&cost, local, 20, &idx, &pose, steps, &mut got);
+                for (i, (a, b)) in got.iter().zip(&want).enumerate() {
+                    assert_eq!(a.collided, b.collided, "fast {steps} {i}");
+                    assert!(
+                        (a.cost - b.cost).abs() <= 1e-4 * b.cost.abs().max(1.0),
+                        "fast {steps} {i}: {} vs {}",
+                        a.cost,
+                        b.cost
+                    );
+                }
+            }
+        }
+    }
+    assert!(checked >= 6);
+}
+
+/// The candidates a CU-MPPI tick reports are its draws placed at the tick's pose, whether
+/// the scoring wrote them (a cost that sees controls) or they are placed when asked for.
+#[test]
+fn reported_candidates_are_the_draws_placed_at_the_pose() {
+    let cm = scene();
+    let cost = PathCost::new(&cm, &[4.0, 0.5, 0.0], &PathCostParams::default()).unwrap();
+    let mut cfg = ControllerConfig::new(ControllerKind::CuMppi);
+    cfg.cu.samples = 300;
+    cfg.mppi.samples = 64;
+    let b = bank();
+    let mut c = cfg.build(Some(b.clone())).unwrap();
+    let state = [0.3, -0.2, 0.4];
+    let problem = Problem::new(&cost);
+    c.step(&state, &problem).unwrap();
+    let got = c.candidates().unwrap();
+    assert_eq!(got.len(), 300);
+    // Re-place every reported candidate from the bank: one of the bank's trajectories must
+    // match it exactly, rotated and moved to the pose.
+    let mut all = super::rollout::TrajBuffer::new(0, 15);
+    let every: Vec<usize> = (0..b.len()).collect();
+    b.place_prefix(&every, &state, 15, &mut all).unwrap();
+    for i in 0..got.len() {
+        let s = got.state(i, 15);
+        assert!(
+            (0..all.len()).any(|j| all.state(j, 15) == s && all.state(j, 1) == got.state(i, 1)),
+            "candidate {i}"
+        );
+        let s0 = got.state(i, 0);
+        assert!((0..3).all(|d| (s0[d] - state[d]).abs() < 1e-6), "{s0:?}");
+    }
+}

@@ -194,7 +194,15 @@ impl TrajectoryBank {
         steps: usize,
         out: &mut TrajBuffer,
     ) -> Result<()> {
+        self.check_place(idx, pose)?;
         let steps = steps.min(self.steps);
+        out.resize(idx.len(), steps);
+        self.place_rows(idx, pose, steps, out.data_mut());
+        Ok(())
+    }
+
+    /// The checks of [`TrajectoryBank::place`]: a finite pose and indices in range.
+    pub fn check_place(&self, idx: &[usize], pose: &State) -> Result<()> {
         if pose.iter().any(|v| !v.is_finite()) {
             return Err(Error::Input(format!("pose {pose:?} is not finite")));
         }
@@ -204,7 +212,14 @@ impl TrajectoryBank {
                 self.n
             )));
         }
-        out.resize(idx.len(), steps);
+        Ok(())
+    }
+
+    /// Place trajectories `idx` (checked by [`TrajectoryBank::check_place`]) over their first
+    /// `steps` steps (at most the bank's) into `data`, laid out as a [`TrajBuffer`] of
+    /// `idx.len()` trajectories. Lets a controller place and score block by block while the
+    /// block is still in cache.
+    pub(crate) fn place_rows(&self, idx: &[usize], pose: &State, steps: usize, data: &mut [f32]) {
         let w = steps + 1;
         let sw = self.steps + 1;
         let src_stride = TrajBuffer::stride(self.steps);
@@ -217,7 +232,6 @@ impl TrajectoryBank {
             ps as f32,
             pc as f32,
         );
-        let data = out.data_mut();
         for (j, &i) in idx.iter().enumerate() {
             if let Some(&next) = idx.get(j + Self::PREFETCH_AHEAD) {
                 crate::simd::prefetch(&self.local[next * src_stride..(next + 1) * src_stride]);
@@ -251,7 +265,23 @@ impl TrajectoryBank {
                 *d = ps * a + pc * b;
             }
         }
-        Ok(())
+    }
+
+    /// Every trajectory's robot-frame states, one after another in the [`TrajBuffer`] layout
+    /// of [`TrajectoryBank::steps`] steps (for kernels that place and score at once).
+    pub fn local_states(&self) -> &[f32] {
+        &self.local
+    }
+
+    /// The first `len` control entries of each trajectory `idx` (checked), one after another,
+    /// into `out` (`idx.len() * len` entries).
+    pub(crate) fn copy_actions(&self, idx: &[usize], len: usize, out: &mut [f32]) {
+        for ((j, &i), dst) in idx.iter().enumerate().zip(out.chunks_mut(len)) {
+            if let Some(&next) = idx.get(j + Self::PREFETCH_AHEAD) {
+                crate::simd::prefetch(self.actions_of(next));
+            }
+            dst.copy_from_slice(&self.actions_of(i)[..len]);
+        }
     }
 }
 
