@@ -168,4 +168,25 @@ fn c2c_quick_with_the_bank_ablation() {
     let md = std::fs::read_to_string(dir.path().join("table.md")).unwrap();
     assert!(md.contains("## Bank ablation"), "{md}");
     assert!(md.contains("| cu_mppi/s0.10/k2500/std | all |"), "{md}");
+    // The paired comparison: one pair per source (one goal, one trial, one CU method), its
+    // discordant counts from the rows.
+    let own = r
+        .rows
+        .iter()
+        .find(|x| x.method == "cu_mppi/s0.10/k2500/std")
+        .unwrap();
+    for src in ["flow", "flow-balanced", "uniform", "none"] {
+        let other = r
+            .rows
+            .iter()
+            .find(|x| x.method == format!("cu_mppi+{src}/s0.10/k2500/std"))
+            .unwrap();
+        let (a, b) = (own.success(), other.success());
+        let row = format!(
+            "| {src} | 1 | {} | {} |",
+            usize::from(a && !b),
+            usize::from(b && !a)
+        );
+        assert!(md.contains(&row), "{row} in {md}");
+    }
 }

@@ -52,6 +52,24 @@ pub fn differ(ok1: usize, n1: usize, ok2: usize, n2: usize) -> bool {
     lo > 0.0 || hi < 0.0
 }
 
+/// Two-sided exact McNemar p-value for paired outcomes: `b` pairs where only the first
+/// method succeeded, `c` where only the second did (pairs where both or neither succeeded
+/// carry no information). Under equal rates the discordant pairs split as Binomial(b + c,
+/// 1/2); the p-value is twice the smaller tail, at most 1. Summed in log space so thousands of
+/// pairs neither underflow nor overflow.
+pub fn mcnemar_exact(b: usize, c: usize) -> f64 {
+    let n = b + c;
+    let k = b.min(c);
+    let ln_half_n = -(n as f64) * std::f64::consts::LN_2;
+    let mut ln_choose = 0.0f64; // ln C(n, i)
+    let mut tail = 0.0f64;
+    for i in 0..=k {
+        tail += (ln_choose + ln_half_n).exp();
+        ln_choose += ((n - i) as f64).ln() - ((i + 1) as f64).ln();
+    }
+    (2.0 * tail).min(1.0)
+}
+
 /// `0.92 [0.89, 0.95]`: a rate with its 95 % Wilson interval; `-` without trials.
 pub fn rate_with_interval(ok: usize, n: usize) -> String {
     if n == 0 {
@@ -70,6 +88,25 @@ mod tests {
             (a.0 - b.0).abs() < 5e-5 && (a.1 - b.1).abs() < 5e-5,
             "{a:?} vs {b:?}"
         );
+    }
+
+    #[test]
+    fn mcnemar_matches_exact_binomial_tails() {
+        // 2 * sum_{i <= 21} C(65, i) / 2^65 = 0.0059184 (exact rational arithmetic).
+        assert!(
+            (mcnemar_exact(44, 21) - 0.005_918_4).abs() < 1e-7,
+            "{}",
+            mcnemar_exact(44, 21)
+        );
+        assert_eq!(mcnemar_exact(0, 0), 1.0);
+        assert!((mcnemar_exact(5, 0) - 0.0625).abs() < 1e-15);
+        assert!((mcnemar_exact(0, 5) - 0.0625).abs() < 1e-15);
+        assert_eq!(mcnemar_exact(3, 3), 1.0);
+        // Thousands of pairs: no underflow to 0 or NaN.
+        let p = mcnemar_exact(1050, 950);
+        assert!((p - 0.026_824_1).abs() < 1e-6, "{p}");
+        let p = mcnemar_exact(3000, 0);
+        assert!(p.is_finite() && p < 1e-300, "{p}");
     }
 
     #[test]

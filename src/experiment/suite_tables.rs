@@ -157,6 +157,17 @@ fn group_of(experiment: &str, r: &EpisodeRow) -> String {
     }
 }
 
+/// The order of report groups: BARN difficulties easy, medium, hard, then the others
+/// (thresholds, C2C goals) by name.
+fn group_rank(g: &str) -> u8 {
+    match g {
+        "easy" => 0,
+        "medium" => 1,
+        "hard" => 2,
+        _ => 3,
+    }
+}
+
 /// The bank sources of the ablation table's columns after the run's own bank.
 const ABLATION_COLUMNS: [&str; 4] = ["flow", "flow-balanced", "uniform", "none"];
 
@@ -205,8 +216,8 @@ pub fn ablation_table(res: &Results) -> Option<String> {
     for ((kind, rest), cells) in &by {
         let Some(own) = cells.get("") else { continue };
         let mut groups: Vec<&String> = own.keys().collect();
-        // "all" last.
-        groups.sort_by_key(|g| (g.as_str() == "all", g.to_string()));
+        // In the detail table's order, "all" last.
+        groups.sort_by_key(|g| (g.as_str() == "all", group_rank(g), g.to_string()));
         for g in groups {
             let (bo, bn) = own[g];
             let cell = |src: &str| -> String {
@@ -231,7 +242,52 @@ pub fn ablation_table(res: &Results) -> Option<String> {
             );
         }
     }
+    s.push_str(&paired_ablation(res));
     Some(s)
+}
+
+/// The ablation's paired comparison: every episode of a CU method with the run's own bank
+/// against the same scenario, trial and settings with each other source, pooled over the CU
+/// methods, with the exact McNemar p-value (more power than comparing two rates per method).
+fn paired_ablation(res: &Results) -> String {
+    // (scenario, trial, kind, rest) -> source -> success.
+    let mut by: BTreeMap<(&str, usize, &str, &str), BTreeMap<&str, bool>> = BTreeMap::new();
+    for r in &res.rows {
+        let (head, rest) = r.method.split_once('/').unwrap_or((r.method.as_str(), ""));
+        let (kind, src) = head.split_once('+').unwrap_or((head, ""));
+        if kind.starts_with("cu_") {
+            by.entry((r.scenario.as_str(), r.trial, kind, rest))
+                .or_default()
+                .insert(src, r.success());
+        }
+    }
+    let mut s = String::from(
+        "\nPaired over every CU method: each episode with the own bank against the same \
+         scenario, trial and settings with the other source. Pairs where only one of the two \
+         succeeded decide; p is the two-sided exact McNemar test. The pairs of one scenario \
+         share its difficulty across methods, so p is a guide, not a strict test.\n\n\
+         | source | pairs | own bank only | source only | p |\n|---|---|---|---|---|\n",
+    );
+    for src in ABLATION_COLUMNS {
+        let (mut pairs, mut own_only, mut src_only) = (0, 0, 0);
+        for cells in by.values() {
+            if let (Some(&a), Some(&b)) = (cells.get(""), cells.get(src)) {
+                pairs += 1;
+                own_only += usize::from(a && !b);
+                src_only += usize::from(b && !a);
+            }
+        }
+        if pairs > 0 {
+            let p = super::stats::mcnemar_exact(own_only, src_only);
+            let p = if p < 1e-4 {
+                "< 0.0001".to_string()
+            } else {
+                format!("{p:.4}")
+            };
+            let _ = writeln!(s, "| {src} | {pairs} | {own_only} | {src_only} | {p} |");
+        }
+    }
+    s
 }
 
 fn detail_table(res: &Results) -> String {
@@ -242,12 +298,7 @@ fn detail_table(res: &Results) -> String {
     };
     let group_of = |r: &EpisodeRow| group_of(&res.experiment, r);
     // BARN groups in difficulty order; other groups alphabetically.
-    let rank = |g: &str| match g {
-        "easy" => 0,
-        "medium" => 1,
-        "hard" => 2,
-        _ => 3,
-    };
+    let rank = group_rank;
     let mut agg: BTreeMap<(u8, String, String), Agg> = BTreeMap::new();
     for r in &res.rows {
         let g = group_of(r);
