@@ -40,6 +40,10 @@ pub struct BenchArgs {
     /// Box-Muller transform (`mppi.noise_rng = "philox"`) instead of the default xoshiro.
     #[arg(long = "fast-noise")]
     pub fast_noise: bool,
+    /// How CU variants draw their candidates: `random` (N distinct, the paper) or `window`
+    /// (N consecutive bank entries from a random start; `cu.draw` in a config).
+    #[arg(long, default_value = "random", value_parser = ["random", "window"])]
+    pub draw: String,
     /// SIMD level of the rollout engine: avx512, avx2, scalar, reference (default: the best
     /// the CPU has, or `CUNIFORM_SIMD`).
     #[arg(long)]
@@ -80,6 +84,11 @@ pub fn run(args: &BenchArgs) -> Result<()> {
                 ))
             })?),
         },
+        draw: if args.draw == "window" {
+            cuniform::control::CandidateDraw::Window
+        } else {
+            cuniform::control::CandidateDraw::Random
+        },
         ..BenchSpec::default()
     };
     let r = run_bench(&spec)?;
@@ -117,7 +126,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             r.threads,
             r.bank
                 .as_ref()
-                .map(|b| format!(", bank {b}"))
+                .map(|b| format!(", bank {b}, draw {:?}", r.draw.unwrap_or_default()))
                 .unwrap_or_default(),
         );
     }

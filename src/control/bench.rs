@@ -17,7 +17,7 @@
 //! (`models/neural-ks-coarse.safetensors`) when the `neural` feature is on, a uniform-action
 //! bank otherwise; `bank` in the report names it.
 use super::noise::NoiseRng;
-use super::{Controller, ControllerConfig, ControllerKind, Problem};
+use super::{CandidateDraw, Controller, ControllerConfig, ControllerKind, Problem};
 use crate::cost::Cost;
 use crate::dynamics::State;
 use crate::error::{Error, Result};
@@ -52,6 +52,8 @@ pub struct BenchSpec {
     pub noise_rng: NoiseRng,
     /// SIMD level (`None` = [`SimdLevel::current`]).
     pub simd: Option<SimdLevel>,
+    /// How the CU variants draw their candidates from the bank.
+    pub draw: CandidateDraw,
 }
 
 /// The default bank of the benchmark: the shipped Neural C-Uniform model with the `neural`
@@ -89,6 +91,7 @@ impl Default for BenchSpec {
             seed: 0,
             noise_rng: NoiseRng::default(),
             simd: None,
+            draw: CandidateDraw::Random,
         }
     }
 }
@@ -142,6 +145,8 @@ pub struct BenchReport {
     pub noise_rng: NoiseRng,
     /// The CU bank's source (`None` for the other controllers).
     pub bank: Option<String>,
+    /// How the CU candidates were drawn (`None` for the other controllers).
+    pub draw: Option<CandidateDraw>,
 }
 
 /// The parts of a step, ns per sample-step (see [`BenchReport::parts`]).
@@ -265,6 +270,7 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
     cfg.cu.samples = spec.cu_samples;
     cfg.mppi.noise_rng = spec.noise_rng;
     cfg.mppi.simd = spec.simd;
+    cfg.cu.draw = spec.draw;
     let cu = matches!(
         spec.controller,
         ControllerKind::CuMppi | ControllerKind::CuLogMppi
@@ -367,6 +373,7 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
         fused: level != SimdLevel::Reference && cost.lanes().is_some(),
         noise_rng: spec.noise_rng,
         bank: cu.then(|| bank_name(&spec.bank)),
+        draw: cu.then_some(spec.draw),
     })
 }
 

@@ -315,6 +315,25 @@ pub struct CuParams {
     /// Redraw the N trajectories every tick; otherwise the first N bank entries are used every
     /// tick (released code).
     pub redraw: bool,
+    /// How a redraw picks its N trajectories: `random` (N distinct ones uniformly at random,
+    /// the paper) or `window` (N consecutive bank entries from a random start, wrapping).
+    pub draw: CandidateDraw,
+}
+
+/// How CU-MPPI draws its N candidates from the bank each tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CandidateDraw {
+    /// N distinct trajectories uniformly at random (the paper).
+    #[default]
+    Random,
+    /// N consecutive bank entries from a uniformly random start (wrapping at the end). Every
+    /// bank cuniform builds holds independent draws in no particular order, so a window is a
+    /// random sample of them too; its rows are read in order, which is what a bank of tens of
+    /// MB needs to stay out of the memory's latency. Consecutive ticks' windows overlap more
+    /// than random draws do, and a seed draws other candidates than with `random`. A bank
+    /// whose order means something (sorted by hand) must not use it.
+    Window,
 }
 
 impl CuParams {
@@ -349,6 +368,7 @@ impl Default for CuParams {
             random_tie_break: true,
             tie_tolerance: 0.0,
             redraw: true,
+            draw: CandidateDraw::Random,
         }
     }
 }

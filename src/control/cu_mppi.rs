@@ -16,8 +16,8 @@ use super::rollout::{
     SAMPLE_BLOCK,
 };
 use super::{
-    check_state, mix_seed, shift_by_dims, Command, Controller, ControllerConfig, CuParams,
-    Diagnostics, Problem,
+    check_state, mix_seed, shift_by_dims, CandidateDraw, Command, Controller, ControllerConfig,
+    CuParams, Diagnostics, Problem,
 };
 use crate::cost::Eval;
 use crate::dynamics::{State, MAX_CONTROLS};
@@ -139,8 +139,18 @@ impl Controller for CuMppi {
         let n_req = self.params.samples;
         self.idx.clear();
         if self.params.redraw {
-            let drawn = self.bank.draw(n_req, &mut rng, &mut self.scratch);
-            self.idx.extend_from_slice(drawn);
+            match self.params.draw {
+                CandidateDraw::Random => {
+                    let drawn = self.bank.draw(n_req, &mut rng, &mut self.scratch);
+                    self.idx.extend_from_slice(drawn);
+                }
+                CandidateDraw::Window => {
+                    let len = self.bank.len();
+                    let start = rng.random_range(0..len);
+                    self.idx
+                        .extend((0..n_req.min(len)).map(|j| (start + j) % len));
+                }
+            }
         } else {
             self.idx.extend(0..n_req.min(self.bank.len()));
         }

@@ -49,8 +49,8 @@ mod svg_mppi;
 pub mod team;
 
 pub use config::{
-    ControllerConfig, ControllerKind, CuParams, ModelParams, MppiParams, SvgParams, UpdateRule,
-    MAX_SAMPLES,
+    CandidateDraw, ControllerConfig, ControllerKind, CuParams, ModelParams, MppiParams, SvgParams,
+    UpdateRule, MAX_SAMPLES,
 };
 pub use cu_log_mppi::CuLogMppi;
 pub use cu_mppi::CuMppi;

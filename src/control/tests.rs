@@ -580,3 +580,54 @@ fn reported_candidates_are_the_draws_placed_at_the_pose() {
         assert!((0..3).all(|d| (s0[d] - state[d]).abs() < 1e-6), "{s0:?}");
     }
 }
+
+/// `cu.draw = "window"`: each tick's candidates are N consecutive bank entries (wrapping)
+/// from a seeded random start, the same for the same seed; an unknown draw is refused.
+#[test]
+fn window_draw_takes_consecutive_bank_entries() {
+    let cm = scene();
+    let cost = PathCost::new(&cm, &[4.0, 0.5, 0.0], &PathCostParams::default()).unwrap();
+    let b = bank();
+    let mut cfg = ControllerConfig::new(ControllerKind::CuMppi);
+    cfg.cu.samples = 250;
+    cfg.cu.draw = CandidateDraw::Window;
+    cfg.mppi.samples = 64;
+    let state = [0.3, -0.2, 0.4];
+    let mut all = super::rollout::TrajBuffer::new(0, 15);
+    let every: Vec<usize> = (0..b.len()).collect();
+    b.place_prefix(&every, &state, 15, &mut all).unwrap();
+    let entry = |got: &super::rollout::TrajBuffer, i: usize| {
+        (0..all.len())
+            .find(|&j| (1..=15).all(|t| all.state(j, t) == got.state(i, t)))
+            .unwrap_or_else(|| panic!("candidate {i} is no bank entry"))
+    };
+    let mut starts = Vec::new();
+    for _ in 0..2 {
+        let mut c = cfg.build(Some(b.clone())).unwrap();
+        let mut first = Vec::new();
+        for _tick in 0..3 {
+            c.step(&state, &Problem::new(&cost)).unwrap();
+            let got = c.candidates().unwrap();
+            assert_eq!(got.len(), 250);
+            let s0 = entry(got, 0);
+            for i in [1, 100, 249] {
+                assert_eq!(entry(got, i), (s0 + i) % b.len(), "candidate {i}");
+            }
+            first.push(s0);
+        }
+        starts.push(first);
+    }
+    assert_eq!(starts[0], starts[1], "same seed, same windows");
+    assert!(
+        starts[0].windows(2).any(|w| w[0] != w[1]),
+        "{:?}",
+        starts[0]
+    );
+    let e = ControllerConfig::from_toml(
+        "kind = \"cu_mppi\"\n[cu]\ndraw = \"sideways\"\n",
+        std::path::Path::new("x.toml"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("sideways") && e.contains("window"), "{e}");
+}
