@@ -45,8 +45,6 @@ pub struct CuMppi {
     /// The last tick's candidates placed at `pose`, written when first asked for (the lane
     /// kernels score them without placing them in memory).
     placed: OnceLock<TrajBuffer>,
-    /// The last placed buffer, kept for its allocation.
-    spare: TrajBuffer,
     placed_u: Vec<f32>,
     evals: Vec<Eval>,
     prev: Vec<f64>,
@@ -98,7 +96,6 @@ impl CuMppi {
             idx: Vec::with_capacity(n),
             pose: [0.0; 3],
             placed: OnceLock::new(),
-            spare: TrajBuffer::new(n, t),
             placed_u: Vec::with_capacity(n * t * dims),
             evals: vec![Eval::default(); n + 1],
             prev,
@@ -171,18 +168,15 @@ impl Controller for CuMppi {
             // (bit-identical to placing, then the per-trajectory path); the placed states
             // are only written if `candidates` asks for them.
             Some(j) => {
-                let mut spare = self.placed.take().unwrap_or_default();
-                spare.resize(0, steps);
-                self.spare = spare;
-                let (local, bank_steps) = (bank.local_states(), bank.steps());
+                self.placed = OnceLock::new();
                 // With the fast path on (`mppi.noise_rng = "philox"` on an AVX2 CPU) the
                 // candidates are scored by its FMA kernel, the same to a tolerance.
                 let fast = self.core.noise_rng == NoiseRng::Philox && fast::available(level);
                 let work = |(ids, e): (&[usize], &mut [Eval])| {
                     if fast {
-                        fast::score_placed(&j, local, bank_steps, ids, state, steps, e);
+                        fast::score_placed(&j, bank, ids, state, steps, e);
                     } else {
-                        cost_placed_lanes_block(level, &j, local, bank_steps, ids, state, steps, e);
+                        cost_placed_lanes_block(level, &j, bank, ids, state, steps, e);
                     }
                 };
                 if inline {
@@ -196,10 +190,8 @@ impl Controller for CuMppi {
             // Cost terms that see controls: each block of candidates is placed, its controls
             // copied, and scored while it is still in cache.
             None => {
-                let mut placed = self
-                    .placed
-                    .take()
-                    .unwrap_or_else(|| std::mem::take(&mut self.spare));
+                // Last tick's buffer, for its allocation.
+                let mut placed = self.placed.take().unwrap_or_default();
                 placed.resize(n, steps);
                 let stride = TrajBuffer::stride(steps);
                 let bs = b * stride;

@@ -31,6 +31,7 @@
 use super::rollout::{RolloutModel, Rollouts, SAMPLE_BLOCK};
 use crate::cost::{Eval, PathCost};
 use crate::dynamics::{State, Vehicle};
+use crate::sampler::TrajectoryBank;
 use crate::simd::SimdLevel;
 
 /// Lanes of one group (one `__m256` of f32).
@@ -162,32 +163,35 @@ pub fn run_block(
     noise_ns
 }
 
-/// Score bank trajectories `idx` of a bank's robot-frame states `local` (the
-/// [`crate::trajectory::TrajBuffer`] layout with `bank_steps` steps) placed at `pose`, over
-/// their first `steps` steps, with the fast path's J: the candidate scoring of CU-MPPI when
-/// the fast path is on. Same to a tolerance as placing them (`TrajectoryBank::place`) and
+/// Score bank trajectories `idx` placed at `pose`, over their first `steps` steps, with the fast path's J: the candidate scoring of CU-MPPI when the fast path is
+/// on. Same to a tolerance as placing them (`TrajectoryBank::place`) and
 /// [`super::rollout::cost_lanes_block`] (FMA in the placement and in J).
 ///
 /// # Panics
 /// If AVX2 + FMA are not available, or an index or `steps` is out of the bank's range.
-#[allow(clippy::too_many_arguments)]
 pub fn score_placed(
     cost: &PathCost<'_>,
-    local: &[f32],
-    bank_steps: usize,
+    bank: &TrajectoryBank,
     idx: &[usize],
     pose: &State,
     steps: usize,
     evals: &mut [Eval],
 ) {
     assert!(available(SimdLevel::Avx2), "the fast path needs AVX2 + FMA");
-    let src = 5 * (bank_steps + 1);
-    assert!(steps <= bank_steps && evals.len() <= idx.len());
-    assert!(idx.iter().all(|&i| (i + 1) * src <= local.len()));
+    assert!(steps <= bank.steps() && evals.len() <= idx.len());
+    assert!(idx.iter().all(|&i| i < bank.len()));
     #[cfg(target_arch = "x86_64")]
     // SAFETY: AVX2 and FMA were detected above; the ranges were checked.
     unsafe {
-        avx2::score_placed(cost, local, bank_steps, idx, *pose, steps, evals)
+        avx2::score_placed(
+            cost,
+            bank.local_states(),
+            bank.steps(),
+            idx,
+            *pose,
+            steps,
+            evals,
+        )
     }
 }
 

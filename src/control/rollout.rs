@@ -17,6 +17,7 @@ use super::team::{SendPtr, Team};
 use crate::cost::{Cost, Eval, PathCost, PathLanes, TrajView};
 use crate::dynamics::{State, Vehicle, MAX_CONTROLS};
 use crate::error::{Error, Result};
+use crate::sampler::TrajectoryBank;
 use crate::simd::SimdLevel;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
@@ -609,66 +610,32 @@ fn cost_lanes_body<const HW: bool>(
     }
 }
 
-/// Score trajectories `idx` of a bank's robot-frame states `local` (the [`TrajBuffer`] layout
-/// with `bank_steps` steps) as if placed at `pose` by the SE(2) transform of
-/// `TrajectoryBank::place`, over their first `steps` steps (at most `bank_steps`), without
-/// writing the placed states: each lane's state is transformed in registers and scored at
-/// once. Bit-identical to placing them and then [`cost_lanes_block`]. `idx` must be in range
-/// (checked by `TrajectoryBank::check_place`).
-#[allow(clippy::too_many_arguments)]
+/// Score bank trajectories `idx` as if placed at `pose` by [`TrajectoryBank::place`], over
+/// their first `steps` steps (at most the bank's), without writing the placed states: each
+/// lane's state is transformed in registers and scored at once. Bit-identical to placing them
+/// and then [`cost_lanes_block`] (at `Reference` it does exactly that). `idx` must be in range
+/// (checked by [`TrajectoryBank::check_place`]).
 pub fn cost_placed_lanes_block(
     level: SimdLevel,
     cost: &PathCost<'_>,
-    local: &[f32],
-    bank_steps: usize,
+    bank: &TrajectoryBank,
     idx: &[usize],
     pose: &State,
     steps: usize,
     evals: &mut [Eval],
 ) {
-    let steps = steps.min(bank_steps);
-    let (ps, pc) = pose[2].sin_cos();
-    let frame = [pose[0] as f32, pose[1] as f32, ps as f32, pc as f32];
+    let steps = steps.min(bank.steps());
     if level == SimdLevel::Reference {
         // The reference path: place, then score trajectory by trajectory.
-        let (sw, w) = (bank_steps + 1, steps + 1);
-        let src = TrajBuffer::stride(bank_steps);
         let mut buf = TrajBuffer::new(idx.len(), steps);
-        let data = buf.data_mut();
-        let stride = TrajBuffer::stride(steps);
-        for (j, &i) in idx.iter().enumerate() {
-            let l = &local[i * src..(i + 1) * src];
-            let d = &mut data[j * stride..(j + 1) * stride];
-            for k in 0..w {
-                let (x, y, th, c, s) = place_one(&frame, l, sw, k);
-                d[k] = x;
-                d[w + k] = y;
-                d[2 * w + k] = pose[2] as f32 + th;
-                d[3 * w + k] = c;
-                d[4 * w + k] = s;
-            }
-        }
-        cost_block(cost, steps, data, &[], 1, evals);
+        bank.place_rows(idx, pose, steps, buf.data_mut());
+        cost_block(cost, steps, buf.data_mut(), &[], 1, evals);
         return;
     }
-    cost_placed_dispatch(level, cost, local, bank_steps, idx, &frame, steps, evals);
-}
-
-/// Local state `k` of a bank trajectory (`l`, rows of `sw` entries) in the frame
-/// `[x, y, sin, cos]`: placed x, y, the local heading, placed cos and sin. The arithmetic of
-/// `TrajectoryBank::place`, operation for operation.
-#[inline(always)]
-fn place_one(frame: &[f32; 4], l: &[f32], sw: usize, k: usize) -> (f32, f32, f32, f32, f32) {
-    let [px, py, ps, pc] = *frame;
-    let (a, b) = (l[k], l[sw + k]);
-    let (lc, ls) = (l[3 * sw + k], l[4 * sw + k]);
-    (
-        px + pc * a - ps * b,
-        py + ps * a + pc * b,
-        l[2 * sw + k],
-        pc * lc - ps * ls,
-        ps * lc + pc * ls,
-    )
+    let (ps, pc) = pose[2].sin_cos();
+    let frame = [pose[0] as f32, pose[1] as f32, ps as f32, pc as f32];
+    let local = bank.local_states();
+    cost_placed_dispatch(level, cost, local, bank.steps(), idx, &frame, steps, evals);
 }
 
 crate::simd_dispatch!(
@@ -701,60 +668,33 @@ fn cost_placed_body<const HW: bool>(
     // Groups this far ahead have their trajectories' cache lines requested early: the bank
     // is tens of MB and the draws are random.
     const AHEAD: usize = 2;
-    // The group's robot-frame x, y, cos and sin rows, lane after lane: copied with contiguous
-    // loads, then each step's lanes are gathered from L1 with small indices (a bank row sits
-    // at a random place, 5 (T + 1) floats long). Lanes past the group's end repeat lane 0;
-    // their results are never stored, and a lane that is done stays done, so they change
-    // nothing.
-    let mut tile = vec![0.0f32; LANES * 4 * w];
-    let offsets = [0, sw, 3 * sw, 4 * sw];
-    let k0 = cost.start().min(w);
     let mut g = 0;
     while g < nb {
         let lanes = LANES.min(nb - g);
         for &i in idx.iter().skip(g + AHEAD * LANES).take(LANES) {
             crate::simd::prefetch(&local[i * src..(i + 1) * src]);
         }
+        let mut rows: [&[f32]; LANES] = [&[]; LANES];
         for l in 0..lanes {
             let i = idx[g + l];
-            let row = &local[i * src..(i + 1) * src];
-            for (ch, &off) in offsets.iter().enumerate() {
-                tile[(l * 4 + ch) * w..(l * 4 + ch + 1) * w].copy_from_slice(&row[off..off + w]);
-            }
-        }
-        let mut base = [[0u32; LANES]; 4];
-        for (ch, b) in base.iter_mut().enumerate() {
-            for l in 0..LANES {
-                let lane = if l < lanes { l } else { 0 };
-                b[l] = ((lane * 4 + ch) * w) as u32;
-            }
+            rows[l] = &local[i * src..(i + 1) * src];
         }
         let mut acc = PathLanes::default();
-        let (mut x, mut y, mut c, mut s) =
-            ([0.0f32; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
-        let (mut a, mut b, mut lc, mut ls) =
-            ([0.0f32; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
-        for k in k0..w {
-            let mut at = [[0u32; LANES]; 4];
-            for ch in 0..4 {
-                for l in 0..LANES {
-                    at[ch][l] = base[ch][l] + k as u32;
-                }
-            }
-            // SAFETY: every index is below LANES * 4 * w = tile.len(), far below 2^31; HW
-            // only inside AVX2 code (the dispatcher's contract).
-            unsafe {
-                crate::simd::gather_f32::<HW>(&tile, &at[0], &mut a);
-                crate::simd::gather_f32::<HW>(&tile, &at[1], &mut b);
-                crate::simd::gather_f32::<HW>(&tile, &at[2], &mut lc);
-                crate::simd::gather_f32::<HW>(&tile, &at[3], &mut ls);
-            }
-            // The arithmetic of `TrajectoryBank::place`, operation for operation.
-            for l in 0..LANES {
-                x[l] = px + pc * a[l] - ps * b[l];
-                y[l] = py + ps * a[l] + pc * b[l];
-                c[l] = pc * lc[l] - ps * ls[l];
-                s[l] = ps * lc[l] + pc * ls[l];
+        // Lanes past the group's end stay at the origin, as in `cost_lanes_body`.
+        let mut x = [0.0f32; LANES];
+        let mut y = [0.0f32; LANES];
+        let mut c = [1.0f32; LANES];
+        let mut s = [0.0f32; LANES];
+        for k in cost.start().min(w)..w {
+            for l in 0..lanes {
+                let r = rows[l];
+                let (a, b) = (r[k], r[sw + k]);
+                let (lc, ls) = (r[3 * sw + k], r[4 * sw + k]);
+                // The arithmetic of `TrajectoryBank::place`, operation for operation.
+                x[l] = px + pc * a - ps * b;
+                y[l] = py + ps * a + pc * b;
+                c[l] = pc * lc - ps * ls;
+                s[l] = ps * lc + pc * ls;
             }
             cost.lanes_state::<HW>(&mut acc, (steps - k) as f32, &x, &y, &c, &s);
             if acc.all_done() {

@@ -521,10 +521,9 @@ fn placed_candidate_scoring_matches_placing_then_scoring() {
                 "{hits} of {} collided",
                 want.len()
             );
-            let local = bank.local_states();
             for level in SimdLevel::ALL.into_iter().filter(|l| l.supported()) {
                 let mut got = vec![Eval::default(); idx.len()];
-                cost_placed_lanes_block(level, &cost, local, 20, &idx, &pose, steps, &mut got);
+                cost_placed_lanes_block(level, &cost, &bank, &idx, &pose, steps, &mut got);
                 for (i, (a, b)) in got.iter().zip(&want).enumerate() {
                     assert_eq!(a.collided, b.collided, "{level:?} {steps} {i}");
                     assert_eq!(a.cost.to_bits(), b.cost.to_bits(), "{level:?} {steps} {i}");
@@ -533,7 +532,7 @@ fn placed_candidate_scoring_matches_placing_then_scoring() {
             }
             if fast::available(SimdLevel::Avx2) {
                 let mut got = vec![Eval::default(); idx.len()];
-                fast::score_placed(&cost, local, 20, &idx, &pose, steps, &mut got);
+                fast::score_placed(&cost, &bank, &idx, &pose, steps, &mut got);
                 for (i, (a, b)) in got.iter().zip(&want).enumerate() {
                     assert_eq!(a.collided, b.collided, "fast {steps} {i}");
                     assert!(
