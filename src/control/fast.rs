@@ -381,6 +381,45 @@ pub mod avx2 {
         c
     }
 
+    /// [`philox8`] of two sets of eight counters (word 0 `a` and `b`), their rounds
+    /// interleaved: one Philox chain is ten dependent multiply rounds, so two in flight
+    /// keep the multipliers busy.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA ([`super::available`]).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub fn philox8x2(a: I, b: I, c1: u32, c2: u32, c3: u32, keys: &PhiloxKeys) -> ([I; 4], [I; 4]) {
+        let m0 = _mm256_set1_epi32(0xD251_1F53u32 as i32);
+        let m1 = _mm256_set1_epi32(0xCD9E_8D57u32 as i32);
+        let (w1, w2, w3) = (
+            _mm256_set1_epi32(c1 as i32),
+            _mm256_set1_epi32(c2 as i32),
+            _mm256_set1_epi32(c3 as i32),
+        );
+        let mut c = [a, w1, w2, w3];
+        let mut d = [b, w1, w2, w3];
+        for r in 0..10 {
+            let (h0, l0) = mulhilo(c[0], m0);
+            let (g0, k0) = mulhilo(d[0], m0);
+            let (h1, l1) = mulhilo(c[2], m1);
+            let (g1, k1) = mulhilo(d[2], m1);
+            c = [
+                _mm256_xor_si256(_mm256_xor_si256(h1, c[1]), keys.0[r]),
+                l1,
+                _mm256_xor_si256(_mm256_xor_si256(h0, c[3]), keys.1[r]),
+                l0,
+            ];
+            d = [
+                _mm256_xor_si256(_mm256_xor_si256(g1, d[1]), keys.0[r]),
+                k1,
+                _mm256_xor_si256(_mm256_xor_si256(g0, d[3]), keys.1[r]),
+                k0,
+            ];
+        }
+        (c, d)
+    }
+
     /// The ten round keys of Philox4x32-10, broadcast.
     pub struct PhiloxKeys([I; 10], [I; 10]);
 
@@ -435,6 +474,43 @@ pub mod avx2 {
         (_mm256_mul_ps(r, c), _mm256_mul_ps(r, s))
     }
 
+    /// Word 0 of group `g`'s eight Philox counters (`lane` holds 0..8).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn counters(g: u32, lane: I) -> I {
+        _mm256_add_epi32(_mm256_set1_epi32((g * GROUP as u32) as i32), lane)
+    }
+
+    /// The 32 normals of one group's Philox words `w`, counter-major (counter `l`'s four
+    /// normals are entries `4 l .. 4 l + 4`), into `chunk`.
+    ///
+    /// # Safety
+    /// AVX2 + FMA; `chunk` holds at least 32 floats.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn emit32(w: [I; 4], chunk: &mut [f32]) {
+        debug_assert!(chunk.len() >= 4 * GROUP);
+        let (z0, z1) = box_muller(w[0], w[1]);
+        let (z2, z3) = box_muller(w[2], w[3]);
+        // A 4 x 8 transpose.
+        let t0 = _mm256_unpacklo_ps(z0, z1);
+        let t1 = _mm256_unpackhi_ps(z0, z1);
+        let t2 = _mm256_unpacklo_ps(z2, z3);
+        let t3 = _mm256_unpackhi_ps(z2, z3);
+        let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
+        let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
+        let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
+        let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
+        let p = chunk.as_mut_ptr();
+        // SAFETY: the chunk holds 32 floats.
+        unsafe {
+            _mm256_storeu_ps(p, _mm256_permute2f128_ps::<0x20>(u0, u1));
+            _mm256_storeu_ps(p.add(8), _mm256_permute2f128_ps::<0x20>(u2, u3));
+            _mm256_storeu_ps(p.add(16), _mm256_permute2f128_ps::<0x31>(u0, u1));
+            _mm256_storeu_ps(p.add(24), _mm256_permute2f128_ps::<0x31>(u2, u3));
+        }
+    }
+
     /// The normals of [`super::philox_normals_fast`].
     ///
     /// # Safety
@@ -444,36 +520,36 @@ pub mod avx2 {
         let (b0, b1) = (block as u32, (block >> 32) as u32);
         let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
         let keys = PhiloxKeys::new(key);
-        let mut chunks = out.chunks_exact_mut(4 * GROUP);
         let mut g = 0u32;
-        for chunk in &mut chunks {
-            let c0 = _mm256_add_epi32(_mm256_set1_epi32((g * GROUP as u32) as i32), lane);
-            let w = philox8(c0, b0, b1, stream, &keys);
-            let (z0, z1) = box_muller(w[0], w[1]);
-            let (z2, z3) = box_muller(w[2], w[3]);
-            // Counter l's four normals are entries 4l..4l+4: a 4 x 8 transpose.
-            let t0 = _mm256_unpacklo_ps(z0, z1);
-            let t1 = _mm256_unpackhi_ps(z0, z1);
-            let t2 = _mm256_unpacklo_ps(z2, z3);
-            let t3 = _mm256_unpackhi_ps(z2, z3);
-            let u0 = _mm256_shuffle_ps::<0x44>(t0, t2);
-            let u1 = _mm256_shuffle_ps::<0xEE>(t0, t2);
-            let u2 = _mm256_shuffle_ps::<0x44>(t1, t3);
-            let u3 = _mm256_shuffle_ps::<0xEE>(t1, t3);
-            let p = chunk.as_mut_ptr();
-            // SAFETY: the chunk holds 32 floats.
+        // Two groups of eight counters at a time (64 normals), then one, then the rest.
+        let mut pairs = out.chunks_exact_mut(8 * GROUP);
+        for pair in &mut pairs {
+            let (wa, wb) = philox8x2(
+                counters(g, lane),
+                counters(g + 1, lane),
+                b0,
+                b1,
+                stream,
+                &keys,
+            );
+            let (lo, hi) = pair.split_at_mut(4 * GROUP);
+            // SAFETY: AVX2 + FMA (this function's contract); each half holds 32 floats.
             unsafe {
-                _mm256_storeu_ps(p, _mm256_permute2f128_ps::<0x20>(u0, u1));
-                _mm256_storeu_ps(p.add(8), _mm256_permute2f128_ps::<0x20>(u2, u3));
-                _mm256_storeu_ps(p.add(16), _mm256_permute2f128_ps::<0x31>(u0, u1));
-                _mm256_storeu_ps(p.add(24), _mm256_permute2f128_ps::<0x31>(u2, u3));
+                emit32(wa, lo);
+                emit32(wb, hi);
             }
+            g += 2;
+        }
+        let mut chunks = pairs.into_remainder().chunks_exact_mut(4 * GROUP);
+        for chunk in &mut chunks {
+            let w = philox8(counters(g, lane), b0, b1, stream, &keys);
+            // SAFETY: as above; the chunk holds 32 floats.
+            unsafe { emit32(w, chunk) };
             g += 1;
         }
         let rest = chunks.into_remainder();
         if !rest.is_empty() {
-            let c0 = _mm256_add_epi32(_mm256_set1_epi32((g * GROUP as u32) as i32), lane);
-            let w = philox8(c0, b0, b1, stream, &keys);
+            let w = philox8(counters(g, lane), b0, b1, stream, &keys);
             let (z0, z1) = box_muller(w[0], w[1]);
             let (z2, z3) = box_muller(w[2], w[3]);
             let mut z = [[0f32; GROUP]; 4];
@@ -490,51 +566,53 @@ pub mod avx2 {
         }
     }
 
-    /// One Euler step of eight vehicles of model `M` (0 bicycle, 1 bicycle with speed,
-    /// 2 unicycle, 3 Dubins), as the lane models of [`crate::control::rollout`].
+    /// The terms of one Euler step of eight vehicles of model `M` (0 bicycle, 1 bicycle with
+    /// speed, 2 unicycle, 3 Dubins) that do not depend on the state: the distance moved
+    /// `v dt`, the heading change and its sine and cosine (as the lane models of
+    /// [`crate::control::rollout`]). They are computed for every step before the state
+    /// recurrence ([`advance`]), so that the long trigonometric chain of each step never
+    /// waits on the previous state.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    #[allow(clippy::type_complexity)]
-    fn model_step<const M: u8>(
-        kc: (F, F, F),
-        u0: F,
-        u1: F,
-        st: (F, F, F, F, F),
-    ) -> (F, F, F, F, F) {
+    fn step_terms<const M: u8>(kc: (F, F, F), u0: F, u1: F) -> [F; 4] {
         let (vdt_c, k_c, dt_c) = kc;
-        let (mut x, mut y, th, c, s) = st;
-        let dth = match M {
+        let (vdt, dth) = match M {
             0 | 1 => {
                 let (sd, cd) = sincos(u0);
                 let t = _mm256_div_ps(sd, cd);
-                let vdt = if M == 0 {
-                    vdt_c
-                } else {
-                    _mm256_mul_ps(u1, dt_c)
-                };
-                x = _mm256_fmadd_ps(vdt, c, x);
-                y = _mm256_fmadd_ps(vdt, s, y);
                 if M == 0 {
-                    _mm256_mul_ps(k_c, t)
+                    (vdt_c, _mm256_mul_ps(k_c, t))
                 } else {
-                    _mm256_mul_ps(_mm256_mul_ps(u1, k_c), t)
+                    (
+                        _mm256_mul_ps(u1, dt_c),
+                        _mm256_mul_ps(_mm256_mul_ps(u1, k_c), t),
+                    )
                 }
             }
-            2 => {
-                let vdt = _mm256_mul_ps(u1, dt_c);
-                x = _mm256_fmadd_ps(vdt, c, x);
-                y = _mm256_fmadd_ps(vdt, s, y);
-                _mm256_mul_ps(u0, dt_c)
-            }
-            _ => _mm256_mul_ps(u0, dt_c),
+            2 => (_mm256_mul_ps(u1, dt_c), _mm256_mul_ps(u0, dt_c)),
+            _ => (vdt_c, _mm256_mul_ps(u0, dt_c)),
         };
-        let th = _mm256_add_ps(th, dth);
         let (sa, ca) = sincos(dth);
+        [vdt, dth, sa, ca]
+    }
+
+    /// One Euler step of eight vehicles of model `M` from its [`step_terms`].
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::type_complexity)]
+    fn advance<const M: u8>(terms: &[F; 4], st: (F, F, F, F, F)) -> (F, F, F, F, F) {
+        let [vdt, dth, sa, ca] = *terms;
+        let (mut x, mut y, th, c, s) = st;
+        if M != 3 {
+            x = _mm256_fmadd_ps(vdt, c, x);
+            y = _mm256_fmadd_ps(vdt, s, y);
+        }
+        let th = _mm256_add_ps(th, dth);
         let nc = _mm256_fmsub_ps(c, ca, _mm256_mul_ps(s, sa));
         let ns = _mm256_fmadd_ps(s, ca, _mm256_mul_ps(c, sa));
         if M == 3 {
-            x = _mm256_fmadd_ps(vdt_c, nc, x);
-            y = _mm256_fmadd_ps(vdt_c, ns, y);
+            x = _mm256_fmadd_ps(vdt, nc, x);
+            y = _mm256_fmadd_ps(vdt, ns, y);
         }
         (x, y, th, nc, ns)
     }
@@ -894,6 +972,8 @@ pub mod avx2 {
         let (s0, c0) = p.x0[2].sin_cos();
         let (s0, c0) = (s0 as f32, c0 as f32);
         let start = pc.start;
+        // The state-independent terms of each step of the current group (see `step_terms`).
+        let mut terms = vec![[set(0.0); 4]; t_n];
         let mut g = 0;
         while g * GROUP < n {
             let lanes = GROUP.min(n - g * GROUP);
@@ -923,9 +1003,9 @@ pub mod avx2 {
             buf[2][0] = st.2;
             buf[3][0] = st.3;
             buf[4][0] = st.4;
-            let mut filled = 1;
-            let mut t_chunk = 0;
-            for t in 0..t_n {
+            // Pass 1: the controls, the deviations the update reads and the state-independent
+            // terms of every step (no step waits on another, so they overlap freely).
+            for (t, tm) in terms.iter_mut().enumerate() {
                 let mut u = [set(0.0); 2];
                 for d in 0..dims {
                     let j = t * dims + d;
@@ -941,7 +1021,13 @@ pub mod avx2 {
                     unsafe { _mm256_storeu_ps(db.as_mut_ptr().add(j * GROUP), dv) };
                     u[d] = uc;
                 }
-                st = model_step::<M>(kc, u[0], u[1], st);
+                *tm = step_terms::<M>(kc, u[0], u[1]);
+            }
+            // Pass 2: the state recurrence, J and the states' write-out.
+            let mut filled = 1;
+            let mut t_chunk = 0;
+            for (t, tm) in terms.iter().enumerate() {
+                st = advance::<M>(tm, st);
                 if t + 1 >= start {
                     let later = set((t_n - (t + 1)) as f32);
                     score(&k, cells, &mut acc, later, st.0, st.1, st.3, st.4);
