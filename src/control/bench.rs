@@ -308,7 +308,8 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
         let d = ctl.diagnostics();
         if i >= spec.warmup {
             times.push(dt);
-            let k = ctl.samples().len().max(1);
+            // The main batch's K (not `samples().len()`: the fast path fills those on demand).
+            let k = spec.samples.max(1);
             rollout.push(d.timing.rollout_ns as f64 / (k * spec.steps) as f64);
             select.push(d.timing.select_ns as f64 * 1e-6);
             rollouts = d.rollouts;

@@ -302,7 +302,7 @@ impl Controller for CuMppi {
     }
 
     fn samples(&self) -> &TrajBuffer {
-        &self.core.rollouts.states
+        self.core.sample_states()
     }
 
     fn candidates(&self) -> Option<&TrajBuffer> {

@@ -105,21 +105,23 @@ pub fn philox_normals_fast(seed: u64, block: u64, stream: u32, out: &mut [f32]) 
 }
 
 /// Run one batch of the fast path on `r`: unit Philox normals into its noise buffer (not
-/// scaled by the std), the fused rollout + J into its states and evaluations, and the
-/// lane-major deviations the update reads into `dev` (its controls are not written).
+/// scaled by the std), the fused rollout + J into its evaluations, and the lane-major
+/// deviations the update reads into `dev`. Neither its controls nor its states are written:
+/// the step does not need them, and [`replay_states`] rebuilds the states from the noise when
+/// they are asked for (writing 5 x (T + 1) floats per sample from the hot loop cost about a
+/// seventh of the rollout, and evicted the costmap from the cache).
 ///
 /// # Panics
 /// If AVX2 + FMA are not available ([`available`]) or `p` does not match `r`'s shape.
 pub fn run(r: &mut Rollouts, p: &FastBatch<'_>, dev: &mut Vec<f32>) {
     assert_eq!(p.steps, r.steps());
     assert_eq!(r.dims(), p.model.dims());
-    r.run_lane_major(GROUP, dev, &|b, z, d, s, e| run_block(p, b, z, d, s, e));
+    r.run_lane_major(GROUP, dev, &|b, z, d, e| run_block(p, b, z, d, e));
 }
 
 /// One block: the unit normals into `z` (`n * T * dims`, sample-major), then the fused
 /// rollout + J of its `n` samples; writes `dev` (lane-major deviations used by the update,
-/// `ceil(n / 8) * T * dims * 8`), `states` (layout of [`crate::trajectory::TrajBuffer`]) and
-/// `evals`. Returns the ns spent in the noise.
+/// `ceil(n / 8) * T * dims * 8`) and `evals`. Returns the ns spent in the noise.
 ///
 /// # Panics
 /// If AVX2 + FMA are not available, or a buffer is too small.
@@ -128,16 +130,14 @@ pub fn run_block(
     block: usize,
     z: &mut [f32],
     dev: &mut [f32],
-    states: &mut [f32],
     evals: &mut [Eval],
 ) -> u64 {
     assert!(available(SimdLevel::Avx2), "the fast path needs AVX2 + FMA");
     let n = evals.len();
     let dims = p.model.dims();
     let row = p.steps * dims;
-    let w = p.steps + 1;
     assert!(n <= SAMPLE_BLOCK && n > 0);
-    assert!(z.len() >= n * row && states.len() >= n * 5 * w);
+    assert!(z.len() >= n * row);
     assert!(dev.len() >= n.div_ceil(GROUP) * row * GROUP && p.uf.len() >= row);
     // Gather offsets are i32 and scaled by 4 bytes.
     assert!(SAMPLE_BLOCK * row < (i32::MAX / 4) as usize);
@@ -154,13 +154,48 @@ pub fn run_block(
     unsafe {
         let zero = p.zero_first && block == 0;
         match model_code(&p.model.vehicle) {
-            0 => avx2::rollout_block::<0>(p, zero, z, dev, states, evals),
-            1 => avx2::rollout_block::<1>(p, zero, z, dev, states, evals),
-            2 => avx2::rollout_block::<2>(p, zero, z, dev, states, evals),
-            _ => avx2::rollout_block::<3>(p, zero, z, dev, states, evals),
+            0 => avx2::rollout_block::<0>(p, zero, z, dev, evals),
+            1 => avx2::rollout_block::<1>(p, zero, z, dev, evals),
+            2 => avx2::rollout_block::<2>(p, zero, z, dev, evals),
+            _ => avx2::rollout_block::<3>(p, zero, z, dev, evals),
         }
     }
     noise_ns
+}
+
+/// The states of the samples of a fast batch (what [`run`] leaves unwritten), rebuilt from
+/// their unit normals `z` (its rollouts' noise buffer, sample-major) with the same
+/// arithmetic as the batch: `uf` is the nominal the batch sampled around, `sigma` the noise
+/// std of each control entry and `zero_first` whether sample 0 was noise-free. Fills every
+/// trajectory of `states` (its horizon is the batch's).
+///
+/// # Panics
+/// If AVX2 + FMA are not available, or `z` or `uf` is shorter than `states` needs.
+pub fn replay_states(
+    model: &RolloutModel,
+    x0: State,
+    uf: &[f32],
+    sigma: [f32; 2],
+    zero_first: bool,
+    z: &[f32],
+    states: &mut crate::trajectory::TrajBuffer,
+) {
+    assert!(available(SimdLevel::Avx2), "the fast path needs AVX2 + FMA");
+    let (n, t_n) = (states.len(), states.steps());
+    let row = t_n * model.dims();
+    assert!(
+        z.len() >= n * row && uf.len() >= row,
+        "replay_states: short input"
+    );
+    assert!(n * row < (i32::MAX / 4) as usize);
+    if n == 0 {
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX2 and FMA were detected above; the sizes were checked.
+    unsafe {
+        avx2::replay(model, x0, uf, sigma, zero_first, z, t_n, states.data_mut())
+    }
 }
 
 /// Score bank trajectories `idx` placed at `pose`, over their first `steps` steps, with the fast path's J: the candidate scoring of CU-MPPI when the fast path is
@@ -233,6 +268,7 @@ pub fn weights_update(
 #[allow(clippy::too_many_arguments)]
 pub mod avx2 {
     use super::{FastBatch, GROUP};
+    use crate::control::rollout::RolloutModel;
     use crate::cost::{Eval, PathCost};
     use crate::dynamics::State;
     use std::arch::x86_64::*;
@@ -938,7 +974,113 @@ pub mod avx2 {
         }
     }
 
-    /// The fused noise-to-cost pass over one block (see [`super::run_block`]).
+    /// The control side of a batch, broadcast: what turns a group's unit normals into
+    /// clamped controls and the state-independent terms of each step, and the start state.
+    struct Drive<'u> {
+        kc: (F, F, F),
+        sig: [F; 2],
+        lo: [F; 2],
+        hi: [F; 2],
+        uf: &'u [f32],
+        clipped: bool,
+        x0: (F, F, F, F, F),
+    }
+
+    impl<'u> Drive<'u> {
+        #[inline]
+        #[target_feature(enable = "avx2,fma")]
+        fn new(
+            model: &RolloutModel,
+            x0: State,
+            uf: &'u [f32],
+            sigma: [f32; 2],
+            clipped: bool,
+        ) -> Self {
+            let (vdt, kk, dt) = model.lane_consts();
+            let (s0, c0) = x0[2].sin_cos();
+            Drive {
+                kc: (set(vdt), set(kk), set(dt)),
+                sig: [set(sigma[0]), set(sigma[1])],
+                lo: [set(model.lo[0]), set(model.lo[1])],
+                hi: [set(model.hi[0]), set(model.hi[1])],
+                uf,
+                clipped,
+                x0: (
+                    set(x0[0] as f32),
+                    set(x0[1] as f32),
+                    set(x0[2] as f32),
+                    set(c0 as f32),
+                    set(s0 as f32),
+                ),
+            }
+        }
+    }
+
+    /// Group `g` of a batch of `n` samples with rows of `row` entries: its live lanes, the
+    /// gather offsets of its rows in the noise (lanes past a partial group's end read its
+    /// last sample and are never written out) and the noise multiplier (0 for the noise-free
+    /// first sample).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn group_lanes(g: usize, n: usize, row: usize, zero_first: bool) -> (usize, I, F) {
+        let lanes = GROUP.min(n - g * GROUP);
+        let mut offs = [0i32; GROUP];
+        for (l, o) in offs.iter_mut().enumerate() {
+            *o = (l.min(lanes - 1) * row) as i32;
+        }
+        // SAFETY: offs holds eight i32.
+        let offs = unsafe { _mm256_loadu_si256(offs.as_ptr() as *const I) };
+        let zmask = if zero_first && g == 0 {
+            _mm256_setr_ps(0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
+        } else {
+            set(1.0)
+        };
+        (lanes, offs, zmask)
+    }
+
+    /// Pass 1 of a group: its clamped controls from the unit normals `zb` (the group's first
+    /// row onwards), the deviations the update reads (into `db` when `DEV`) and the
+    /// state-independent terms of every step ([`step_terms`]; no step waits on another, so
+    /// they overlap freely).
+    ///
+    /// # Safety
+    /// AVX2 + FMA; `zb` holds the group's rows (`offs` within it), `uf` and (when `DEV`) `db`
+    /// hold `terms.len() * dims` entries (`db` eight floats each).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn group_terms<const M: u8, const DEV: bool>(
+        d: &Drive<'_>,
+        zb: &[f32],
+        offs: I,
+        zmask: F,
+        db: &mut [f32],
+        terms: &mut [[F; 4]],
+    ) {
+        // Constant per model, so the entry loop unrolls.
+        let dims = if M == 1 || M == 2 { 2 } else { 1 };
+        for (t, tm) in terms.iter_mut().enumerate() {
+            let mut u = [set(0.0); 2];
+            for (c, uc_out) in u.iter_mut().enumerate().take(dims) {
+                let j = t * dims + c;
+                // SAFETY: the lane offsets are within the group's rows of zb.
+                let zv = unsafe { _mm256_i32gather_ps::<4>(zb.as_ptr().add(j), offs) };
+                let e = _mm256_mul_ps(_mm256_mul_ps(d.sig[c], zv), zmask);
+                // SAFETY: j < uf.len() (the contract).
+                let ufj = set(unsafe { *d.uf.get_unchecked(j) });
+                let uc = _mm256_min_ps(_mm256_max_ps(_mm256_add_ps(ufj, e), d.lo[c]), d.hi[c]);
+                if DEV {
+                    let dv = if d.clipped { _mm256_sub_ps(uc, ufj) } else { e };
+                    // SAFETY: db holds row * 8 floats.
+                    unsafe { _mm256_storeu_ps(db.as_mut_ptr().add(j * GROUP), dv) };
+                }
+                *uc_out = uc;
+            }
+            *tm = step_terms::<M>(d.kc, u[0], u[1]);
+        }
+    }
+
+    /// The fused noise-to-cost pass over one block (see [`super::run_block`]): deviations
+    /// and evaluations; the states are not written (see [`replay_block`]).
     ///
     /// # Safety
     /// AVX2 + FMA; the buffer sizes checked by [`super::run_block`].
@@ -948,90 +1090,85 @@ pub mod avx2 {
         zero_first: bool,
         z: &[f32],
         dev: &mut [f32],
-        states: &mut [f32],
         evals: &mut [Eval],
     ) {
         let n = evals.len();
-        let model = p.model;
-        // Constant per model, so the entry loop unrolls.
         let dims = if M == 1 || M == 2 { 2 } else { 1 };
-        debug_assert_eq!(dims, model.dims());
+        debug_assert_eq!(dims, p.model.dims());
         let t_n = p.steps;
         let row = t_n * dims;
-        let w = t_n + 1;
-        let stride = 5 * w;
-        let (vdt, kk, dt) = model.lane_consts();
-        let kc = (set(vdt), set(kk), set(dt));
+        let d = Drive::new(p.model, p.x0, p.uf, p.sigma, p.clipped);
         let k = consts(p.cost);
-        let pc = p.cost.consts();
+        let start = p.cost.consts().start;
         let cells = p.cost.costmap().cells();
-        let sig = [set(p.sigma[0]), set(p.sigma[1])];
-        let lo = [set(model.lo[0]), set(model.lo[1])];
-        let hi = [set(model.hi[0]), set(model.hi[1])];
-        let (x0f, y0f, th0) = (p.x0[0] as f32, p.x0[1] as f32, p.x0[2] as f32);
-        let (s0, c0) = p.x0[2].sin_cos();
-        let (s0, c0) = (s0 as f32, c0 as f32);
-        let start = pc.start;
         // The state-independent terms of each step of the current group (see `step_terms`).
         let mut terms = vec![[set(0.0); 4]; t_n];
         let mut g = 0;
         while g * GROUP < n {
-            let lanes = GROUP.min(n - g * GROUP);
-            // Lanes past a partial group's end read the last sample (never written out).
-            let mut offs = [0i32; GROUP];
-            for (l, o) in offs.iter_mut().enumerate() {
-                *o = (l.min(lanes - 1) * row) as i32;
-            }
-            // SAFETY: offs holds eight i32.
-            let offs = unsafe { _mm256_loadu_si256(offs.as_ptr() as *const I) };
-            let zmask = if zero_first && g == 0 {
-                _mm256_setr_ps(0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
-            } else {
-                set(1.0)
-            };
-            let zb = &z[g * GROUP * row..];
+            let (lanes, offs, zmask) = group_lanes(g, n, row, zero_first);
             let db = &mut dev[g * row * GROUP..(g + 1) * row * GROUP];
-            let sb = &mut states[g * GROUP * stride..];
-            let mut st = (set(x0f), set(y0f), set(th0), set(c0), set(s0));
+            // SAFETY: z holds n * row floats and g * 8 + lanes <= n; uf and db hold row
+            // entries (checked by run_block).
+            unsafe {
+                group_terms::<M, true>(&d, &z[g * GROUP * row..], offs, zmask, db, &mut terms)
+            };
+            // Pass 2: the state recurrence and J.
+            let mut st = d.x0;
             let mut acc = fresh();
             if start == 0 {
                 score(&k, cells, &mut acc, set(t_n as f32), st.0, st.1, st.3, st.4);
             }
-            let mut buf = [[st.0; 8]; 5];
-            buf[0][0] = st.0;
-            buf[1][0] = st.1;
-            buf[2][0] = st.2;
-            buf[3][0] = st.3;
-            buf[4][0] = st.4;
-            // Pass 1: the controls, the deviations the update reads and the state-independent
-            // terms of every step (no step waits on another, so they overlap freely).
-            for (t, tm) in terms.iter_mut().enumerate() {
-                let mut u = [set(0.0); 2];
-                for d in 0..dims {
-                    let j = t * dims + d;
-                    // SAFETY: lane offsets are < lanes * row within this group's rows of z
-                    // (z holds n * row floats and g * 8 + lanes <= n).
-                    let zv = unsafe { _mm256_i32gather_ps::<4>(zb.as_ptr().add(j), offs) };
-                    let e = _mm256_mul_ps(_mm256_mul_ps(sig[d], zv), zmask);
-                    // SAFETY: j < row <= uf.len() (checked by run_block).
-                    let ufj = set(unsafe { *p.uf.get_unchecked(j) });
-                    let uc = _mm256_min_ps(_mm256_max_ps(_mm256_add_ps(ufj, e), lo[d]), hi[d]);
-                    let dv = if p.clipped { _mm256_sub_ps(uc, ufj) } else { e };
-                    // SAFETY: db holds row * 8 floats.
-                    unsafe { _mm256_storeu_ps(db.as_mut_ptr().add(j * GROUP), dv) };
-                    u[d] = uc;
-                }
-                *tm = step_terms::<M>(kc, u[0], u[1]);
-            }
-            // Pass 2: the state recurrence, J and the states' write-out.
-            let mut filled = 1;
-            let mut t_chunk = 0;
             for (t, tm) in terms.iter().enumerate() {
                 st = advance::<M>(tm, st);
                 if t + 1 >= start {
                     let later = set((t_n - (t + 1)) as f32);
                     score(&k, cells, &mut acc, later, st.0, st.1, st.3, st.4);
                 }
+            }
+            finish(&k, &acc, lanes, &mut evals[g * GROUP..]);
+            g += 1;
+        }
+    }
+
+    /// The states of a batch of `n` samples from their unit normals `z`, with the same
+    /// arithmetic as [`rollout_block`] (see [`super::replay_states`]).
+    ///
+    /// # Safety
+    /// AVX2 + FMA; `z` holds `n * T * dims` floats, `uf` `T * dims`, `states` `n` trajectories
+    /// of `T + 1` states.
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn replay_block<const M: u8>(
+        d: &Drive<'_>,
+        t_n: usize,
+        zero_first: bool,
+        z: &[f32],
+        n: usize,
+        states: &mut [f32],
+    ) {
+        let dims = if M == 1 || M == 2 { 2 } else { 1 };
+        let row = t_n * dims;
+        let w = t_n + 1;
+        let stride = 5 * w;
+        let mut terms = vec![[set(0.0); 4]; t_n];
+        let mut g = 0;
+        while g * GROUP < n {
+            let (lanes, offs, zmask) = group_lanes(g, n, row, zero_first);
+            // SAFETY: as in rollout_block; no deviations are written.
+            unsafe {
+                group_terms::<M, false>(d, &z[g * GROUP * row..], offs, zmask, &mut [], &mut terms)
+            };
+            let sb = &mut states[g * GROUP * stride..];
+            let mut st = d.x0;
+            let mut buf = [[st.0; 8]; 5];
+            buf[0][0] = st.0;
+            buf[1][0] = st.1;
+            buf[2][0] = st.2;
+            buf[3][0] = st.3;
+            buf[4][0] = st.4;
+            let mut filled = 1;
+            let mut t_chunk = 0;
+            for tm in terms.iter() {
+                st = advance::<M>(tm, st);
                 buf[0][filled] = st.0;
                 buf[1][filled] = st.1;
                 buf[2][filled] = st.2;
@@ -1047,8 +1184,35 @@ pub mod avx2 {
             if filled > 0 {
                 flush(&buf, filled, t_chunk, w, lanes, sb);
             }
-            finish(&k, &acc, lanes, &mut evals[g * GROUP..]);
             g += 1;
+        }
+    }
+
+    /// [`replay_block`] for `model`'s lane model.
+    ///
+    /// # Safety
+    /// As [`replay_block`].
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn replay(
+        model: &RolloutModel,
+        x0: State,
+        uf: &[f32],
+        sigma: [f32; 2],
+        zero_first: bool,
+        z: &[f32],
+        t_n: usize,
+        states: &mut [f32],
+    ) {
+        let d = Drive::new(model, x0, uf, sigma, false);
+        let n = states.len() / (5 * (t_n + 1));
+        // SAFETY: the contract.
+        unsafe {
+            match super::model_code(&model.vehicle) {
+                0 => replay_block::<0>(&d, t_n, zero_first, z, n, states),
+                1 => replay_block::<1>(&d, t_n, zero_first, z, n, states),
+                2 => replay_block::<2>(&d, t_n, zero_first, z, n, states),
+                _ => replay_block::<3>(&d, t_n, zero_first, z, n, states),
+            }
         }
     }
 
@@ -1296,7 +1460,9 @@ mod tests {
                     let mut dev = vec![0f32; n.div_ceil(GROUP) * row * GROUP];
                     let mut states = TrajBuffer::new(n, t_n);
                     let mut evals = vec![Eval::default(); n];
-                    run_block(&p, block, &mut z, &mut dev, states.data_mut(), &mut evals);
+                    run_block(&p, block, &mut z, &mut dev, &mut evals);
+                    // The block writes no states; they are replayed from its noise.
+                    replay_states(&m, x0, &uf, sigma, block == 0, &z, &mut states);
                     // The reference.
                     let mut zr = vec![0f32; n * row];
                     philox_normals(SimdLevel::Scalar, 11, block as u64, 0, &mut zr);
@@ -1364,16 +1530,31 @@ mod tests {
             let mut core = MppiCore::new(&cfg, cfg.mppi.gaussian_noise()).unwrap();
             core.rollouts.threads = Some(threads);
             let mut out = Vec::new();
+            let mut first_states = Vec::new();
             let mut x = start;
             for tick in 0..5 {
                 let info = core.solve(&x, &cost, 100 + tick);
                 out.push((core.u.clone(), info.min_cost, info.effective_samples));
+                if tick == 0 {
+                    // The fast path replays these from its noise (see `replay_states`).
+                    let b = core.sample_states();
+                    first_states = (0..b.len())
+                        .flat_map(|i| (0..=b.steps()).map(move |t| (i, t)))
+                        .map(|(i, t)| b.state(i, t))
+                        .collect();
+                }
                 x = core.model.step(&x, &core.u[..1]);
             }
-            out
+            (out, first_states)
         };
-        let fast = run(SimdLevel::Avx2, 1);
-        let reference = run(SimdLevel::Scalar, 1);
+        let (fast, fast_states) = run(SimdLevel::Avx2, 1);
+        let (reference, reference_states) = run(SimdLevel::Scalar, 1);
+        assert_eq!(fast_states.len(), 2500 * 16);
+        for (a, b) in fast_states.iter().zip(&reference_states) {
+            for (p, q) in a.iter().zip(b) {
+                assert!((p - q).abs() <= 1e-4, "{a:?} vs {b:?}");
+            }
+        }
         for ((uf, mf, ef), (ur, mr, er)) in fast.iter().zip(&reference) {
             for (a, b) in uf.iter().zip(ur) {
                 assert!((a - b).abs() <= 1e-4, "{a} vs {b}");
@@ -1381,7 +1562,7 @@ mod tests {
             assert!((mf - mr).abs() <= 1e-4 * mr.abs().max(1.0), "{mf} vs {mr}");
             assert!((ef - er).abs() <= 1e-3 * er, "{ef} vs {er}");
         }
-        assert_eq!(fast, run(SimdLevel::Avx2, 1));
-        assert_eq!(fast, run(SimdLevel::Avx2, 2));
+        assert_eq!(fast, run(SimdLevel::Avx2, 1).0);
+        assert_eq!(fast, run(SimdLevel::Avx2, 2).0);
     }
 }

@@ -12,6 +12,7 @@ use super::{
 use crate::cost::Cost;
 use crate::dynamics::{State, MAX_CONTROLS};
 use crate::error::Result;
+use std::sync::OnceLock;
 use std::time::Instant;
 
 /// Outcome of one [`MppiCore::solve`].
@@ -71,6 +72,11 @@ pub struct MppiCore {
     /// Lane-major deviations and f32 weights of the AVX2 fast path ([`super::fast`]).
     dev: Vec<f32>,
     costs32: Vec<f32>,
+    /// Start state and noise std of the last batch when it ran on the fast path, which does
+    /// not write the sample states ([`MppiCore::sample_states`] replays them on demand).
+    fast_batch: Option<(State, [f32; 2])>,
+    /// The replayed sample states of the last fast batch.
+    replayed: OnceLock<TrajBuffer>,
 }
 
 impl MppiCore {
@@ -113,6 +119,8 @@ impl MppiCore {
             hi_row: Vec::new(),
             dev: Vec::new(),
             costs32: Vec::new(),
+            fast_batch: None,
+            replayed: OnceLock::new(),
         })
     }
 
@@ -125,6 +133,28 @@ impl MppiCore {
     /// controls the admissible speed closest to zero... see [`initial_controls`]).
     pub fn reset_controls(&mut self) {
         initial_controls(&self.model, &mut self.u);
+    }
+
+    /// The states of the last iteration's samples (`K` trajectories of `T + 1` states). On
+    /// the fast path ([`super::fast`]) they are not written by the step and are rebuilt here
+    /// from the noise the first time they are asked for after a solve.
+    pub fn sample_states(&self) -> &TrajBuffer {
+        match self.fast_batch {
+            None => &self.rollouts.states,
+            Some((x0, sigma)) => self.replayed.get_or_init(|| {
+                let mut b = TrajBuffer::new(self.samples, self.steps());
+                fast::replay_states(
+                    &self.model,
+                    x0,
+                    &self.uf,
+                    sigma,
+                    self.zero_noise_sample,
+                    &self.rollouts.noise,
+                    &mut b,
+                );
+                b
+            }),
+        }
     }
 
     /// Run `iterations` MPPI updates of `self.u` from `x0`, noise seeded by `seed`.
@@ -141,6 +171,8 @@ impl MppiCore {
             noise_ns: 0,
         };
         self.rollouts.resize(self.samples, t_n, dims);
+        self.fast_batch = None;
+        self.replayed = OnceLock::new();
         for it in 0..self.iterations {
             let t0 = Instant::now();
             for (f, &u) in self.uf.iter_mut().zip(&self.u) {
@@ -197,6 +229,7 @@ impl MppiCore {
                     cost: &j,
                 };
                 fast::run(&mut self.rollouts, &p, &mut self.dev);
+                self.fast_batch = Some((*x0, p.sigma));
                 let t1 = Instant::now();
                 let k = self.samples;
                 let evals = self.rollouts.evals();
@@ -234,6 +267,7 @@ impl MppiCore {
                 info.update_ns += t1.elapsed().as_nanos() as u64;
                 continue;
             }
+            self.fast_batch = None;
             let (sig_row, lo_row, hi_row) = (&self.sig_row, &self.lo_row, &self.hi_row);
             self.rollouts
                 .run(&self.model, x0, cost, |b, first, eps, ctl| match rng_kind {
@@ -464,7 +498,7 @@ impl Controller for Mppi {
     }
 
     fn samples(&self) -> &TrajBuffer {
-        &self.core.rollouts.states
+        self.core.sample_states()
     }
 
     fn reset(&mut self) {

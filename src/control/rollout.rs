@@ -889,11 +889,12 @@ impl Rollouts {
     }
 
     /// Run one batch through a fused block kernel that writes lane-major deviations (used by
-    /// the AVX2 fast path, `control::fast`): `block(b, noise, dev, states, evals)` fills block
-    /// `b`'s unit normals, deviations (`ceil(m / group)` groups of `group` lanes per row),
-    /// states and evaluations, and returns the nanoseconds it spent on noise. `dev` grows to
-    /// `ceil(k / group) * T * dims * group`; `controls` is not written. `group` must divide
-    /// [`SAMPLE_BLOCK`].
+    /// the AVX2 fast path, `control::fast`): `block(b, noise, dev, evals)` fills block `b`'s
+    /// unit normals, deviations (`ceil(m / group)` groups of `group` lanes per row) and
+    /// evaluations, and returns the nanoseconds it spent on noise. `dev` grows to
+    /// `ceil(k / group) * T * dims * group`; neither `controls` nor `states` is written (the
+    /// fast path replays the states from the noise when they are asked for,
+    /// `control::fast::replay_states`). `group` must divide [`SAMPLE_BLOCK`].
     pub fn run_lane_major(
         &mut self,
         group: usize,
@@ -908,16 +909,12 @@ impl Rollouts {
             return;
         }
         assert!(group > 0 && SAMPLE_BLOCK % group == 0);
-        let stride = TrajBuffer::stride(t_n);
         let dev_len = k.div_ceil(group) * row * group;
         if dev.len() < dev_len {
             dev.resize(dev_len, 0.0);
         }
         let (zp, dp) = (SendPtr(self.noise.as_mut_ptr()), SendPtr(dev.as_mut_ptr()));
-        let (sp, ep) = (
-            SendPtr(self.states.data_mut().as_mut_ptr()),
-            SendPtr(self.evals.as_mut_ptr()),
-        );
+        let ep = SendPtr(self.evals.as_mut_ptr());
         assert!(self.noise.len() >= k * row && self.evals.len() >= k);
         let fill_ns = AtomicU64::new(0);
         let roll_ns = AtomicU64::new(0);
@@ -928,15 +925,14 @@ impl Rollouts {
             // SAFETY: block b's ranges are in bounds (the buffers hold k samples, dev
             // ceil(k / group) groups; SAMPLE_BLOCK is a multiple of group) and disjoint from
             // every other block's; each block index runs once.
-            let (z, d, s, e) = unsafe {
+            let (z, d, e) = unsafe {
                 (
                     zp.slice(first * row, m * row),
                     dp.slice(first * row, m.div_ceil(group) * row * group),
-                    sp.slice(first * stride, m * stride),
                     ep.slice(first, m),
                 )
             };
-            let noise_ns = block(b, z, d, s, e);
+            let noise_ns = block(b, z, d, e);
             fill_ns.fetch_add(noise_ns, Ordering::Relaxed);
             roll_ns.fetch_add(
                 (t0.elapsed().as_nanos() as u64).saturating_sub(noise_ns),
@@ -952,10 +948,10 @@ impl Rollouts {
     }
 }
 
-/// A fused block kernel for [`Rollouts::run_lane_major`]: `(block, noise, dev, states, evals)`
-/// to nanoseconds spent on noise.
+/// A fused block kernel for [`Rollouts::run_lane_major`]: `(block, noise, dev, evals)` to
+/// nanoseconds spent on noise.
 pub type LaneBlockKernel<'a> =
-    dyn Fn(usize, &mut [f32], &mut [f32], &mut [f32], &mut [Eval]) -> u64 + Sync + 'a;
+    dyn Fn(usize, &mut [f32], &mut [f32], &mut [Eval]) -> u64 + Sync + 'a;
 
 /// Whether a batch of `k` samples should run on the calling thread (for callers that use
 /// rayon directly): a single block, or a single thread ([`Team::auto_threads`]).
