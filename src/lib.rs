@@ -38,6 +38,7 @@ pub mod experiment;
 pub mod fileio;
 pub mod flow;
 pub mod grid;
+pub mod largebuf;
 pub mod levelset;
 pub mod limits;
 pub mod metrics;

@@ -283,6 +283,25 @@ pub fn prefetch(data: &[f32]) {
     }
 }
 
+/// Request the cache line of `data[i]` (a hint; no-op when `i` is out of range or off
+/// x86-64), for random single-element reads of a large array.
+#[inline]
+pub fn prefetch_index<T>(data: &[T], i: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if let Some(v) = data.get(i) {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        // SAFETY: prefetching is a hint that never faults; the pointer is of a live element.
+        #[allow(unused_unsafe)]
+        unsafe {
+            _mm_prefetch::<_MM_HINT_T0>((v as *const T).cast());
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (data, i);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -23,7 +23,7 @@ use std::path::{Path, PathBuf};
 /// format and draw what the lower layers produce, and `experiment` writes its tables and
 /// figures with them, so they sit below `experiment`.
 const LAYERS: &[&[&str]] = &[
-    &["error", "progress", "simd"],
+    &["error", "progress", "simd", "largebuf"],
     &["dynamics"],
     &["grid"],
     &["config", "fileio", "trajectory"],

@@ -11,6 +11,7 @@ use super::Trajectories;
 use crate::config::System;
 use crate::dynamics::{State, Vehicle};
 use crate::error::{Error, Result};
+use crate::largebuf::LargeBuf;
 use crate::trajectory::TrajBuffer;
 use rand::Rng;
 use std::path::Path;
@@ -24,8 +25,9 @@ pub struct TrajectoryBank {
     dims: usize,
     vehicle: Vehicle,
     dt: f64,
-    /// Per trajectory `[x; T+1] [y] [th] [cos] [sin]`, the [`TrajBuffer`] layout.
-    local: Vec<f32>,
+    /// Per trajectory `[x; T+1] [y] [th] [cos] [sin]`, the [`TrajBuffer`] layout, in a
+    /// huge-page backed buffer (rows are read at random every tick, see [`LargeBuf`]).
+    local: LargeBuf,
     /// `actions[(i * T + t) * dims + d]`, the controls (rad, m/s).
     actions: Vec<f32>,
 }
@@ -76,7 +78,7 @@ impl TrajectoryBank {
             ));
         }
         let stride = TrajBuffer::stride(traj.steps);
-        let mut local = vec![0.0f32; traj.n * stride];
+        let mut local = LargeBuf::zeroed(traj.n * stride);
         for i in 0..traj.n {
             let r = &mut local[i * stride..(i + 1) * stride];
             for (t, s) in traj.states_of(i).iter().enumerate() {
@@ -171,9 +173,20 @@ impl TrajectoryBank {
         }
         let k = k.min(self.n);
         if k < self.n {
-            for j in 0..k {
-                let r = rng.random_range(j..self.n);
-                scratch.swap(j, r);
+            // The swap targets are random places of a large array, so each is a cache miss:
+            // draw them a chunk ahead (the same random numbers in the same order) and request
+            // their lines before swapping.
+            const AHEAD: usize = 16;
+            let mut r = [0usize; AHEAD];
+            for j0 in (0..k).step_by(AHEAD) {
+                let m = AHEAD.min(k - j0);
+                for (i, ri) in r.iter_mut().enumerate().take(m) {
+                    *ri = rng.random_range(j0 + i..self.n);
+                    crate::simd::prefetch_index(scratch, *ri);
+                }
+                for (i, &ri) in r.iter().enumerate().take(m) {
+                    scratch.swap(j0 + i, ri);
+                }
             }
         }
         &scratch[..k]
@@ -270,7 +283,7 @@ impl TrajectoryBank {
     /// Every trajectory's robot-frame states, one after another in the [`TrajBuffer`] layout
     /// of [`TrajectoryBank::steps`] steps (for kernels that place and score at once).
     pub fn local_states(&self) -> &[f32] {
-        &self.local
+        &self.local[..]
     }
 
     /// The first `len` control entries of each trajectory `idx` (checked), one after another,
