@@ -6,9 +6,12 @@
 # p99 wall ms, ns per sample-step and its parts) and the machine's load.
 #
 #   cargo build --release && tools/bench-speed.sh [ITERS]
+#
+# CUNIFORM_BIN=path/to/cuniform times another build (e.g. an earlier commit's, for rounds
+# interleaved with this one).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bin=target/release/cuniform
+bin=${CUNIFORM_BIN:-target/release/cuniform}
 iters=${1:-300}
 [[ -x $bin ]] || { echo "build first: cargo build --release" >&2; exit 2; }
 line() {
