@@ -9,9 +9,13 @@
 //! spend much of their time moving lanes through memory (transposing controls in, states
 //! out, 16-wide arrays that AVX2 splits in two). Here each group of eight samples lives in
 //! `__m256` registers from the noise to the cost: controls are gathered straight from the
-//! block's normals (`vgatherdps`), the costmap is read with a masked hardware gather, the
-//! states leave through 8 x 8 register transposes, and the weighted update runs over
-//! lane-major deviations. Functions are compiled with `#[target_feature(enable =
+//! block's normals (`vgatherdps`), the costmap is read with a masked hardware gather, and the
+//! weighted update runs over lane-major deviations. Each group runs in two passes: first the
+//! state-independent terms of every step (controls, deviations, heading change and its sine
+//! and cosine: the long trigonometric chains, free to overlap), then the short state
+//! recurrence with J. The sample states are not written by the step (nothing in it reads
+//! them); [`replay_states`] rebuilds them from the noise, with the same arithmetic, when a
+//! figure or a caller asks (`Controller::samples`). Functions are compiled with `#[target_feature(enable =
 //! "avx2,fma")]` and only entered after `is_x86_feature_detected!` (see [`available`]), so the
 //! default-target release binary uses them on any AVX2 machine (AVX-512 machines run this
 //! AVX2 kernel too). No crate offers runtime-dispatched f32x8 with gathers, which is why this
