@@ -354,27 +354,34 @@ impl PathCost<'_> {
             // has far fewer than 2^31 cells; HW only inside AVX2 code (the caller's contract).
             unsafe { crate::simd::gather_f32::<HW>(cells, &idx, &mut obs) };
         }
+        // Selects as bit masks (all ones or zero), which vectorise on every baseline (SSE2
+        // has no blend instruction, and `if` on f32 flags stayed scalar there); the values
+        // are exactly those of the branches.
+        #[inline(always)]
+        fn pick(m: u32, a: f32, b: f32) -> f32 {
+            f32::from_bits((a.to_bits() & m) | (b.to_bits() & !m))
+        }
+        #[inline(always)]
+        fn mask(b: bool) -> u32 {
+            (b as u32).wrapping_neg()
+        }
         for l in 0..L {
-            let obs = if inside[l] != 0.0 { obs[l] } else { outside };
+            let obs = pick(mask(inside[l] != 0.0), obs[l], outside);
             let g = g[l];
-            let a = acc.active[l] != 0.0;
-            let r = reached[l] != 0.0;
+            let a = mask(acc.active[l] != 0.0);
+            let r = mask(reached[l] != 0.0);
             let jn = acc.j[l] + (self.w_obs * obs + self.w_goal * g);
             let mg = acc.min_goal[l].min(g);
-            let coll = !r && obs >= 1.0;
+            let coll = !r & mask(obs >= 1.0);
             // As evaluate: j += later * (w_obs * c_coll + w_goal * g).
             let jc = jn + later * (self.w_obs * self.c_coll + self.w_goal * g);
-            let jf = if coll { jc } else { jn };
-            let fin = a && (r || coll);
-            acc.cost[l] = if fin {
-                jf + self.w_term * mg
-            } else {
-                acc.cost[l]
-            };
-            acc.j[l] = if a { jf } else { acc.j[l] };
-            acc.min_goal[l] = if a { mg } else { acc.min_goal[l] };
-            acc.collided[l] = if a && coll { 1.0 } else { acc.collided[l] };
-            acc.active[l] = if a && !(r || coll) { 1.0 } else { 0.0 };
+            let jf = pick(coll, jc, jn);
+            let stop = r | coll;
+            acc.cost[l] = pick(a & stop, jf + self.w_term * mg, acc.cost[l]);
+            acc.j[l] = pick(a, jf, acc.j[l]);
+            acc.min_goal[l] = pick(a, mg, acc.min_goal[l]);
+            acc.collided[l] = pick(a & coll, 1.0, acc.collided[l]);
+            acc.active[l] = pick(a & !stop, 1.0, 0.0);
         }
     }
 
