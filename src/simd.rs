@@ -261,14 +261,15 @@ pub unsafe fn gather_f32<const HW: bool>(
 /// Ask the CPU to start loading `data` into its caches (a hint: no effect on results, never a
 /// fault). Bank candidates are gathered from random places of a bank of tens of MB, so each
 /// one is a chain of cache misses; issuing the loads of the next few candidates while placing
-/// the current one overlaps those misses. No-op off x86-64.
+/// the current one overlaps those misses (and the bank draw's swap targets, one element at a
+/// time). No-op off x86-64.
 #[inline]
-pub fn prefetch(data: &[f32]) {
+pub fn prefetch<T>(data: &[T]) {
     #[cfg(target_arch = "x86_64")]
     {
         use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        // One hint per 64-byte line (16 f32).
-        for line in data.chunks(16) {
+        // One hint per 64-byte line.
+        for line in data.chunks((64 / std::mem::size_of::<T>().max(1)).max(1)) {
             // SAFETY: prefetching is a hint that never faults, whatever the address; the
             // pointer comes from a live slice anyway.
             #[allow(unused_unsafe)]
@@ -280,25 +281,6 @@ pub fn prefetch(data: &[f32]) {
     #[cfg(not(target_arch = "x86_64"))]
     {
         let _ = data;
-    }
-}
-
-/// Request the cache line of `data[i]` (a hint; no-op when `i` is out of range or off
-/// x86-64), for random single-element reads of a large array.
-#[inline]
-pub fn prefetch_index<T>(data: &[T], i: usize) {
-    #[cfg(target_arch = "x86_64")]
-    if let Some(v) = data.get(i) {
-        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        // SAFETY: prefetching is a hint that never faults; the pointer is of a live element.
-        #[allow(unused_unsafe)]
-        unsafe {
-            _mm_prefetch::<_MM_HINT_T0>((v as *const T).cast());
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    {
-        let _ = (data, i);
     }
 }
 

@@ -392,6 +392,38 @@ pub mod avx2 {
         (hi, lo)
     }
 
+    /// One Philox4x32 round `r` of eight counters (multipliers `m`, broadcast).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn philox_round(c: [I; 4], m: (I, I), keys: &PhiloxKeys, r: usize) -> [I; 4] {
+        let (h0, l0) = mulhilo(c[0], m.0);
+        let (h1, l1) = mulhilo(c[2], m.1);
+        [
+            _mm256_xor_si256(_mm256_xor_si256(h1, c[1]), keys.0[r]),
+            l1,
+            _mm256_xor_si256(_mm256_xor_si256(h0, c[3]), keys.1[r]),
+            l0,
+        ]
+    }
+
+    /// The Philox4x32 multipliers and the counters of eight lanes (word 0 `c0`, the others
+    /// broadcast).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn philox_start(c0: I, c1: u32, c2: u32, c3: u32) -> ((I, I), [I; 4]) {
+        let m = (
+            _mm256_set1_epi32(0xD251_1F53u32 as i32),
+            _mm256_set1_epi32(0xCD9E_8D57u32 as i32),
+        );
+        let c = [
+            c0,
+            _mm256_set1_epi32(c1 as i32),
+            _mm256_set1_epi32(c2 as i32),
+            _mm256_set1_epi32(c3 as i32),
+        ];
+        (m, c)
+    }
+
     /// Philox4x32-10 of eight counters (word 0 varies per lane), the other words and the key
     /// broadcast: the same words as [`crate::sampler::noise::philox4x32`].
     ///
@@ -400,23 +432,9 @@ pub mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub fn philox8(c0: I, c1: u32, c2: u32, c3: u32, keys: &PhiloxKeys) -> [I; 4] {
-        let m0 = _mm256_set1_epi32(0xD251_1F53u32 as i32);
-        let m1 = _mm256_set1_epi32(0xCD9E_8D57u32 as i32);
-        let mut c = [
-            c0,
-            _mm256_set1_epi32(c1 as i32),
-            _mm256_set1_epi32(c2 as i32),
-            _mm256_set1_epi32(c3 as i32),
-        ];
+        let (m, mut c) = philox_start(c0, c1, c2, c3);
         for r in 0..10 {
-            let (h0, l0) = mulhilo(c[0], m0);
-            let (h1, l1) = mulhilo(c[2], m1);
-            c = [
-                _mm256_xor_si256(_mm256_xor_si256(h1, c[1]), keys.0[r]),
-                l1,
-                _mm256_xor_si256(_mm256_xor_si256(h0, c[3]), keys.1[r]),
-                l0,
-            ];
+            c = philox_round(c, m, keys, r);
         }
         c
     }
@@ -430,32 +448,11 @@ pub mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub fn philox8x2(a: I, b: I, c1: u32, c2: u32, c3: u32, keys: &PhiloxKeys) -> ([I; 4], [I; 4]) {
-        let m0 = _mm256_set1_epi32(0xD251_1F53u32 as i32);
-        let m1 = _mm256_set1_epi32(0xCD9E_8D57u32 as i32);
-        let (w1, w2, w3) = (
-            _mm256_set1_epi32(c1 as i32),
-            _mm256_set1_epi32(c2 as i32),
-            _mm256_set1_epi32(c3 as i32),
-        );
-        let mut c = [a, w1, w2, w3];
-        let mut d = [b, w1, w2, w3];
+        let (m, mut c) = philox_start(a, c1, c2, c3);
+        let (_, mut d) = philox_start(b, c1, c2, c3);
         for r in 0..10 {
-            let (h0, l0) = mulhilo(c[0], m0);
-            let (g0, k0) = mulhilo(d[0], m0);
-            let (h1, l1) = mulhilo(c[2], m1);
-            let (g1, k1) = mulhilo(d[2], m1);
-            c = [
-                _mm256_xor_si256(_mm256_xor_si256(h1, c[1]), keys.0[r]),
-                l1,
-                _mm256_xor_si256(_mm256_xor_si256(h0, c[3]), keys.1[r]),
-                l0,
-            ];
-            d = [
-                _mm256_xor_si256(_mm256_xor_si256(g1, d[1]), keys.0[r]),
-                k1,
-                _mm256_xor_si256(_mm256_xor_si256(g0, d[3]), keys.1[r]),
-                k0,
-            ];
+            c = philox_round(c, m, keys, r);
+            d = philox_round(d, m, keys, r);
         }
         (c, d)
     }

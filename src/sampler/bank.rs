@@ -182,7 +182,7 @@ impl TrajectoryBank {
                 let m = AHEAD.min(k - j0);
                 for (i, ri) in r.iter_mut().enumerate().take(m) {
                     *ri = rng.random_range(j0 + i..self.n);
-                    crate::simd::prefetch_index(scratch, *ri);
+                    crate::simd::prefetch(&scratch[*ri..=*ri]);
                 }
                 for (i, &ri) in r.iter().enumerate().take(m) {
                     scratch.swap(j0 + i, ri);
