@@ -172,7 +172,8 @@ impl GoalCost {
         let e = self.wx * dx * dx + self.wy * dy * dy + self.wh * (dc * dc + ds * ds);
         let d2 = dx * dx + dy * dy;
         let cos_err = c * self.gc + s * self.gs;
-        (e.sqrt(), d2 <= self.tol2 && cos_err >= self.cos_tol)
+        // `&`, not `&&`: no branch, so lane loops vectorise.
+        (e.sqrt(), (d2 <= self.tol2) & (cos_err >= self.cos_tol))
     }
 }
 

@@ -460,15 +460,27 @@ impl Costmap {
     /// over many points vectorise; pair with [`Costmap::cost_of`].
     #[inline(always)]
     pub fn index_of(&self, x: f32, y: f32) -> u32 {
+        /// The largest f32 below 2^31: every clamped coordinate fits an i32.
+        const TOP: f32 = 2_147_483_520.0;
         // Shifted by one cell so that truncation toward zero acts as floor for every in-map
-        // point: (-1, 0) maps to -1, NaN to 0 - 1, saturated values wrap out of range.
-        let ix = ((x * self.inv_res + self.off_x) as i32).wrapping_sub(1) as u32;
-        let iy = ((y * self.inv_res + self.off_y) as i32).wrapping_sub(1) as u32;
-        if ix < self.width as u32 && iy < self.height as u32 {
-            iy * self.width as u32 + ix
-        } else {
-            u32::MAX
+        // point. The shifted coordinate is clamped to [0, TOP] first, NaN going to 0: both
+        // comparisons are false for NaN, and each compiles to one min / max instruction. So
+        // the cast needs no saturation check, whose NaN test and conditional moves per
+        // coordinate kept this loop scalar at the SSE2 baseline. A clamped point was off the
+        // map before and stays off it (0 - 1 and TOP - 1 are out of range): same indices.
+        #[inline(always)]
+        fn cell(v: f32) -> u32 {
+            let v = if v > 0.0 { v } else { 0.0 };
+            let v = if v < TOP { v } else { TOP };
+            // SAFETY: v is finite and within [0, 2^31), so its truncation fits an i32.
+            (unsafe { v.to_int_unchecked::<i32>() } - 1) as u32
         }
+        let ix = cell(x * self.inv_res + self.off_x);
+        let iy = cell(y * self.inv_res + self.off_y);
+        let w = self.width as u32;
+        let inside = (ix < w) & (iy < self.height as u32);
+        let m = (inside as u32).wrapping_neg();
+        (iy.wrapping_mul(w).wrapping_add(ix) & m) | !m
     }
 
     /// The constants of [`Costmap::index_of`]: `(1 / resolution, x offset, y offset, width,
@@ -651,6 +663,58 @@ fn edt_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `index_of` gives the same cell as the saturating-cast formula it replaced (truncation
+    /// of the one-cell-shifted coordinate, `u32::MAX` off the map), NaN, infinities and huge
+    /// values included.
+    #[test]
+    fn index_of_matches_the_saturating_formula() {
+        let cm = Costmap::empty(-1.25, 0.5, 0.05, 37, 23).unwrap();
+        let (inv, ox, oy, w, h) = cm.index_consts();
+        let old = |x: f32, y: f32| {
+            let ix = ((x * inv + ox) as i32).wrapping_sub(1) as u32;
+            let iy = ((y * inv + oy) as i32).wrapping_sub(1) as u32;
+            if ix < w && iy < h {
+                iy * w + ix
+            } else {
+                u32::MAX
+            }
+        };
+        let special = [
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::MAX,
+            f32::MIN,
+            3e9,
+            -3e9,
+            -1.25,
+            -1.25 - 1e-6,
+            0.5,
+            0.6,
+            1.6,
+        ];
+        let mut checked = 0;
+        let mut inside = 0;
+        let mut v = -3.0f32;
+        let mut grid = Vec::new();
+        while v < 3.5 {
+            grid.push(v);
+            v += 0.0123;
+        }
+        for &x in special.iter().chain(&grid) {
+            for &y in special.iter().chain(&grid) {
+                let i = cm.index_of(x, y);
+                assert_eq!(i, old(x, y), "({x}, {y})");
+                inside += usize::from(i != u32::MAX);
+                checked += 1;
+            }
+        }
+        assert!(
+            inside > 10_000 && checked - inside > 10_000,
+            "{inside} of {checked}"
+        );
+    }
 
     #[test]
     fn edt_matches_brute_force() {
