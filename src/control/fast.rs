@@ -29,8 +29,11 @@
 //! reference path). It is deterministic: the same seed gives the same command on every run and
 //! for every thread count (each block of [`SAMPLE_BLOCK`] samples depends only on its index).
 //! It runs only when `mppi.noise_rng = "philox"` (opt-in), the noise is Gaussian, the control
-//! cost is off, the cost is J ([`crate::cost::Cost::lanes`]) and the SIMD level is AVX2 or
-//! better; the default (xoshiro) path and the committed experiment results are unchanged.
+//! cost is off, the cost is J ([`crate::cost::Cost::lanes`]) and the SIMD level is not the
+//! per-trajectory reference ([`runs`]); the default (xoshiro) path and the committed
+//! experiment results are unchanged. On CPUs without AVX2 + FMA (and at a forced `scalar`
+//! level) the same passes run as portable lane loops (`portable`, vectorised for the build's
+//! baseline: SSE2, NEON), the same to a tolerance.
 
 use super::rollout::{RolloutModel, Rollouts, SAMPLE_BLOCK};
 use crate::cost::{Eval, PathCost};
@@ -38,11 +41,19 @@ use crate::dynamics::{State, Vehicle};
 use crate::sampler::TrajectoryBank;
 use crate::simd::SimdLevel;
 
-/// Lanes of one group (one `__m256` of f32).
+/// Lanes of one group (one `__m256` of f32), and of the lane-major deviations.
 pub const GROUP: usize = 8;
 
-/// Whether the fast path can run on this CPU at `level` (AVX2 + FMA detected and the level is
-/// AVX2 or better).
+mod portable;
+
+/// Whether the fast path runs at `level`: at every level but the per-trajectory reference,
+/// with the AVX2 + FMA kernels where [`available`] and the portable ones otherwise.
+pub fn runs(level: SimdLevel) -> bool {
+    level != SimdLevel::Reference
+}
+
+/// Whether the fast path's AVX2 + FMA kernels run on this CPU at `level` (AVX2 + FMA detected
+/// and the level is AVX2 or better).
 pub fn available(level: SimdLevel) -> bool {
     #[cfg(target_arch = "x86_64")]
     {
@@ -88,6 +99,8 @@ pub struct FastBatch<'a> {
     pub seed: u64,
     /// The cost.
     pub cost: &'a PathCost<'a>,
+    /// SIMD level: the AVX2 kernels where [`available`], else the portable ones.
+    pub level: SimdLevel,
 }
 
 /// Fill `out` with the same unit normals as [`crate::sampler::noise::philox_normals`] (same
@@ -116,7 +129,7 @@ pub fn philox_normals_fast(seed: u64, block: u64, stream: u32, out: &mut [f32]) 
 /// seventh of the rollout, and evicted the costmap from the cache).
 ///
 /// # Panics
-/// If AVX2 + FMA are not available ([`available`]) or `p` does not match `r`'s shape.
+/// If `p` does not match `r`'s shape.
 pub fn run(r: &mut Rollouts, p: &FastBatch<'_>, dev: &mut Vec<f32>) {
     assert_eq!(p.steps, r.steps());
     assert_eq!(r.dims(), p.model.dims());
@@ -136,7 +149,6 @@ pub fn run_block(
     dev: &mut [f32],
     evals: &mut [Eval],
 ) -> u64 {
-    assert!(available(SimdLevel::Avx2), "the fast path needs AVX2 + FMA");
     let n = evals.len();
     let dims = p.model.dims();
     let row = p.steps * dims;
@@ -145,10 +157,23 @@ pub fn run_block(
     assert!(dev.len() >= n.div_ceil(GROUP) * row * GROUP && p.uf.len() >= row);
     // Gather offsets are i32 and scaled by 4 bytes.
     assert!(SAMPLE_BLOCK * row < (i32::MAX / 4) as usize);
+    let zero = p.zero_first && block == 0;
     let t0 = std::time::Instant::now();
+    if !available(p.level) {
+        crate::sampler::noise::philox_normals(
+            SimdLevel::Scalar,
+            p.seed,
+            block as u64,
+            0,
+            &mut z[..n * row],
+        );
+        let noise_ns = t0.elapsed().as_nanos() as u64;
+        portable::rollout_block(p, zero, &z[..n * row], dev, evals);
+        return noise_ns;
+    }
     let key = [p.seed as u32, (p.seed >> 32) as u32];
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: AVX2 and FMA were detected above; the sizes were checked.
+    // SAFETY: AVX2 and FMA were detected (`available`); the sizes were checked.
     unsafe {
         avx2::philox_fill(key, block as u64, 0, &mut z[..n * row]);
     }
@@ -156,7 +181,6 @@ pub fn run_block(
     #[cfg(target_arch = "x86_64")]
     // SAFETY: as above.
     unsafe {
-        let zero = p.zero_first && block == 0;
         match model_code(&p.model.vehicle) {
             0 => avx2::rollout_block::<0>(p, zero, z, dev, evals),
             1 => avx2::rollout_block::<1>(p, zero, z, dev, evals),
@@ -164,6 +188,7 @@ pub fn run_block(
             _ => avx2::rollout_block::<3>(p, zero, z, dev, evals),
         }
     }
+    let _ = key;
     noise_ns
 }
 
@@ -171,11 +196,13 @@ pub fn run_block(
 /// their unit normals `z` (its rollouts' noise buffer, sample-major) with the same
 /// arithmetic as the batch: `uf` is the nominal the batch sampled around, `sigma` the noise
 /// std of each control entry and `zero_first` whether sample 0 was noise-free. Fills every
-/// trajectory of `states` (its horizon is the batch's).
+/// trajectory of `states` (its horizon is the batch's). `level` is the batch's.
 ///
 /// # Panics
-/// If AVX2 + FMA are not available, or `z` or `uf` is shorter than `states` needs.
+/// If `z` or `uf` is shorter than `states` needs.
+#[allow(clippy::too_many_arguments)]
 pub fn replay_states(
+    level: SimdLevel,
     model: &RolloutModel,
     x0: State,
     uf: &[f32],
@@ -184,7 +211,6 @@ pub fn replay_states(
     z: &[f32],
     states: &mut crate::trajectory::TrajBuffer,
 ) {
-    assert!(available(SimdLevel::Avx2), "the fast path needs AVX2 + FMA");
     let (n, t_n) = (states.len(), states.steps());
     let row = t_n * model.dims();
     assert!(
@@ -195,8 +221,12 @@ pub fn replay_states(
     if n == 0 {
         return;
     }
+    if !available(level) {
+        portable::replay(model, x0, uf, sigma, zero_first, z, t_n, states.data_mut());
+        return;
+    }
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: AVX2 and FMA were detected above; the sizes were checked.
+    // SAFETY: AVX2 and FMA were detected (`available`); the sizes were checked.
     unsafe {
         avx2::replay(model, x0, uf, sigma, zero_first, z, t_n, states.data_mut())
     }
@@ -242,8 +272,9 @@ pub fn score_placed(
 /// falls back to the reference update).
 ///
 /// # Panics
-/// If AVX2 + FMA are not available or `dev` is too short.
+/// If `dev` is too short.
 pub fn weights_update(
+    level: SimdLevel,
     evals: &[Eval],
     lambda: f64,
     row: usize,
@@ -251,20 +282,23 @@ pub fn weights_update(
     costs: &mut Vec<f32>,
     acc: &mut [f64],
 ) -> Option<(f64, f64)> {
-    assert!(available(SimdLevel::Avx2), "the fast path needs AVX2 + FMA");
     let k = evals.len();
     let groups = k.div_ceil(GROUP);
     assert!(dev.len() >= groups * row * GROUP && acc.len() >= row);
     costs.clear();
     costs.extend(evals.iter().map(|e| e.cost));
     costs.resize(groups * GROUP, f32::INFINITY);
+    let inv_lambda = (1.0 / lambda) as f32;
+    if !available(level) {
+        return portable::weights_update(costs, inv_lambda, row, dev, acc);
+    }
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: AVX2 and FMA were detected above; sizes checked.
+    // SAFETY: AVX2 and FMA were detected (`available`); sizes checked.
     unsafe {
-        avx2::weights_update(costs, (1.0 / lambda) as f32, row, dev, acc)
+        avx2::weights_update(costs, inv_lambda, row, dev, acc)
     }
     #[cfg(not(target_arch = "x86_64"))]
-    None
+    unreachable!("available() is false off x86-64")
 }
 
 /// Vector math and kernels, compiled for AVX2 + FMA.
@@ -1404,9 +1438,6 @@ mod tests {
         use crate::cost::{PathCost, PathCostParams};
         use crate::trajectory::TrajBuffer;
         use crate::world::{Circle, Costmap, InflationParams};
-        if !available(SimdLevel::Avx2) {
-            return;
-        }
         let cm = Costmap::from_circles(
             &[
                 Circle {
@@ -1445,7 +1476,11 @@ mod tests {
                     .collect();
                 let sigma = [0.6f32, 0.5];
                 let x0 = [0.0, 0.0, 0.1];
-                for block in [0usize, 3] {
+                for (block, level) in [0usize, 3]
+                    .into_iter()
+                    .flat_map(|b| [(b, SimdLevel::Avx2), (b, SimdLevel::Scalar)])
+                    .filter(|&(_, l)| l == SimdLevel::Scalar || available(l))
+                {
                     let p = FastBatch {
                         model: &m,
                         x0,
@@ -1456,6 +1491,7 @@ mod tests {
                         zero_first: true,
                         seed: 11,
                         cost: &cost,
+                        level,
                     };
                     let mut z = vec![0f32; n * row];
                     let mut dev = vec![0f32; n.div_ceil(GROUP) * row * GROUP];
@@ -1463,7 +1499,7 @@ mod tests {
                     let mut evals = vec![Eval::default(); n];
                     run_block(&p, block, &mut z, &mut dev, &mut evals);
                     // The block writes no states; they are replayed from its noise.
-                    replay_states(&m, x0, &uf, sigma, block == 0, &z, &mut states);
+                    replay_states(level, &m, x0, &uf, sigma, block == 0, &z, &mut states);
                     // The reference.
                     let mut zr = vec![0f32; n * row];
                     philox_normals(SimdLevel::Scalar, 11, block as u64, 0, &mut zr);
@@ -1507,20 +1543,18 @@ mod tests {
                 }
             }
         }
-        assert_eq!(checked, 16);
+        assert_eq!(checked, if available(SimdLevel::Avx2) { 32 } else { 16 });
     }
 
-    /// The MPPI step on the fast path against the Philox reference path (lane kernels at the
-    /// baseline level, f64 weights and update) on the bench scene: the command within 1e-4
-    /// rad; every run and every thread count give the same command bit for bit.
+    /// The MPPI step on the fast path (AVX2 kernels where available, and the portable ones)
+    /// against the Philox reference path (per-trajectory rollouts, f64 weights and update) on
+    /// the bench scene: the command within 1e-4 rad, the replayed sample states within 1e-4;
+    /// every run and every thread count give the same command bit for bit.
     #[test]
     fn fast_mppi_step_matches_the_philox_reference() {
         use crate::control::{ControllerConfig, ControllerKind, MppiCore};
         use crate::cost::{PathCost, PathCostParams};
         use crate::sampler::noise::NoiseRng;
-        if !available(SimdLevel::Avx2) {
-            return;
-        }
         let (cm, start, goal) = crate::control::bench::scene().unwrap();
         let cost = PathCost::new(&cm, &goal, &PathCostParams::default()).unwrap();
         let run = |level: SimdLevel, threads: usize| {
@@ -1548,22 +1582,28 @@ mod tests {
             }
             (out, first_states)
         };
-        let (fast, fast_states) = run(SimdLevel::Avx2, 1);
-        let (reference, reference_states) = run(SimdLevel::Scalar, 1);
-        assert_eq!(fast_states.len(), 2500 * 16);
-        for (a, b) in fast_states.iter().zip(&reference_states) {
-            for (p, q) in a.iter().zip(b) {
-                assert!((p - q).abs() <= 1e-4, "{a:?} vs {b:?}");
+        let (reference, reference_states) = run(SimdLevel::Reference, 1);
+        // The AVX2 kernels where the CPU has them, and the portable ones.
+        for level in [SimdLevel::Avx2, SimdLevel::Scalar] {
+            if level == SimdLevel::Avx2 && !available(level) {
+                continue;
             }
-        }
-        for ((uf, mf, ef), (ur, mr, er)) in fast.iter().zip(&reference) {
-            for (a, b) in uf.iter().zip(ur) {
-                assert!((a - b).abs() <= 1e-4, "{a} vs {b}");
+            let (fast, fast_states) = run(level, 1);
+            assert_eq!(fast_states.len(), 2500 * 16);
+            for (a, b) in fast_states.iter().zip(&reference_states) {
+                for (p, q) in a.iter().zip(b) {
+                    assert!((p - q).abs() <= 1e-4, "{level:?} {a:?} vs {b:?}");
+                }
             }
-            assert!((mf - mr).abs() <= 1e-4 * mr.abs().max(1.0), "{mf} vs {mr}");
-            assert!((ef - er).abs() <= 1e-3 * er, "{ef} vs {er}");
+            for ((uf, mf, ef), (ur, mr, er)) in fast.iter().zip(&reference) {
+                for (a, b) in uf.iter().zip(ur) {
+                    assert!((a - b).abs() <= 1e-4, "{level:?} {a} vs {b}");
+                }
+                assert!((mf - mr).abs() <= 1e-4 * mr.abs().max(1.0), "{mf} vs {mr}");
+                assert!((ef - er).abs() <= 1e-3 * er, "{ef} vs {er}");
+            }
+            assert_eq!(fast, run(level, 1).0);
+            assert_eq!(fast, run(level, 2).0);
         }
-        assert_eq!(fast, run(SimdLevel::Avx2, 1).0);
-        assert_eq!(fast, run(SimdLevel::Avx2, 2).0);
     }
 }

@@ -74,7 +74,7 @@ pub struct MppiCore {
     costs32: Vec<f32>,
     /// Start state and noise std of the last batch when it ran on the fast path, which does
     /// not write the sample states ([`MppiCore::sample_states`] replays them on demand).
-    fast_batch: Option<(State, [f32; 2])>,
+    fast_batch: Option<(State, [f32; 2], crate::simd::SimdLevel)>,
     /// The replayed sample states of the last fast batch.
     replayed: OnceLock<TrajBuffer>,
 }
@@ -141,9 +141,10 @@ impl MppiCore {
     pub fn sample_states(&self) -> &TrajBuffer {
         match self.fast_batch {
             None => &self.rollouts.states,
-            Some((x0, sigma)) => self.replayed.get_or_init(|| {
+            Some((x0, sigma, level)) => self.replayed.get_or_init(|| {
                 let mut b = TrajBuffer::new(self.samples, self.steps());
                 fast::replay_states(
+                    level,
                     &self.model,
                     x0,
                     &self.uf,
@@ -204,7 +205,7 @@ impl MppiCore {
             let fast_cost = if rng_kind == NoiseRng::Philox
                 && !two
                 && self.control_cost <= 0.0
-                && fast::available(level)
+                && fast::runs(level)
             {
                 lanes_cost
             } else {
@@ -227,15 +228,17 @@ impl MppiCore {
                     zero_first: zero,
                     seed: s,
                     cost: &j,
+                    level,
                 };
                 fast::run(&mut self.rollouts, &p, &mut self.dev);
-                self.fast_batch = Some((*x0, p.sigma));
+                self.fast_batch = Some((*x0, p.sigma, level));
                 let t1 = Instant::now();
                 let k = self.samples;
                 let evals = self.rollouts.evals();
                 let collided = evals.iter().filter(|e| e.collided).count();
                 self.acc.fill(0.0);
                 let (min, ess) = match fast::weights_update(
+                    level,
                     evals,
                     self.lambda,
                     row,

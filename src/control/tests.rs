@@ -402,7 +402,7 @@ fn all_colliding_samples_give_the_configured_fallback() {
 /// The same seed gives the same commands on every SIMD level (fused lane kernels on AVX-512,
 /// AVX2, the baseline, and the per-trajectory reference path), for every vehicle model and both
 /// noise generators. Tolerance 1e-6 rad (or m/s) per command (the lane paths are in fact
-/// bit-identical: no FMA contraction, same operation order), 2e-3 for the AVX2 fast path.
+/// bit-identical: no FMA contraction, same operation order), 2e-3 for the fast path.
 #[test]
 fn every_simd_level_gives_the_same_commands() {
     use crate::control::noise::NoiseRng;
@@ -431,12 +431,13 @@ fn every_simd_level_gives_the_same_commands() {
                 };
                 let reference = run(SimdLevel::Reference);
                 for level in SimdLevel::ALL.into_iter().filter(|l| l.supported()) {
-                    // The AVX2 fast path (Philox, Gaussian noise, AVX2 or better) uses FMA and
-                    // f32 weights: the same commands to 2e-3 over four closed-loop ticks at
-                    // K = 300 (control::fast); every other path is bit-identical.
+                    // The fast path (Philox, Gaussian noise, any level but the reference) uses
+                    // f32 weights (and FMA on AVX2): the same commands to 2e-3 over four
+                    // closed-loop ticks at K = 300 (control::fast); every other path is
+                    // bit-identical.
                     let fast = rng == NoiseRng::Philox
                         && kind == ControllerKind::Mppi
-                        && crate::control::fast::available(level);
+                        && crate::control::fast::runs(level);
                     let tol = if fast { 2e-3 } else { 1e-6 };
                     for (a, b) in run(level).iter().zip(&reference) {
                         for d in 0..2 {

@@ -1,0 +1,377 @@
+//! The fast path's kernels in plain Rust, for CPUs without AVX2 + FMA (aarch64, older x86-64)
+//! and for a forced `scalar` level: the same two passes per group as the AVX2 kernels (the
+//! state-independent terms of every step, then the state recurrence with J), the same
+//! lane-major deviations and weighted update, and no sample states written by the step.
+//!
+//! Groups are [`PATH_LANES`] samples wide so that J is [`PathCost::lanes_state`], the lane
+//! form of the paper's cost shared with the bit-identical lane kernels; every loop runs over
+//! fixed-size lane arrays with no libm call, so LLVM vectorises them for the build's baseline
+//! (SSE2 on x86-64, NEON on aarch64). There is no FMA here, so results match the AVX2 kernels
+//! to a tolerance, not bit for bit.
+
+use super::{FastBatch, GROUP};
+use crate::control::rollout::RolloutModel;
+use crate::cost::{Eval, PathCost, PathLanes, PATH_LANES};
+use crate::dynamics::State;
+use crate::simd::sincos_small;
+
+const L: usize = PATH_LANES;
+type Lanes = [f32; L];
+
+/// The state-independent terms of one step of every lane ([`super::avx2`]'s `step_terms`
+/// without FMA): distance moved, heading change, its sine and cosine.
+#[inline(always)]
+fn step_terms<const M: u8>(kc: (f32, f32, f32), u0: &Lanes, u1: &Lanes, out: &mut [Lanes; 4]) {
+    let (vdt_c, k_c, dt_c) = kc;
+    for l in 0..L {
+        let (vdt, dth) = match M {
+            0 | 1 => {
+                let (sd, cd) = sincos_small(u0[l]);
+                let t = sd / cd;
+                if M == 0 {
+                    (vdt_c, k_c * t)
+                } else {
+                    (u1[l] * dt_c, u1[l] * k_c * t)
+                }
+            }
+            2 => (u1[l] * dt_c, u0[l] * dt_c),
+            _ => (vdt_c, u0[l] * dt_c),
+        };
+        let (sa, ca) = sincos_small(dth);
+        out[0][l] = vdt;
+        out[1][l] = dth;
+        out[2][l] = sa;
+        out[3][l] = ca;
+    }
+}
+
+/// One Euler step of every lane from its [`step_terms`].
+#[inline(always)]
+fn advance<const M: u8>(tm: &[Lanes; 4], st: &mut [Lanes; 5]) {
+    let [x, y, th, c, s] = st;
+    for l in 0..L {
+        let (vdt, dth, sa, ca) = (tm[0][l], tm[1][l], tm[2][l], tm[3][l]);
+        if M != 3 {
+            x[l] += vdt * c[l];
+            y[l] += vdt * s[l];
+        }
+        th[l] += dth;
+        let nc = c[l] * ca - s[l] * sa;
+        let ns = s[l] * ca + c[l] * sa;
+        c[l] = nc;
+        s[l] = ns;
+        if M == 3 {
+            x[l] += vdt * nc;
+            y[l] += vdt * ns;
+        }
+    }
+}
+
+/// The control side of a batch.
+struct Drive<'u> {
+    code: u8,
+    kc: (f32, f32, f32),
+    sigma: [f32; 2],
+    lo: [f32; 2],
+    hi: [f32; 2],
+    uf: &'u [f32],
+    clipped: bool,
+    x0: [f32; 5],
+}
+
+impl<'u> Drive<'u> {
+    fn new(model: &RolloutModel, x0: State, uf: &'u [f32], sigma: [f32; 2], clipped: bool) -> Self {
+        let (s0, c0) = x0[2].sin_cos();
+        Drive {
+            code: super::model_code(&model.vehicle),
+            kc: model.lane_consts(),
+            sigma,
+            lo: [model.lo[0], model.lo[1]],
+            hi: [model.hi[0], model.hi[1]],
+            uf,
+            clipped,
+            x0: [
+                x0[0] as f32,
+                x0[1] as f32,
+                x0[2] as f32,
+                c0 as f32,
+                s0 as f32,
+            ],
+        }
+    }
+
+    /// Pass 1 of the group of samples `first .. first + lanes` of a batch of unit normals `z`
+    /// (`row` entries each; lanes past `lanes` repeat the last sample): the controls, the
+    /// deviations into `dev` (lane-major in groups of [`GROUP`], when given) and the terms of
+    /// every step. `zero` makes lane 0 noise-free.
+    #[inline(always)]
+    fn terms<const M: u8>(
+        &self,
+        z: &[f32],
+        first: usize,
+        lanes: usize,
+        zero: bool,
+        mut dev: Option<&mut [f32]>,
+        terms: &mut [[Lanes; 4]],
+    ) {
+        // Constant per model, so the entry loop unrolls.
+        let dims = if M == 1 || M == 2 { 2 } else { 1 };
+        let row = terms.len() * dims;
+        debug_assert_eq!(first % L, 0);
+        // Row offset of each lane's sample (lanes past the end repeat the last one).
+        let mut base = [0usize; L];
+        for (l, b) in base.iter_mut().enumerate() {
+            *b = (first + l.min(lanes - 1)) * row;
+        }
+        let mut mask = [1.0f32; L];
+        if zero {
+            mask[0] = 0.0;
+        }
+        for (t, tm) in terms.iter_mut().enumerate() {
+            let mut u = [[0.0f32; L]; 2];
+            for (d, ud) in u.iter_mut().enumerate().take(dims) {
+                let j = t * dims + d;
+                let ufj = self.uf[j];
+                let mut zl = [0.0f32; L];
+                for (v, &b) in zl.iter_mut().zip(&base) {
+                    *v = z[b + j];
+                }
+                let mut e = [0.0f32; L];
+                for l in 0..L {
+                    e[l] = self.sigma[d] * zl[l] * mask[l];
+                    ud[l] = (ufj + e[l]).max(self.lo[d]).min(self.hi[d]);
+                }
+                if let Some(dev) = dev.as_deref_mut() {
+                    let mut v = [0.0f32; L];
+                    for l in 0..L {
+                        v[l] = if self.clipped { ud[l] - ufj } else { e[l] };
+                    }
+                    // The group starts on a multiple of L, so each half of the lanes is one
+                    // lane-major run of GROUP entries: two slice copies, not a scattered store
+                    // with a bounds check per lane.
+                    for (h, half) in v.chunks_exact(GROUP).enumerate() {
+                        let lo = h * GROUP;
+                        if lo >= lanes {
+                            break;
+                        }
+                        let m = GROUP.min(lanes - lo);
+                        let at = (((first + lo) / GROUP) * row + j) * GROUP;
+                        dev[at..at + m].copy_from_slice(&half[..m]);
+                    }
+                }
+            }
+            step_terms::<M>(self.kc, &u[0], &u[1], tm);
+        }
+    }
+}
+
+/// The portable [`super::run_block`] after the noise: deviations and evaluations of the `n`
+/// samples whose unit normals are `z` (`dev` is the block's part, indexed from its first
+/// sample).
+pub fn rollout_block(
+    p: &FastBatch<'_>,
+    zero_first: bool,
+    z: &[f32],
+    dev: &mut [f32],
+    evals: &mut [Eval],
+) {
+    match super::model_code(&p.model.vehicle) {
+        0 => rollout_model::<0>(p, zero_first, z, dev, evals),
+        1 => rollout_model::<1>(p, zero_first, z, dev, evals),
+        2 => rollout_model::<2>(p, zero_first, z, dev, evals),
+        _ => rollout_model::<3>(p, zero_first, z, dev, evals),
+    }
+}
+
+/// [`rollout_block`] for lane model `M`.
+fn rollout_model<const M: u8>(
+    p: &FastBatch<'_>,
+    zero_first: bool,
+    z: &[f32],
+    dev: &mut [f32],
+    evals: &mut [Eval],
+) {
+    let n = evals.len();
+    let t_n = p.steps;
+    let cost: &PathCost<'_> = p.cost;
+    let d = Drive::new(p.model, p.x0, p.uf, p.sigma, p.clipped);
+    let start = cost.start();
+    let mut terms = vec![[[0.0f32; L]; 4]; t_n];
+    let mut g = 0;
+    while g < n {
+        let lanes = L.min(n - g);
+        d.terms::<M>(
+            z,
+            g,
+            lanes,
+            zero_first && g == 0,
+            Some(&mut *dev),
+            &mut terms,
+        );
+        let mut st = d.x0.map(|v| [v; L]);
+        let mut acc = PathLanes::default();
+        if start == 0 {
+            cost.lanes_state::<false>(&mut acc, t_n as f32, &st[0], &st[1], &st[3], &st[4]);
+        }
+        for (t, tm) in terms.iter().enumerate() {
+            advance::<M>(tm, &mut st);
+            if t + 1 >= start {
+                let later = (t_n - (t + 1)) as f32;
+                cost.lanes_state::<false>(&mut acc, later, &st[0], &st[1], &st[3], &st[4]);
+            }
+        }
+        cost.lanes_finish(&acc, &mut evals[g..g + lanes]);
+        g += lanes;
+    }
+}
+
+/// The portable [`super::replay_states`]: the states of a batch's samples from their unit
+/// normals, into `states` (the [`crate::trajectory::TrajBuffer`] layout, `T + 1` states each).
+#[allow(clippy::too_many_arguments)]
+pub fn replay(
+    model: &RolloutModel,
+    x0: State,
+    uf: &[f32],
+    sigma: [f32; 2],
+    zero_first: bool,
+    z: &[f32],
+    t_n: usize,
+    states: &mut [f32],
+) {
+    let d = Drive::new(model, x0, uf, sigma, false);
+    match d.code {
+        0 => replay_model::<0>(&d, zero_first, z, t_n, states),
+        1 => replay_model::<1>(&d, zero_first, z, t_n, states),
+        2 => replay_model::<2>(&d, zero_first, z, t_n, states),
+        _ => replay_model::<3>(&d, zero_first, z, t_n, states),
+    }
+}
+
+/// [`replay`] for lane model `M`.
+fn replay_model<const M: u8>(
+    d: &Drive<'_>,
+    zero_first: bool,
+    z: &[f32],
+    t_n: usize,
+    states: &mut [f32],
+) {
+    let w = t_n + 1;
+    let stride = 5 * w;
+    let n = states.len() / stride;
+    let mut terms = vec![[[0.0f32; L]; 4]; t_n];
+    let mut g = 0;
+    while g < n {
+        let lanes = L.min(n - g);
+        d.terms::<M>(z, g, lanes, zero_first && g == 0, None, &mut terms);
+        let mut st = d.x0.map(|v| [v; L]);
+        let put = |st: &[Lanes; 5], t: usize, states: &mut [f32]| {
+            for (l, i) in (g..g + lanes).enumerate() {
+                for (comp, v) in st.iter().enumerate() {
+                    states[i * stride + comp * w + t] = v[l];
+                }
+            }
+        };
+        put(&st, 0, states);
+        for (t, tm) in terms.iter().enumerate() {
+            advance::<M>(tm, &mut st);
+            put(&st, t + 1, states);
+        }
+        g += lanes;
+    }
+}
+
+/// e^x for x <= 0 ([`super::avx2`]'s `exp_neg` without FMA: 2^n split and a degree-5
+/// polynomial, about 2e-7 relative); x below -87 gives 0.
+#[inline(always)]
+fn exp_neg(x: f32) -> f32 {
+    if x < -87.0 {
+        return 0.0;
+    }
+    // Nearest integer to x log2 e without a libm call (x <= 0, so round the negation).
+    let n = -(((-x * std::f32::consts::LOG2_E) + 0.5) as i32 as f32);
+    let r = x - n * 0.693_359_4;
+    let r = r - n * -2.121_944_4e-4;
+    let mut p = 1.987_569_1e-4;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 1.666_666_5e-1;
+    p = p * r + 0.500_000_1;
+    let y = p * (r * r) + r + 1.0;
+    y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
+
+/// The portable [`super::weights_update`]; `costs` is padded with +inf to a multiple of
+/// [`GROUP`].
+pub fn weights_update(
+    costs: &mut [f32],
+    inv_lambda: f32,
+    row: usize,
+    dev: &[f32],
+    acc: &mut [f64],
+) -> Option<(f64, f64)> {
+    let min = costs
+        .iter()
+        .copied()
+        .filter(|c| c.is_finite())
+        .fold(f32::INFINITY, f32::min);
+    if !min.is_finite() {
+        return None;
+    }
+    // exp(-27.63) = 1e-12: smaller weights are dropped (as the AVX2 kernel).
+    let cut = -27.631_021f32;
+    let mut sum = [0.0f32; GROUP];
+    let mut sq = [0.0f32; GROUP];
+    for ch in costs.chunks_exact_mut(GROUP) {
+        for (l, c) in ch.iter_mut().enumerate() {
+            let a = (min - *c) * inv_lambda;
+            let wv = if c.is_finite() && a >= cut {
+                exp_neg(a)
+            } else {
+                0.0
+            };
+            sum[l] += wv;
+            sq[l] += wv * wv;
+            *c = wv;
+        }
+    }
+    let total: f64 = sum.iter().map(|&v| v as f64).sum();
+    let sqs: f64 = sq.iter().map(|&v| v as f64).sum();
+    // Lane-wise partial sums of w * dev per control entry.
+    let mut part = vec![[0.0f32; GROUP]; row];
+    for (gi, ch) in costs.chunks_exact(GROUP).enumerate() {
+        if ch.iter().all(|&w| w == 0.0) {
+            continue;
+        }
+        let d = &dev[gi * row * GROUP..(gi + 1) * row * GROUP];
+        for (pj, dj) in part.iter_mut().zip(d.chunks_exact(GROUP)) {
+            for l in 0..GROUP {
+                pj[l] += ch[l] * dj[l];
+            }
+        }
+    }
+    for (a, pj) in acc.iter_mut().zip(&part) {
+        *a = pj.iter().map(|&v| v as f64).sum::<f64>() / total;
+    }
+    Some((min as f64, total * total / sqs))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exp_neg_is_accurate() {
+        let mut worst = 0.0f64;
+        let mut x = -87.0f32;
+        while x <= 0.0 {
+            let want = (x as f64).exp();
+            let got = exp_neg(x) as f64;
+            worst = worst.max((got - want).abs() / want);
+            x += 0.0137;
+        }
+        assert!(worst < 5e-7, "{worst}");
+        assert_eq!(exp_neg(-100.0), 0.0);
+        assert_eq!(exp_neg(0.0), 1.0);
+    }
+}
