@@ -37,14 +37,15 @@
 
 use super::rollout::{RolloutModel, Rollouts, SAMPLE_BLOCK};
 use crate::cost::{Eval, PathCost};
-use crate::dynamics::{State, Vehicle};
+use crate::dynamics::State;
 use crate::sampler::TrajectoryBank;
 use crate::simd::SimdLevel;
 
-/// Lanes of one group (one `__m256` of f32), and of the lane-major deviations.
-pub const GROUP: usize = 8;
-
+mod batch;
 mod portable;
+
+use batch::model_code;
+pub use batch::{FastBatch, GROUP};
 
 /// Whether the fast path runs at `level`: at every level but the per-trajectory reference,
 /// with the AVX2 + FMA kernels where [`available`] and the portable ones otherwise.
@@ -66,41 +67,6 @@ pub fn available(level: SimdLevel) -> bool {
         let _ = level;
         false
     }
-}
-
-/// Which lane model a vehicle runs.
-fn model_code(v: &Vehicle) -> u8 {
-    match v {
-        Vehicle::Bicycle { .. } => 0,
-        Vehicle::BicycleSpeed { .. } => 1,
-        Vehicle::Unicycle { .. } => 2,
-        Vehicle::Dubins { .. } => 3,
-    }
-}
-
-/// The read-only inputs of one batch (shared by every block and thread).
-#[derive(Debug, Clone, Copy)]
-pub struct FastBatch<'a> {
-    /// Rollout model.
-    pub model: &'a RolloutModel,
-    /// Start state.
-    pub x0: State,
-    /// Horizon T.
-    pub steps: usize,
-    /// The f32 nominal, `uf[t * dims + d]`.
-    pub uf: &'a [f32],
-    /// Noise std of each control entry.
-    pub sigma: [f32; 2],
-    /// Whether the update uses the clipped perturbation (`u - uf`) or the raw one.
-    pub clipped: bool,
-    /// Sample 0 is noise-free.
-    pub zero_first: bool,
-    /// Philox seed of this iteration.
-    pub seed: u64,
-    /// The cost.
-    pub cost: &'a PathCost<'a>,
-    /// SIMD level: the AVX2 kernels where [`available`], else the portable ones.
-    pub level: SimdLevel,
 }
 
 /// Fill `out` with the same unit normals as [`crate::sampler::noise::philox_normals`] (same
@@ -1341,6 +1307,7 @@ pub mod avx2 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::dynamics::Vehicle;
     use crate::sampler::noise::philox_normals;
 
     #[test]

@@ -9,7 +9,7 @@
 //! (SSE2 on x86-64, NEON on aarch64). There is no FMA here, so results match the AVX2 kernels
 //! to a tolerance, not bit for bit.
 
-use super::{FastBatch, GROUP};
+use super::batch::{model_code, FastBatch, GROUP};
 use crate::control::rollout::RolloutModel;
 use crate::cost::{Eval, PathCost, PathLanes, PATH_LANES};
 use crate::dynamics::State;
@@ -83,7 +83,7 @@ impl<'u> Drive<'u> {
     fn new(model: &RolloutModel, x0: State, uf: &'u [f32], sigma: [f32; 2], clipped: bool) -> Self {
         let (s0, c0) = x0[2].sin_cos();
         Drive {
-            code: super::model_code(&model.vehicle),
+            code: model_code(&model.vehicle),
             kc: model.lane_consts(),
             sigma,
             lo: [model.lo[0], model.lo[1]],
@@ -175,7 +175,7 @@ pub fn rollout_block(
     dev: &mut [f32],
     evals: &mut [Eval],
 ) {
-    match super::model_code(&p.model.vehicle) {
+    match model_code(&p.model.vehicle) {
         0 => rollout_model::<0>(p, zero_first, z, dev, evals),
         1 => rollout_model::<1>(p, zero_first, z, dev, evals),
         2 => rollout_model::<2>(p, zero_first, z, dev, evals),
