@@ -107,7 +107,7 @@ pub fn run(r: &mut Rollouts, p: &FastBatch<'_>, dev: &mut Vec<f32>) {
 /// `ceil(n / 8) * T * dims * 8`) and `evals`. Returns the ns spent in the noise.
 ///
 /// # Panics
-/// If AVX2 + FMA are not available, or a buffer is too small.
+/// If a buffer is too small.
 pub fn run_block(
     p: &FastBatch<'_>,
     block: usize,
@@ -137,10 +137,10 @@ pub fn run_block(
         portable::rollout_block(p, zero, &z[..n * row], dev, evals);
         return noise_ns;
     }
-    let key = [p.seed as u32, (p.seed >> 32) as u32];
     #[cfg(target_arch = "x86_64")]
     // SAFETY: AVX2 and FMA were detected (`available`); the sizes were checked.
     unsafe {
+        let key = [p.seed as u32, (p.seed >> 32) as u32];
         avx2::philox_fill(key, block as u64, 0, &mut z[..n * row]);
     }
     let noise_ns = t0.elapsed().as_nanos() as u64;
@@ -154,7 +154,6 @@ pub fn run_block(
             _ => avx2::rollout_block::<3>(p, zero, z, dev, evals),
         }
     }
-    let _ = key;
     noise_ns
 }
 
@@ -271,6 +270,7 @@ pub fn weights_update(
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
 pub mod avx2 {
+    use super::batch::DriveConsts;
     use super::{FastBatch, GROUP};
     use crate::control::rollout::RolloutModel;
     use crate::cost::{Eval, PathCost};
@@ -997,21 +997,21 @@ pub mod avx2 {
             sigma: [f32; 2],
             clipped: bool,
         ) -> Self {
-            let (vdt, kk, dt) = model.lane_consts();
-            let (s0, c0) = x0[2].sin_cos();
+            let c = DriveConsts::new(model, x0, sigma);
+            let (vdt, kk, dt) = c.kc;
             Drive {
                 kc: (set(vdt), set(kk), set(dt)),
-                sig: [set(sigma[0]), set(sigma[1])],
-                lo: [set(model.lo[0]), set(model.lo[1])],
-                hi: [set(model.hi[0]), set(model.hi[1])],
+                sig: [set(c.sigma[0]), set(c.sigma[1])],
+                lo: [set(c.lo[0]), set(c.lo[1])],
+                hi: [set(c.hi[0]), set(c.hi[1])],
                 uf,
                 clipped,
                 x0: (
-                    set(x0[0] as f32),
-                    set(x0[1] as f32),
-                    set(x0[2] as f32),
-                    set(c0 as f32),
-                    set(s0 as f32),
+                    set(c.x0[0]),
+                    set(c.x0[1]),
+                    set(c.x0[2]),
+                    set(c.x0[3]),
+                    set(c.x0[4]),
                 ),
             }
         }

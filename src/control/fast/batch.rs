@@ -44,3 +44,35 @@ pub struct FastBatch<'a> {
     /// SIMD level: the AVX2 kernels where [`super::available`], else the portable ones.
     pub level: SimdLevel,
 }
+
+/// The scalar constants both kernels' control sides start from: the model's lane constants
+/// (`RolloutModel::lane_consts`), the noise std and control bounds of each entry, and the start
+/// state as `[x, y, heading, cos, sin]` in f32 (the AVX2 kernels broadcast them).
+#[derive(Debug, Clone, Copy)]
+pub(super) struct DriveConsts {
+    pub(super) kc: (f32, f32, f32),
+    pub(super) sigma: [f32; 2],
+    pub(super) lo: [f32; 2],
+    pub(super) hi: [f32; 2],
+    pub(super) x0: [f32; 5],
+}
+
+impl DriveConsts {
+    /// The constants of a batch of `model` from `x0` with noise std `sigma`.
+    pub(super) fn new(model: &RolloutModel, x0: State, sigma: [f32; 2]) -> Self {
+        let (s0, c0) = x0[2].sin_cos();
+        Self {
+            kc: model.lane_consts(),
+            sigma,
+            lo: [model.lo[0], model.lo[1]],
+            hi: [model.hi[0], model.hi[1]],
+            x0: [
+                x0[0] as f32,
+                x0[1] as f32,
+                x0[2] as f32,
+                c0 as f32,
+                s0 as f32,
+            ],
+        }
+    }
+}

@@ -9,7 +9,7 @@
 //! (SSE2 on x86-64, NEON on aarch64). There is no FMA here, so results match the AVX2 kernels
 //! to a tolerance, not bit for bit.
 
-use super::batch::{model_code, FastBatch, GROUP};
+use super::batch::{model_code, DriveConsts, FastBatch, GROUP};
 use crate::control::rollout::RolloutModel;
 use crate::cost::{Eval, PathCost, PathLanes, PATH_LANES};
 use crate::dynamics::State;
@@ -69,34 +69,17 @@ fn advance<const M: u8>(tm: &[Lanes; 4], st: &mut [Lanes; 5]) {
 
 /// The control side of a batch.
 struct Drive<'u> {
-    code: u8,
-    kc: (f32, f32, f32),
-    sigma: [f32; 2],
-    lo: [f32; 2],
-    hi: [f32; 2],
+    c: DriveConsts,
     uf: &'u [f32],
     clipped: bool,
-    x0: [f32; 5],
 }
 
 impl<'u> Drive<'u> {
     fn new(model: &RolloutModel, x0: State, uf: &'u [f32], sigma: [f32; 2], clipped: bool) -> Self {
-        let (s0, c0) = x0[2].sin_cos();
         Drive {
-            code: model_code(&model.vehicle),
-            kc: model.lane_consts(),
-            sigma,
-            lo: [model.lo[0], model.lo[1]],
-            hi: [model.hi[0], model.hi[1]],
+            c: DriveConsts::new(model, x0, sigma),
             uf,
             clipped,
-            x0: [
-                x0[0] as f32,
-                x0[1] as f32,
-                x0[2] as f32,
-                c0 as f32,
-                s0 as f32,
-            ],
         }
     }
 
@@ -138,8 +121,8 @@ impl<'u> Drive<'u> {
                 }
                 let mut e = [0.0f32; L];
                 for l in 0..L {
-                    e[l] = self.sigma[d] * zl[l] * mask[l];
-                    ud[l] = (ufj + e[l]).max(self.lo[d]).min(self.hi[d]);
+                    e[l] = self.c.sigma[d] * zl[l] * mask[l];
+                    ud[l] = (ufj + e[l]).max(self.c.lo[d]).min(self.c.hi[d]);
                 }
                 if let Some(dev) = dev.as_deref_mut() {
                     let mut v = [0.0f32; L];
@@ -160,7 +143,7 @@ impl<'u> Drive<'u> {
                     }
                 }
             }
-            step_terms::<M>(self.kc, &u[0], &u[1], tm);
+            step_terms::<M>(self.c.kc, &u[0], &u[1], tm);
         }
     }
 }
@@ -208,7 +191,7 @@ fn rollout_model<const M: u8>(
             Some(&mut *dev),
             &mut terms,
         );
-        let mut st = d.x0.map(|v| [v; L]);
+        let mut st = d.c.x0.map(|v| [v; L]);
         let mut acc = PathLanes::default();
         if start == 0 {
             cost.lanes_state::<false>(&mut acc, t_n as f32, &st[0], &st[1], &st[3], &st[4]);
@@ -239,7 +222,7 @@ pub fn replay(
     states: &mut [f32],
 ) {
     let d = Drive::new(model, x0, uf, sigma, false);
-    match d.code {
+    match model_code(&model.vehicle) {
         0 => replay_model::<0>(&d, zero_first, z, t_n, states),
         1 => replay_model::<1>(&d, zero_first, z, t_n, states),
         2 => replay_model::<2>(&d, zero_first, z, t_n, states),
@@ -263,7 +246,7 @@ fn replay_model<const M: u8>(
     while g < n {
         let lanes = L.min(n - g);
         d.terms::<M>(z, g, lanes, zero_first && g == 0, None, &mut terms);
-        let mut st = d.x0.map(|v| [v; L]);
+        let mut st = d.c.x0.map(|v| [v; L]);
         let put = |st: &[Lanes; 5], t: usize, states: &mut [f32]| {
             for (l, i) in (g..g + lanes).enumerate() {
                 for (comp, v) in st.iter().enumerate() {
