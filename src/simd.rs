@@ -45,6 +45,30 @@ pub fn sincos_small(x: f32) -> (f32, f32) {
     (s, c)
 }
 
+/// The largest |x| [`sincos_short`] is accurate for: there its dropped Taylor terms are below
+/// 6e-8 (x^9 / 9! and x^10 / 10!), the accuracy of [`sincos_small`] at pi/2.
+pub const SHORT_TRIG_MAX: f32 = 0.65;
+
+/// Taylor coefficients of sin x / x - 1 in x^2 to x^6, for [`sincos_short`] and the AVX2
+/// kernels' copy of it.
+pub const SIN_SHORT: [f32; 3] = [-1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0];
+
+/// Taylor coefficients of cos x - 1 in x^2 to x^8, as [`SIN_SHORT`].
+pub const COS_SHORT: [f32; 4] = [-0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40_320.0];
+
+/// sin and cos for |x| <= [`SHORT_TRIG_MAX`] (Taylor to x^7 and x^8; error below 1e-7 there,
+/// tested): the rollouts' angles when the vehicle's limits bound them (steering angles and
+/// heading changes of one step are far below pi/2), four multiply-adds fewer than
+/// [`sincos_small`].
+#[inline(always)]
+pub fn sincos_short(x: f32) -> (f32, f32) {
+    let x2 = x * x;
+    let s = ((SIN_SHORT[2] * x2 + SIN_SHORT[1]) * x2 + SIN_SHORT[0]) * x2 * x + x;
+    let c =
+        (((COS_SHORT[3] * x2 + COS_SHORT[2]) * x2 + COS_SHORT[1]) * x2 + COS_SHORT[0]) * x2 + 1.0;
+    (s, c)
+}
+
 /// Lanes of every SIMD kernel (one AVX-512 vector of f32).
 pub const LANES: usize = 16;
 

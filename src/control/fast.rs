@@ -44,7 +44,8 @@ use crate::simd::SimdLevel;
 mod batch;
 mod portable;
 
-use batch::model_code;
+#[cfg(target_arch = "x86_64")]
+use batch::{model_code, short_trig, with_lane_model};
 pub use batch::{FastBatch, GROUP};
 
 /// Whether the fast path runs at `level`: at every level but the per-trajectory reference,
@@ -74,6 +75,8 @@ pub fn available(level: SimdLevel) -> bool {
 ///
 /// # Panics
 /// If AVX2 + FMA are not available (check [`available`]).
+// Off x86-64 the arguments are unused: the function only panics there.
+#[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
 pub fn philox_normals_fast(seed: u64, block: u64, stream: u32, out: &mut [f32]) {
     assert!(
         available(SimdLevel::Avx2),
@@ -147,12 +150,11 @@ pub fn run_block(
     #[cfg(target_arch = "x86_64")]
     // SAFETY: as above.
     unsafe {
-        match model_code(&p.model.vehicle) {
-            0 => avx2::rollout_block::<0>(p, zero, z, dev, evals),
-            1 => avx2::rollout_block::<1>(p, zero, z, dev, evals),
-            2 => avx2::rollout_block::<2>(p, zero, z, dev, evals),
-            _ => avx2::rollout_block::<3>(p, zero, z, dev, evals),
-        }
+        with_lane_model!(
+            model_code(&p.model.vehicle),
+            short_trig(p.model),
+            avx2::rollout_block(p, zero, z, dev, evals)
+        )
     }
     noise_ns
 }
@@ -203,6 +205,7 @@ pub fn replay_states(
 ///
 /// # Panics
 /// If AVX2 + FMA are not available, or an index or `steps` is out of the bank's range.
+#[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
 pub fn score_placed(
     cost: &PathCost<'_>,
     bank: &TrajectoryBank,
@@ -270,7 +273,7 @@ pub fn weights_update(
 #[cfg(target_arch = "x86_64")]
 #[allow(clippy::too_many_arguments)]
 pub mod avx2 {
-    use super::batch::DriveConsts;
+    use super::batch::{with_lane_model, DriveConsts};
     use super::{FastBatch, GROUP};
     use crate::control::rollout::RolloutModel;
     use crate::cost::{Eval, PathCost};
@@ -311,6 +314,42 @@ pub mod avx2 {
         c = _mm256_fmadd_ps(c, x2, set(-0.5));
         let c = _mm256_fmadd_ps(c, x2, set(1.0));
         (s, c)
+    }
+
+    /// sin and cos for |x| <= [`crate::simd::SHORT_TRIG_MAX`]: the shorter Taylor series of
+    /// [`crate::simd::sincos_short`] with FMA.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA ([`super::available`]).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub fn sincos_short(x: F) -> (F, F) {
+        use crate::simd::{COS_SHORT, SIN_SHORT};
+        let x2 = _mm256_mul_ps(x, x);
+        let mut s = set(SIN_SHORT[2]);
+        s = _mm256_fmadd_ps(s, x2, set(SIN_SHORT[1]));
+        s = _mm256_fmadd_ps(s, x2, set(SIN_SHORT[0]));
+        s = _mm256_mul_ps(s, x2);
+        let s = _mm256_fmadd_ps(s, x, x);
+        let mut c = set(COS_SHORT[3]);
+        c = _mm256_fmadd_ps(c, x2, set(COS_SHORT[2]));
+        c = _mm256_fmadd_ps(c, x2, set(COS_SHORT[1]));
+        c = _mm256_fmadd_ps(c, x2, set(COS_SHORT[0]));
+        let c = _mm256_fmadd_ps(c, x2, set(1.0));
+        (s, c)
+    }
+
+    /// sin and cos of the rollout's angles: [`sincos_short`] when `S` (the batch's angles are
+    /// bounded by [`crate::simd::SHORT_TRIG_MAX`], see `batch::short_trig`), else
+    /// [`sincos`].
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn sincos_step<const S: bool>(x: F) -> (F, F) {
+        if S {
+            sincos_short(x)
+        } else {
+            sincos(x)
+        }
     }
 
     /// Natural log of positive normal f32 ([`crate::sampler::noise::ln_f32`] with FMA).
@@ -611,11 +650,11 @@ pub mod avx2 {
     /// waits on the previous state.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    fn step_terms<const M: u8>(kc: (F, F, F), u0: F, u1: F) -> [F; 4] {
+    fn step_terms<const M: u8, const S: bool>(kc: (F, F, F), u0: F, u1: F) -> [F; 4] {
         let (vdt_c, k_c, dt_c) = kc;
         let (vdt, dth) = match M {
             0 | 1 => {
-                let (sd, cd) = sincos(u0);
+                let (sd, cd) = sincos_step::<S>(u0);
                 let t = _mm256_div_ps(sd, cd);
                 if M == 0 {
                     (vdt_c, _mm256_mul_ps(k_c, t))
@@ -629,7 +668,7 @@ pub mod avx2 {
             2 => (_mm256_mul_ps(u1, dt_c), _mm256_mul_ps(u0, dt_c)),
             _ => (vdt_c, _mm256_mul_ps(u0, dt_c)),
         };
-        let (sa, ca) = sincos(dth);
+        let (sa, ca) = sincos_step::<S>(dth);
         [vdt, dth, sa, ca]
     }
 
@@ -1049,7 +1088,7 @@ pub mod avx2 {
     /// hold `terms.len() * dims` entries (`db` eight floats each).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn group_terms<const M: u8, const DEV: bool>(
+    unsafe fn group_terms<const M: u8, const S: bool, const DEV: bool>(
         d: &Drive<'_>,
         zb: &[f32],
         offs: I,
@@ -1076,7 +1115,7 @@ pub mod avx2 {
                 }
                 *uc_out = uc;
             }
-            *tm = step_terms::<M>(d.kc, u[0], u[1]);
+            *tm = step_terms::<M, S>(d.kc, u[0], u[1]);
         }
     }
 
@@ -1086,7 +1125,7 @@ pub mod avx2 {
     /// # Safety
     /// AVX2 + FMA; the buffer sizes checked by [`super::run_block`].
     #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn rollout_block<const M: u8>(
+    pub unsafe fn rollout_block<const M: u8, const S: bool>(
         p: &FastBatch<'_>,
         zero_first: bool,
         z: &[f32],
@@ -1111,7 +1150,7 @@ pub mod avx2 {
             // SAFETY: z holds n * row floats and g * 8 + lanes <= n; uf and db hold row
             // entries (checked by run_block).
             unsafe {
-                group_terms::<M, true>(&d, &z[g * GROUP * row..], offs, zmask, db, &mut terms)
+                group_terms::<M, S, true>(&d, &z[g * GROUP * row..], offs, zmask, db, &mut terms)
             };
             // Pass 2: the state recurrence and J.
             let mut st = d.x0;
@@ -1138,7 +1177,7 @@ pub mod avx2 {
     /// AVX2 + FMA; `z` holds `n * T * dims` floats, `uf` `T * dims`, `states` `n` trajectories
     /// of `T + 1` states.
     #[target_feature(enable = "avx2,fma")]
-    unsafe fn replay_block<const M: u8>(
+    unsafe fn replay_block<const M: u8, const S: bool>(
         d: &Drive<'_>,
         t_n: usize,
         zero_first: bool,
@@ -1156,7 +1195,14 @@ pub mod avx2 {
             let (lanes, offs, zmask) = group_lanes(g, n, row, zero_first);
             // SAFETY: as in rollout_block; no deviations are written.
             unsafe {
-                group_terms::<M, false>(d, &z[g * GROUP * row..], offs, zmask, &mut [], &mut terms)
+                group_terms::<M, S, false>(
+                    d,
+                    &z[g * GROUP * row..],
+                    offs,
+                    zmask,
+                    &mut [],
+                    &mut terms,
+                )
             };
             let sb = &mut states[g * GROUP * stride..];
             let mut st = d.x0;
@@ -1208,12 +1254,11 @@ pub mod avx2 {
         let n = states.len() / (5 * (t_n + 1));
         // SAFETY: the contract.
         unsafe {
-            match super::model_code(&model.vehicle) {
-                0 => replay_block::<0>(&d, t_n, zero_first, z, n, states),
-                1 => replay_block::<1>(&d, t_n, zero_first, z, n, states),
-                2 => replay_block::<2>(&d, t_n, zero_first, z, n, states),
-                _ => replay_block::<3>(&d, t_n, zero_first, z, n, states),
-            }
+            with_lane_model!(
+                super::model_code(&model.vehicle),
+                super::short_trig(model),
+                replay_block(&d, t_n, zero_first, z, n, states)
+            )
         }
     }
 
@@ -1372,7 +1417,9 @@ mod tests {
         assert_eq!(c, d);
     }
 
-    fn every_vehicle() -> [Vehicle; 4] {
+    /// Every lane model twice: with limits the short sine and cosine series covers (the
+    /// first four), and with wider ones that need the full series (the last four).
+    fn every_vehicle() -> [Vehicle; 8] {
         [
             Vehicle::paper(),
             Vehicle::BicycleSpeed {
@@ -1390,7 +1437,81 @@ mod tests {
                 speed: 1.0,
                 max_turn_rate: 1.0,
             },
+            Vehicle::Bicycle {
+                speed: 1.0,
+                wheelbase: 0.324,
+                max_steer: 0.8,
+            },
+            Vehicle::BicycleSpeed {
+                wheelbase: 0.5,
+                max_steer: 0.6,
+                min_speed: -1.0,
+                max_speed: 4.0,
+            },
+            Vehicle::Unicycle {
+                max_turn_rate: 4.0,
+                min_speed: -0.5,
+                max_speed: 1.0,
+            },
+            Vehicle::Dubins {
+                speed: 1.0,
+                max_turn_rate: 3.5,
+            },
         ]
+    }
+
+    /// Which vehicles take the short series at dt = 0.2: exactly the first four of
+    /// [`every_vehicle`]; NaN or infinite limits never do.
+    #[test]
+    fn short_series_follows_the_limits() {
+        for (i, v) in every_vehicle().iter().enumerate() {
+            let m = RolloutModel::for_vehicle(v, 0.2).unwrap();
+            assert_eq!(batch::short_trig(&m), i < 4, "{v:?}");
+        }
+        let mut m = RolloutModel::for_vehicle(&Vehicle::paper(), 0.2).unwrap();
+        m.hi[0] = f32::NAN;
+        assert!(!batch::short_trig(&m));
+        m.hi[0] = f32::INFINITY;
+        assert!(!batch::short_trig(&m));
+    }
+
+    /// The short series within 1e-7 of sin and cos over [-SHORT_TRIG_MAX, SHORT_TRIG_MAX],
+    /// scalar and (where the CPU has it) AVX2.
+    #[test]
+    fn short_series_is_accurate() {
+        let max = crate::simd::SHORT_TRIG_MAX;
+        let mut worst = 0f64;
+        for i in 0..=20_000 {
+            let v = (i as f32 / 10_000.0 - 1.0) * max;
+            let (s, c) = crate::simd::sincos_short(v);
+            let vd = v as f64;
+            worst = worst
+                .max((s as f64 - vd.sin()).abs())
+                .max((c as f64 - vd.cos()).abs());
+        }
+        assert!(worst < 1e-7, "scalar {worst}");
+        if !available(SimdLevel::Avx2) {
+            return;
+        }
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::arch::x86_64::*;
+            #[target_feature(enable = "avx2,fma")]
+            fn check(max: f32) -> f64 {
+                let mut worst = 0f64;
+                for i in 0..=20_000 {
+                    let v = (i as f32 / 10_000.0 - 1.0) * max;
+                    let (s, c) = avx2::sincos_short(_mm256_set1_ps(v));
+                    let (s, c) = (_mm256_cvtss_f32(s) as f64, _mm256_cvtss_f32(c) as f64);
+                    let vd = v as f64;
+                    worst = worst.max((s - vd.sin()).abs()).max((c - vd.cos()).abs());
+                }
+                worst
+            }
+            // SAFETY: AVX2 + FMA detected.
+            let worst = unsafe { check(max) };
+            assert!(worst < 1e-7, "avx2 {worst}");
+        }
     }
 
     /// The fused block against the reference path fed the same Philox normals (scaled,
@@ -1510,7 +1631,7 @@ mod tests {
                 }
             }
         }
-        assert_eq!(checked, if available(SimdLevel::Avx2) { 32 } else { 16 });
+        assert_eq!(checked, if available(SimdLevel::Avx2) { 64 } else { 32 });
     }
 
     /// The MPPI step on the fast path (AVX2 kernels where available, and the portable ones)

@@ -5,7 +5,7 @@
 use crate::control::rollout::RolloutModel;
 use crate::cost::PathCost;
 use crate::dynamics::{State, Vehicle};
-use crate::simd::SimdLevel;
+use crate::simd::{SimdLevel, SHORT_TRIG_MAX};
 
 /// Lanes of one group (one `__m256` of f32), and of the lane-major deviations.
 pub const GROUP: usize = 8;
@@ -19,6 +19,50 @@ pub(super) fn model_code(v: &Vehicle) -> u8 {
         Vehicle::Dubins { .. } => 3,
     }
 }
+
+/// Whether every angle the kernels take a sine and cosine of in a batch of `model` is at most
+/// [`SHORT_TRIG_MAX`] in magnitude, so that the shorter [`crate::simd::sincos_short`] is
+/// accurate: the steering angle (bicycles) and each step's heading change, bounded from the
+/// model's control limits (the kernels clamp every control to them, NaN included). The bound
+/// carries a 0.1 % margin for the rounding of the kernels' own tangent.
+pub(super) fn short_trig(model: &RolloutModel) -> bool {
+    // The larger magnitude of the two limits; NaN when either is NaN (a NaN limit leaves
+    // the kernels' clamp open on that side).
+    let b = |d: usize| {
+        let (l, h) = (model.lo[d].abs(), model.hi[d].abs());
+        if l.is_nan() || h.is_nan() {
+            f32::NAN
+        } else {
+            l.max(h)
+        }
+    };
+    let (_, k, dt) = model.lane_consts();
+    let max = SHORT_TRIG_MAX / 1.001;
+    // Comparisons with NaN are false: no short series.
+    match model_code(&model.vehicle) {
+        0 => b(0) <= max && k.abs() * b(0).tan() <= max,
+        1 => b(0) <= max && k.abs() * b(1) * b(0).tan() <= max,
+        _ => b(0) * dt.abs() <= max,
+    }
+}
+
+/// Calls `f::<M, S>(args)` for lane model code `M` (see [`model_code`]) and short-series flag
+/// `S` (see [`short_trig`]): the one place the kernels' monomorphisations are chosen.
+macro_rules! with_lane_model {
+    ($code:expr, $short:expr, $($f:ident)::+ ($($a:expr),* $(,)?)) => {
+        match ($code, $short) {
+            (0, false) => $($f)::+::<0, false>($($a),*),
+            (0, true) => $($f)::+::<0, true>($($a),*),
+            (1, false) => $($f)::+::<1, false>($($a),*),
+            (1, true) => $($f)::+::<1, true>($($a),*),
+            (2, false) => $($f)::+::<2, false>($($a),*),
+            (2, true) => $($f)::+::<2, true>($($a),*),
+            (_, false) => $($f)::+::<3, false>($($a),*),
+            (_, true) => $($f)::+::<3, true>($($a),*),
+        }
+    };
+}
+pub(super) use with_lane_model;
 
 /// The read-only inputs of one batch (shared by every block and thread).
 #[derive(Debug, Clone, Copy)]

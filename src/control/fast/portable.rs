@@ -9,24 +9,40 @@
 //! (SSE2 on x86-64, NEON on aarch64). There is no FMA here, so results match the AVX2 kernels
 //! to a tolerance, not bit for bit.
 
-use super::batch::{model_code, DriveConsts, FastBatch, GROUP};
+use super::batch::{model_code, short_trig, with_lane_model, DriveConsts, FastBatch, GROUP};
 use crate::control::rollout::RolloutModel;
 use crate::cost::{Eval, PathCost, PathLanes, PATH_LANES};
 use crate::dynamics::State;
-use crate::simd::sincos_small;
+use crate::simd::{sincos_short, sincos_small};
 
 const L: usize = PATH_LANES;
 type Lanes = [f32; L];
 
+/// sin and cos of the rollout's angles: [`sincos_short`] when `S` (see [`short_trig`]), else
+/// [`sincos_small`].
+#[inline(always)]
+fn sincos_step<const S: bool>(x: f32) -> (f32, f32) {
+    if S {
+        sincos_short(x)
+    } else {
+        sincos_small(x)
+    }
+}
+
 /// The state-independent terms of one step of every lane ([`super::avx2`]'s `step_terms`
 /// without FMA): distance moved, heading change, its sine and cosine.
 #[inline(always)]
-fn step_terms<const M: u8>(kc: (f32, f32, f32), u0: &Lanes, u1: &Lanes, out: &mut [Lanes; 4]) {
+fn step_terms<const M: u8, const S: bool>(
+    kc: (f32, f32, f32),
+    u0: &Lanes,
+    u1: &Lanes,
+    out: &mut [Lanes; 4],
+) {
     let (vdt_c, k_c, dt_c) = kc;
     for l in 0..L {
         let (vdt, dth) = match M {
             0 | 1 => {
-                let (sd, cd) = sincos_small(u0[l]);
+                let (sd, cd) = sincos_step::<S>(u0[l]);
                 let t = sd / cd;
                 if M == 0 {
                     (vdt_c, k_c * t)
@@ -37,7 +53,7 @@ fn step_terms<const M: u8>(kc: (f32, f32, f32), u0: &Lanes, u1: &Lanes, out: &mu
             2 => (u1[l] * dt_c, u0[l] * dt_c),
             _ => (vdt_c, u0[l] * dt_c),
         };
-        let (sa, ca) = sincos_small(dth);
+        let (sa, ca) = sincos_step::<S>(dth);
         out[0][l] = vdt;
         out[1][l] = dth;
         out[2][l] = sa;
@@ -88,7 +104,7 @@ impl<'u> Drive<'u> {
     /// deviations into `dev` (lane-major in groups of [`GROUP`], when given) and the terms of
     /// every step. `zero` makes lane 0 noise-free.
     #[inline(always)]
-    fn terms<const M: u8>(
+    fn terms<const M: u8, const S: bool>(
         &self,
         z: &[f32],
         first: usize,
@@ -143,7 +159,7 @@ impl<'u> Drive<'u> {
                     }
                 }
             }
-            step_terms::<M>(self.c.kc, &u[0], &u[1], tm);
+            step_terms::<M, S>(self.c.kc, &u[0], &u[1], tm);
         }
     }
 }
@@ -158,16 +174,15 @@ pub fn rollout_block(
     dev: &mut [f32],
     evals: &mut [Eval],
 ) {
-    match model_code(&p.model.vehicle) {
-        0 => rollout_model::<0>(p, zero_first, z, dev, evals),
-        1 => rollout_model::<1>(p, zero_first, z, dev, evals),
-        2 => rollout_model::<2>(p, zero_first, z, dev, evals),
-        _ => rollout_model::<3>(p, zero_first, z, dev, evals),
-    }
+    with_lane_model!(
+        model_code(&p.model.vehicle),
+        short_trig(p.model),
+        rollout_model(p, zero_first, z, dev, evals)
+    )
 }
 
-/// [`rollout_block`] for lane model `M`.
-fn rollout_model<const M: u8>(
+/// [`rollout_block`] for lane model `M`, short series when `S`.
+fn rollout_model<const M: u8, const S: bool>(
     p: &FastBatch<'_>,
     zero_first: bool,
     z: &[f32],
@@ -183,7 +198,7 @@ fn rollout_model<const M: u8>(
     let mut g = 0;
     while g < n {
         let lanes = L.min(n - g);
-        d.terms::<M>(
+        d.terms::<M, S>(
             z,
             g,
             lanes,
@@ -222,16 +237,15 @@ pub fn replay(
     states: &mut [f32],
 ) {
     let d = Drive::new(model, x0, uf, sigma, false);
-    match model_code(&model.vehicle) {
-        0 => replay_model::<0>(&d, zero_first, z, t_n, states),
-        1 => replay_model::<1>(&d, zero_first, z, t_n, states),
-        2 => replay_model::<2>(&d, zero_first, z, t_n, states),
-        _ => replay_model::<3>(&d, zero_first, z, t_n, states),
-    }
+    with_lane_model!(
+        model_code(&model.vehicle),
+        short_trig(model),
+        replay_model(&d, zero_first, z, t_n, states)
+    )
 }
 
-/// [`replay`] for lane model `M`.
-fn replay_model<const M: u8>(
+/// [`replay`] for lane model `M`, short series when `S`.
+fn replay_model<const M: u8, const S: bool>(
     d: &Drive<'_>,
     zero_first: bool,
     z: &[f32],
@@ -245,7 +259,7 @@ fn replay_model<const M: u8>(
     let mut g = 0;
     while g < n {
         let lanes = L.min(n - g);
-        d.terms::<M>(z, g, lanes, zero_first && g == 0, None, &mut terms);
+        d.terms::<M, S>(z, g, lanes, zero_first && g == 0, None, &mut terms);
         let mut st = d.c.x0.map(|v| [v; L]);
         let put = |st: &[Lanes; 5], t: usize, states: &mut [f32]| {
             for (l, i) in (g..g + lanes).enumerate() {
@@ -263,16 +277,34 @@ fn replay_model<const M: u8>(
     }
 }
 
+/// All ones where `b`, else zero: a select mask that vectorises on every baseline (SSE2 has
+/// no blend instruction, and `if` on floats stays scalar there).
+#[inline(always)]
+fn mask(b: bool) -> u32 {
+    (b as u32).wrapping_neg()
+}
+
+/// `v` where `m` is all ones, else 0.
+#[inline(always)]
+fn keep(m: u32, v: f32) -> f32 {
+    f32::from_bits(v.to_bits() & m)
+}
+
 /// e^x for x <= 0 ([`super::avx2`]'s `exp_neg` without FMA: 2^n split and a degree-5
-/// polynomial, about 2e-7 relative); x below -87 gives 0.
+/// polynomial, about 2e-7 relative); x below -87 gives 0. Branch-free and without a
+/// saturating float-to-int cast (which compiles to scalar code at SSE2), so lane loops that
+/// call it vectorise.
 #[inline(always)]
 fn exp_neg(x: f32) -> f32 {
-    if x < -87.0 {
-        return 0.0;
-    }
-    // Nearest integer to x log2 e without a libm call (x <= 0, so round the negation).
-    let n = -(((-x * std::f32::consts::LOG2_E) + 0.5) as i32 as f32);
-    let r = x - n * 0.693_359_4;
+    let under = mask(x < -87.0);
+    let xc = x.max(-87.0);
+    // Nearest integer to x log2 e by the 1.5 x 2^23 shift: the sum's low mantissa bits hold
+    // it, the subtraction gives it as a float (|x log2 e| < 126, far inside the trick's range).
+    const SHIFT: f32 = 12_582_912.0;
+    let t = xc * std::f32::consts::LOG2_E + SHIFT;
+    let n = t - SHIFT;
+    let ni = t.to_bits() as i32 - SHIFT.to_bits() as i32;
+    let r = xc - n * 0.693_359_4;
     let r = r - n * -2.121_944_4e-4;
     let mut p = 1.987_569_1e-4;
     p = p * r + 1.398_199_9e-3;
@@ -281,11 +313,12 @@ fn exp_neg(x: f32) -> f32 {
     p = p * r + 1.666_666_5e-1;
     p = p * r + 0.500_000_1;
     let y = p * (r * r) + r + 1.0;
-    y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    // n >= -126 (x >= -87), so the biased exponent is at least 1.
+    keep(!under, y * f32::from_bits(((ni + 127) as u32) << 23))
 }
 
 /// The portable [`super::weights_update`]; `costs` is padded with +inf to a multiple of
-/// [`GROUP`].
+/// [`GROUP`]. Every loop is branch-free over [`GROUP`] lanes, so it vectorises.
 pub fn weights_update(
     costs: &mut [f32],
     inv_lambda: f32,
@@ -293,11 +326,16 @@ pub fn weights_update(
     dev: &[f32],
     acc: &mut [f64],
 ) -> Option<(f64, f64)> {
-    let min = costs
-        .iter()
-        .copied()
-        .filter(|c| c.is_finite())
-        .fold(f32::INFINITY, f32::min);
+    // Non-finite (inf, NaN) costs do not take part in the minimum.
+    let mut mn = [f32::INFINITY; GROUP];
+    for ch in costs.chunks_exact(GROUP) {
+        for (m, &c) in mn.iter_mut().zip(ch) {
+            let fin = mask(c.is_finite());
+            let v = f32::from_bits((c.to_bits() & fin) | (f32::INFINITY.to_bits() & !fin));
+            *m = m.min(v);
+        }
+    }
+    let min = mn.iter().copied().fold(f32::INFINITY, f32::min);
     if !min.is_finite() {
         return None;
     }
@@ -306,35 +344,32 @@ pub fn weights_update(
     let mut sum = [0.0f32; GROUP];
     let mut sq = [0.0f32; GROUP];
     for ch in costs.chunks_exact_mut(GROUP) {
-        for (l, c) in ch.iter_mut().enumerate() {
-            let a = (min - *c) * inv_lambda;
-            let wv = if c.is_finite() && a >= cut {
-                exp_neg(a)
-            } else {
-                0.0
-            };
+        for l in 0..GROUP {
+            let c = ch[l];
+            let a = (min - c) * inv_lambda;
+            let ok = mask(c.is_finite()) & mask(a >= cut);
+            let wv = keep(ok, exp_neg(a.max(cut)));
             sum[l] += wv;
             sq[l] += wv * wv;
-            *c = wv;
+            ch[l] = wv;
         }
     }
     let total: f64 = sum.iter().map(|&v| v as f64).sum();
     let sqs: f64 = sq.iter().map(|&v| v as f64).sum();
-    // Lane-wise partial sums of w * dev per control entry.
-    let mut part = vec![[0.0f32; GROUP]; row];
-    for (gi, ch) in costs.chunks_exact(GROUP).enumerate() {
-        if ch.iter().all(|&w| w == 0.0) {
-            continue;
-        }
-        let d = &dev[gi * row * GROUP..(gi + 1) * row * GROUP];
-        for (pj, dj) in part.iter_mut().zip(d.chunks_exact(GROUP)) {
+    // Lane-wise partial sums of w * dev per control entry. The entry loop is outside and the
+    // group loop inside, so the partial sums stay in registers and the only loop LLVM may
+    // vectorise is the lane loop (with the loops the other way round it vectorised across
+    // entries, with strided single-float loads). Each lane's additions run in group order.
+    for (j, o) in acc.iter_mut().enumerate().take(row) {
+        let mut s = [0.0f32; GROUP];
+        for (gi, w) in costs.chunks_exact(GROUP).enumerate() {
+            let at = (gi * row + j) * GROUP;
+            let dj = &dev[at..at + GROUP];
             for l in 0..GROUP {
-                pj[l] += ch[l] * dj[l];
+                s[l] += w[l] * dj[l];
             }
         }
-    }
-    for (a, pj) in acc.iter_mut().zip(&part) {
-        *a = pj.iter().map(|&v| v as f64).sum::<f64>() / total;
+        *o = s.iter().map(|&v| v as f64).sum::<f64>() / total;
     }
     Some((min as f64, total * total / sqs))
 }
