@@ -1,5 +1,6 @@
-//! [`LargeBuf`]: an owned `f32` buffer for large tables read at random rows (the trajectory
-//! bank), backed by 2 MiB pages where the system gives them.
+//! [`LargeBuf`]: an owned buffer (of `f32`, or `i16` for the fast path's packed bank) for
+//! large tables read at random rows (the trajectory bank), backed by 2 MiB pages where the
+//! system gives them.
 //!
 //! # Why not a `Vec<f32>`
 //!
@@ -21,33 +22,46 @@ use std::ptr::NonNull;
 /// Size and alignment of a huge page (x86-64 and most aarch64 Linux kernels).
 pub const HUGE_PAGE: usize = 2 << 20;
 
-/// An owned, zero-initialised `f32` buffer of fixed length (see the module docs).
-pub struct LargeBuf {
-    ptr: NonNull<f32>,
+/// Element types a [`LargeBuf`] may hold: plain numbers whose all-zero bit pattern is 0, so a
+/// zero-filled allocation is initialised.
+pub trait ZeroBits: Copy + PartialEq + std::fmt::Debug + Send + Sync + private::Sealed {}
+impl ZeroBits for f32 {}
+impl ZeroBits for i16 {}
+
+mod private {
+    /// Only this module's types are [`super::ZeroBits`].
+    pub trait Sealed {}
+    impl Sealed for f32 {}
+    impl Sealed for i16 {}
+}
+
+/// An owned, zero-initialised buffer of fixed length (see the module docs).
+pub struct LargeBuf<T: ZeroBits = f32> {
+    ptr: NonNull<T>,
     len: usize,
     layout: Layout,
 }
 
-// SAFETY: LargeBuf owns its allocation exclusively, like a Vec<f32>.
-unsafe impl Send for LargeBuf {}
-// SAFETY: shared references only read it, like a &[f32].
-unsafe impl Sync for LargeBuf {}
+// SAFETY: LargeBuf owns its allocation exclusively, like a Vec<T> (T: Send + Sync).
+unsafe impl<T: ZeroBits> Send for LargeBuf<T> {}
+// SAFETY: shared references only read it, like a &[T].
+unsafe impl<T: ZeroBits> Sync for LargeBuf<T> {}
 
-impl LargeBuf {
+impl<T: ZeroBits> LargeBuf<T> {
     /// A buffer of `len` zeros: huge-page backed where possible when it spans at least one
     /// huge page.
     ///
     /// # Panics
-    /// If `len * 4` bytes overflow `isize` (callers bound every size they read first); aborts
-    /// like `Vec` when the allocation fails.
+    /// If the size in bytes overflows `isize` (callers bound every size they read first);
+    /// aborts like `Vec` when the allocation fails.
     pub fn zeroed(len: usize) -> Self {
         let bytes = len
-            .checked_mul(std::mem::size_of::<f32>())
+            .checked_mul(std::mem::size_of::<T>())
             .expect("LargeBuf size overflows");
         let align = if bytes >= HUGE_PAGE {
             HUGE_PAGE
         } else {
-            std::mem::align_of::<f32>()
+            std::mem::align_of::<T>()
         };
         // Round up to whole pages so the advice covers the tail too.
         let size = bytes.div_ceil(align).max(1) * align;
@@ -60,7 +74,8 @@ impl LargeBuf {
         if align == HUGE_PAGE {
             advise_huge(raw, size);
         }
-        // SAFETY: `raw` points to `size >= bytes` writable bytes; all-zero bits are 0.0f32.
+        // SAFETY: `raw` points to `size >= bytes` writable bytes; all-zero bits are a valid
+        // zero of every `ZeroBits` type.
         unsafe { std::ptr::write_bytes(raw, 0, size) };
         Self {
             ptr: bytes_ptr.cast(),
@@ -70,7 +85,7 @@ impl LargeBuf {
     }
 
     /// A buffer holding a copy of `data`.
-    pub fn from_slice(data: &[f32]) -> Self {
+    pub fn from_slice(data: &[T]) -> Self {
         let mut b = Self::zeroed(data.len());
         b.copy_from_slice(data);
         b
@@ -101,42 +116,42 @@ fn advise_huge(ptr: *mut u8, size: usize) {
     }
 }
 
-impl Drop for LargeBuf {
+impl<T: ZeroBits> Drop for LargeBuf<T> {
     fn drop(&mut self) {
         // SAFETY: allocated in `zeroed` with exactly this layout.
         unsafe { dealloc(self.ptr.as_ptr().cast(), self.layout) }
     }
 }
 
-impl Deref for LargeBuf {
-    type Target = [f32];
-    fn deref(&self) -> &[f32] {
-        // SAFETY: `ptr` holds `len` initialised f32 (zero-filled at allocation) for the
+impl<T: ZeroBits> Deref for LargeBuf<T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
+        // SAFETY: `ptr` holds `len` initialised values (zero-filled at allocation) for the
         // buffer's lifetime.
         unsafe { std::slice::from_raw_parts(self.ptr.as_ptr(), self.len) }
     }
 }
 
-impl DerefMut for LargeBuf {
-    fn deref_mut(&mut self) -> &mut [f32] {
+impl<T: ZeroBits> DerefMut for LargeBuf<T> {
+    fn deref_mut(&mut self) -> &mut [T] {
         // SAFETY: as in `deref`, and `&mut self` makes this the only reference.
         unsafe { std::slice::from_raw_parts_mut(self.ptr.as_ptr(), self.len) }
     }
 }
 
-impl Clone for LargeBuf {
+impl<T: ZeroBits> Clone for LargeBuf<T> {
     fn clone(&self) -> Self {
         Self::from_slice(self)
     }
 }
 
-impl PartialEq for LargeBuf {
+impl<T: ZeroBits> PartialEq for LargeBuf<T> {
     fn eq(&self, other: &Self) -> bool {
         **self == **other
     }
 }
 
-impl std::fmt::Debug for LargeBuf {
+impl<T: ZeroBits> std::fmt::Debug for LargeBuf<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         f.debug_struct("LargeBuf")
             .field("len", &self.len)
@@ -152,7 +167,7 @@ mod tests {
     #[test]
     fn small_and_large_buffers_are_zeroed_writable_and_clone_equal() {
         for len in [0usize, 1, 1000, HUGE_PAGE / 4 + 3] {
-            let mut b = LargeBuf::zeroed(len);
+            let mut b = LargeBuf::<f32>::zeroed(len);
             assert_eq!(b.len(), len);
             assert!(b.iter().all(|&v| v == 0.0));
             for (i, v) in b.iter_mut().enumerate() {
@@ -166,5 +181,7 @@ mod tests {
             }
             assert_eq!(LargeBuf::from_slice(&c), b);
         }
+        let q = LargeBuf::<i16>::zeroed(HUGE_PAGE / 2);
+        assert!(q.is_huge_aligned() && q.iter().all(|&v| v == 0));
     }
 }

@@ -44,6 +44,10 @@ pub struct BenchArgs {
     /// (N consecutive bank entries from a random start; `cu.draw` in a config).
     #[arg(long, default_value = "random", value_parser = ["random", "window"])]
     pub draw: String,
+    /// CU variants on the fast path score their candidates from the f32 bank instead of its
+    /// packed 16-bit copy (`cu.packed = false`).
+    #[arg(long)]
+    pub unpacked: bool,
     /// SIMD level of the rollout engine: avx512, avx2, scalar, reference (default: the best
     /// the CPU has, or `CUNIFORM_SIMD`).
     #[arg(long)]
@@ -89,6 +93,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         } else {
             cuniform::control::CandidateDraw::Random
         },
+        packed: !args.unpacked,
         ..BenchSpec::default()
     };
     let r = run_bench(&spec)?;
@@ -126,7 +131,15 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             r.threads,
             r.bank
                 .as_ref()
-                .map(|b| format!(", bank {b}, draw {:?}", r.draw.unwrap_or_default()))
+                .map(|b| format!(
+                    ", bank {b}, draw {:?}{}",
+                    r.draw.unwrap_or_default(),
+                    if r.packed == Some(true) {
+                        ", packed"
+                    } else {
+                        ""
+                    }
+                ))
                 .unwrap_or_default(),
         );
     }

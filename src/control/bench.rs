@@ -54,6 +54,8 @@ pub struct BenchSpec {
     pub simd: Option<SimdLevel>,
     /// How the CU variants draw their candidates from the bank.
     pub draw: CandidateDraw,
+    /// `cu.packed`: CU variants on the fast path score from the packed bank.
+    pub packed: bool,
 }
 
 /// The default bank of the benchmark: the shipped Neural C-Uniform model with the `neural`
@@ -92,6 +94,7 @@ impl Default for BenchSpec {
             noise_rng: NoiseRng::default(),
             simd: None,
             draw: CandidateDraw::Random,
+            packed: true,
         }
     }
 }
@@ -147,6 +150,9 @@ pub struct BenchReport {
     pub bank: Option<String>,
     /// How the CU candidates were drawn (`None` for the other controllers).
     pub draw: Option<CandidateDraw>,
+    /// Whether the CU candidates were scored from the packed bank (the fast path with
+    /// `cu.packed`; `None` for the other controllers).
+    pub packed: Option<bool>,
 }
 
 /// The parts of a step, ns per sample-step (see [`BenchReport::parts`]).
@@ -271,6 +277,7 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
     cfg.mppi.noise_rng = spec.noise_rng;
     cfg.mppi.simd = spec.simd;
     cfg.cu.draw = spec.draw;
+    cfg.cu.packed = spec.packed;
     let cu = matches!(
         spec.controller,
         ControllerKind::CuMppi | ControllerKind::CuLogMppi
@@ -375,6 +382,12 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
         noise_rng: spec.noise_rng,
         bank: cu.then(|| bank_name(&spec.bank)),
         draw: cu.then_some(spec.draw),
+        packed: cu.then_some(
+            spec.packed
+                && spec.noise_rng == NoiseRng::Philox
+                && crate::control::fast::available(level)
+                && cost.lanes().is_some(),
+        ),
     })
 }
 

@@ -318,6 +318,12 @@ pub struct CuParams {
     /// How a redraw picks its N trajectories: `random` (N distinct ones uniformly at random,
     /// the paper) or `window` (N consecutive bank entries from a random start, wrapping).
     pub draw: CandidateDraw,
+    /// On the fast path (`mppi.noise_rng = "philox"` on an AVX2 CPU), score the candidates
+    /// from a packed 16-bit copy of the bank's first T + 1 states (about 13 MB more for
+    /// 100 000 trajectories at T = 15; positions within 0.07 mm of a 4.6 m bank's, see
+    /// `control::fast::packed`), which moves a quarter of the memory per candidate; `false`
+    /// reads the f32 bank. Ignored off the fast path.
+    pub packed: bool,
 }
 
 /// How CU-MPPI draws its N candidates from the bank each tick.
@@ -369,6 +375,7 @@ impl Default for CuParams {
             tie_tolerance: 0.0,
             redraw: true,
             draw: CandidateDraw::Random,
+            packed: true,
         }
     }
 }

@@ -8,7 +8,7 @@
 //! controller's model; both skip state 0 by default so the costs are comparable. A bank
 //! shorter than the horizon has its last control repeated for the nominal.
 
-use super::fast;
+use super::fast::{self, PackedBank};
 use super::mppi::MppiCore;
 use super::noise::{FastRng, Noise, NoiseRng};
 use super::rollout::{
@@ -46,6 +46,9 @@ pub struct CuMppi {
     /// kernels score them without placing them in memory).
     placed: OnceLock<TrajBuffer>,
     placed_u: Vec<f32>,
+    /// The bank's packed copy for the fast path's scoring (`cu.packed`), for the controller's
+    /// horizon (rebuilt if a tick's horizon differs).
+    packed: Option<Arc<PackedBank>>,
     evals: Vec<Eval>,
     prev: Vec<f64>,
     has_prev: bool,
@@ -84,6 +87,12 @@ impl CuMppi {
         let dims = core.dims;
         let prev = core.u.clone();
         let n = cfg.cu.samples.min(bank.len());
+        // Packed here rather than on the first tick (it reads the whole bank once), so no
+        // tick carries that latency.
+        let packed = (cfg.cu.packed
+            && core.noise_rng == NoiseRng::Philox
+            && fast::available(core.rollouts.simd))
+        .then(|| Arc::new(PackedBank::new(&bank, t.min(bank.steps()))));
         Ok(Self {
             core,
             bank,
@@ -97,6 +106,7 @@ impl CuMppi {
             pose: [0.0; 3],
             placed: OnceLock::new(),
             placed_u: Vec::with_capacity(n * t * dims),
+            packed,
             evals: vec![Eval::default(); n + 1],
             prev,
             has_prev: false,
@@ -159,6 +169,21 @@ impl Controller for CuMppi {
         self.evals.resize(n + 1, Eval::default());
         let level = self.core.rollouts.simd;
         let inline = run_inline(n);
+        // With the fast path on (`mppi.noise_rng = "philox"` on an AVX2 CPU) the candidates
+        // are scored by its FMA kernel, the same to a tolerance, from the packed bank unless
+        // `cu.packed` is off.
+        let fast = self.core.noise_rng == NoiseRng::Philox && fast::available(level);
+        if fast
+            && self.params.packed
+            && cost.lanes().is_some()
+            && self.packed.as_ref().is_none_or(|p| p.steps() != steps)
+        {
+            self.packed = Some(Arc::new(PackedBank::new(&self.bank, steps)));
+        }
+        let packed = self
+            .packed
+            .as_deref()
+            .filter(|_| fast && self.params.packed);
         let bank = &*self.bank;
         let idx = &self.idx[..];
         let evals = &mut self.evals[..n];
@@ -169,11 +194,10 @@ impl Controller for CuMppi {
             // are only written if `candidates` asks for them.
             Some(j) => {
                 self.placed = OnceLock::new();
-                // With the fast path on (`mppi.noise_rng = "philox"` on an AVX2 CPU) the
-                // candidates are scored by its FMA kernel, the same to a tolerance.
-                let fast = self.core.noise_rng == NoiseRng::Philox && fast::available(level);
                 let work = |(ids, e): (&[usize], &mut [Eval])| {
-                    if fast {
+                    if let Some(pb) = packed {
+                        fast::score_packed(&j, pb, ids, state, steps, e);
+                    } else if fast {
                         fast::score_placed(&j, bank, ids, state, steps, e);
                     } else {
                         cost_placed_lanes_block(level, &j, bank, ids, state, steps, e);

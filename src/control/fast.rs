@@ -42,11 +42,13 @@ use crate::sampler::TrajectoryBank;
 use crate::simd::SimdLevel;
 
 mod batch;
+pub mod packed;
 mod portable;
 
 #[cfg(target_arch = "x86_64")]
 use batch::{model_code, short_trig, with_lane_model};
 pub use batch::{FastBatch, GROUP};
+pub use packed::PackedBank;
 
 /// Whether the fast path runs at `level`: at every level but the per-trajectory reference,
 /// with the AVX2 + FMA kernels where [`available`] and the portable ones otherwise.
@@ -220,15 +222,40 @@ pub fn score_placed(
     #[cfg(target_arch = "x86_64")]
     // SAFETY: AVX2 and FMA were detected above; the ranges were checked.
     unsafe {
-        avx2::score_placed(
-            cost,
-            bank.local_states(),
-            bank.steps(),
-            idx,
-            *pose,
-            steps,
-            evals,
-        )
+        let rows = avx2::BankRows {
+            local: bank.local_states(),
+            bank_steps: bank.steps(),
+        };
+        avx2::score_rows(cost, &rows, idx, *pose, steps, evals)
+    }
+}
+
+/// [`score_placed`] from a [`PackedBank`] of the bank: the same kernel reading the packed
+/// 16-bit rows (see [`packed`] for why and how close).
+///
+/// # Panics
+/// If AVX2 + FMA are not available, or an index or `steps` is out of the packed bank's range.
+#[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
+pub fn score_packed(
+    cost: &PathCost<'_>,
+    bank: &PackedBank,
+    idx: &[usize],
+    pose: &State,
+    steps: usize,
+    evals: &mut [Eval],
+) {
+    assert!(available(SimdLevel::Avx2), "the fast path needs AVX2 + FMA");
+    assert!(steps <= bank.steps() && evals.len() <= idx.len());
+    assert!(idx.iter().all(|&i| i < bank.len()));
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX2 and FMA were detected above; the ranges were checked.
+    unsafe {
+        let rows = avx2::PackedRows {
+            data: bank.data(),
+            cw: bank.channel_stride(),
+            units: bank.units(),
+        };
+        avx2::score_rows(cost, &rows, idx, *pose, steps, evals)
     }
 }
 
@@ -865,18 +892,93 @@ pub mod avx2 {
         }
     }
 
-    /// The bank-candidate scoring of [`super::score_placed`]: each group of eight
-    /// trajectories is read eight steps at a time per channel, transposed in registers,
-    /// placed at the pose with FMA and scored.
+    /// Where [`score_rows`] reads the candidates' states from.
+    pub trait Rows {
+        /// Element type of the rows.
+        type T;
+        /// Trajectory `i`'s values (prefetched a few groups ahead of use).
+        fn row(&self, i: usize) -> &[Self::T];
+        /// Channel `c` (0 x, 1 y, 2 cos, 3 sin, in the bank's frame) of the states `t0 ..
+        /// t0 + m` (`m <= 8`) of trajectory `i`, as eight f32 lanes (lanes past `m` are
+        /// unspecified and never used).
+        ///
+        /// # Safety
+        /// AVX2 + FMA; `i` and `t0 + m` within the rows.
+        unsafe fn load(&self, i: usize, c: usize, t0: usize, m: usize) -> F;
+    }
+
+    /// The bank's own f32 rows ([`crate::sampler::TrajectoryBank::local_states`]).
+    pub struct BankRows<'a> {
+        /// Per trajectory `[x] [y] [heading] [cos] [sin]`, `bank_steps + 1` states each.
+        pub local: &'a [f32],
+        /// The bank's horizon.
+        pub bank_steps: usize,
+    }
+
+    impl Rows for BankRows<'_> {
+        type T = f32;
+        fn row(&self, i: usize) -> &[f32] {
+            let src = 5 * (self.bank_steps + 1);
+            &self.local[i * src..(i + 1) * src]
+        }
+        #[inline]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn load(&self, i: usize, c: usize, t0: usize, m: usize) -> F {
+            let sw = self.bank_steps + 1;
+            let off = [0, sw, 3 * sw, 4 * sw][c];
+            let at = i * 5 * sw + off + t0;
+            if m == GROUP {
+                // SAFETY: at + 8 <= the channel's end (the contract: t0 + m <= sw).
+                unsafe { _mm256_loadu_ps(self.local.as_ptr().add(at)) }
+            } else {
+                let mut tmp = [0f32; GROUP];
+                tmp[..m].copy_from_slice(&self.local[at..at + m]);
+                // SAFETY: tmp holds eight floats.
+                unsafe { _mm256_loadu_ps(tmp.as_ptr()) }
+            }
+        }
+    }
+
+    /// The 16-bit rows of a [`super::PackedBank`].
+    pub struct PackedRows<'a> {
+        /// Per trajectory four channels of `cw` values.
+        pub data: &'a [i16],
+        /// Channel stride, a multiple of eight.
+        pub cw: usize,
+        /// Position unit and cos / sin unit.
+        pub units: (f32, f32),
+    }
+
+    impl Rows for PackedRows<'_> {
+        type T = i16;
+        fn row(&self, i: usize) -> &[i16] {
+            &self.data[i * 4 * self.cw..(i + 1) * 4 * self.cw]
+        }
+        #[inline]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn load(&self, i: usize, c: usize, t0: usize, _m: usize) -> F {
+            let at = (i * 4 + c) * self.cw + t0;
+            debug_assert!(t0 % GROUP == 0 && at + GROUP <= self.data.len());
+            // SAFETY: t0 is a multiple of 8 below cw, which is one too, so the eight values
+            // lie in the channel.
+            let q = unsafe { _mm_loadu_si128(self.data.as_ptr().add(at) as *const __m128i) };
+            let unit = if c < 2 { self.units.0 } else { self.units.1 };
+            // Exactly PackedBank::dequantised: i16 -> f32, times the unit.
+            _mm256_mul_ps(_mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(q)), set(unit))
+        }
+    }
+
+    /// The bank-candidate scoring of [`super::score_placed`] and [`super::score_packed`]:
+    /// each group of eight trajectories is read eight steps at a time per channel,
+    /// transposed in registers, placed at the pose with FMA and scored.
     ///
     /// # Safety
-    /// AVX2 + FMA; every `idx` below `local.len() / (5 * (bank_steps + 1))`,
-    /// `steps <= bank_steps`, `evals.len() <= idx.len()`.
+    /// AVX2 + FMA; every `idx` a trajectory of `rows`, `steps` within its rows' horizon,
+    /// `evals.len() <= idx.len()`.
     #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn score_placed(
+    pub unsafe fn score_rows<R: Rows>(
         cost: &PathCost<'_>,
-        local: &[f32],
-        bank_steps: usize,
+        rows: &R,
         idx: &[usize],
         pose: State,
         steps: usize,
@@ -885,8 +987,7 @@ pub mod avx2 {
         let k = consts(cost);
         let cells = cost.costmap().cells();
         let start = cost.consts().start;
-        let (sw, w) = (bank_steps + 1, steps + 1);
-        let src = 5 * sw;
+        let w = steps + 1;
         let (ps, pc) = pose[2].sin_cos();
         let (px, py, ps, pc) = (
             set(pose[0] as f32),
@@ -895,18 +996,17 @@ pub mod avx2 {
             set(pc as f32),
         );
         let n = evals.len();
-        let offsets = [0, sw, 3 * sw, 4 * sw];
         let mut g = 0;
         while g < n {
             let lanes = GROUP.min(n - g);
             // Requests for the rows of the group after next (random places of a large bank).
             for &i in idx.iter().skip(g + 2 * GROUP).take(GROUP) {
-                crate::simd::prefetch(&local[i * src..(i + 1) * src]);
+                crate::simd::prefetch(rows.row(i));
             }
             // Lanes past a partial group's end read its last trajectory (never written out).
-            let mut rows = [0usize; GROUP];
-            for (l, r) in rows.iter_mut().enumerate() {
-                *r = idx[g + l.min(lanes - 1)] * src;
+            let mut tr = [0usize; GROUP];
+            for (l, r) in tr.iter_mut().enumerate() {
+                *r = idx[g + l.min(lanes - 1)];
             }
             let mut acc = fresh();
             let mut t0 = 0;
@@ -914,21 +1014,13 @@ pub mod avx2 {
                 let m = GROUP.min(w - t0);
                 // ch[c][i]: channel c (x, y, cos, sin) of step t0 + i, one lane per trajectory.
                 let mut ch = [[set(0.0); GROUP]; 4];
-                for (c, &off) in offsets.iter().enumerate() {
+                for (c, chc) in ch.iter_mut().enumerate() {
                     let mut r = [set(0.0); GROUP];
                     for (l, v) in r.iter_mut().enumerate() {
-                        let at = rows[l] + off + t0;
-                        *v = if m == GROUP {
-                            // SAFETY: at + 8 <= rows[l] + off + w <= the row's end.
-                            unsafe { _mm256_loadu_ps(local.as_ptr().add(at)) }
-                        } else {
-                            let mut tmp = [0f32; GROUP];
-                            tmp[..m].copy_from_slice(&local[at..at + m]);
-                            // SAFETY: tmp holds eight floats.
-                            unsafe { _mm256_loadu_ps(tmp.as_ptr()) }
-                        };
+                        // SAFETY: tr[l] is a trajectory of rows and t0 + m <= w (contract).
+                        *v = unsafe { rows.load(tr[l], c, t0, m) };
                     }
-                    ch[c] = transpose8(&r);
+                    *chc = transpose8(&r);
                 }
                 let [cx, cy, cc, cs] = &ch;
                 for (i, (((&a, &b), &lc), &ls)) in

@@ -543,10 +543,69 @@ fn placed_candidate_scoring_matches_placing_then_scoring() {
                         b.cost
                     );
                 }
+                check_packed(&cost, &bank, &idx, &pose, steps, &want);
             }
         }
     }
     assert!(checked >= 6);
+}
+
+/// The packed bank against its source: every kept value within half a unit of the bank's;
+/// scoring the packed rows is bit for bit the fast kernel scoring the dequantised values; and
+/// against the f32 bank's scores (`want`), the same collision flags and costs within 1e-3
+/// relative (the rounding moves a state by at most 0.06 mm here).
+fn check_packed(
+    cost: &PathCost<'_>,
+    bank: &TrajectoryBank,
+    idx: &[usize],
+    pose: &State,
+    steps: usize,
+    want: &[Eval],
+) {
+    let pb = fast::PackedBank::new(bank, steps);
+    assert_eq!((pb.len(), pb.steps()), (bank.len(), steps));
+    assert_eq!(pb.channel_stride() % fast::packed::PACK_STEPS, 0);
+    let (pu, cu) = pb.units();
+    // This bank reaches about 4 m: units of 0.12 mm.
+    assert!(pu < 1.3e-4, "{pu}");
+    let deq = pb.dequantised();
+    let (sw, w) = (bank.steps() + 1, steps + 1);
+    let local = bank.local_states();
+    for i in 0..bank.len() {
+        for (c, unit) in [(0, pu), (1, pu), (3, cu), (4, cu)] {
+            for t in 0..w {
+                let a = local[i * 5 * sw + c * sw + t];
+                let b = deq[i * 5 * w + c * w + t];
+                assert!((a - b).abs() <= 0.5001 * unit, "{i} {c} {t}: {a} vs {b}");
+            }
+        }
+    }
+    let mut got = vec![Eval::default(); idx.len()];
+    fast::score_packed(cost, &pb, idx, pose, steps, &mut got);
+    #[cfg(target_arch = "x86_64")]
+    {
+        let rows = fast::avx2::BankRows {
+            local: &deq,
+            bank_steps: steps,
+        };
+        let mut exact = vec![Eval::default(); idx.len()];
+        // SAFETY: AVX2 + FMA are available (the caller checked); the indices are the bank's
+        // and `steps` is the dequantised rows' horizon.
+        unsafe { fast::avx2::score_rows(cost, &rows, idx, *pose, steps, &mut exact) };
+        for (i, (a, b)) in got.iter().zip(&exact).enumerate() {
+            assert_eq!(a.collided, b.collided, "packed {steps} {i}");
+            assert_eq!(a.cost.to_bits(), b.cost.to_bits(), "packed {steps} {i}");
+        }
+    }
+    for (i, (a, b)) in got.iter().zip(want).enumerate() {
+        assert_eq!(a.collided, b.collided, "packed vs f32 {steps} {i}");
+        assert!(
+            (a.cost - b.cost).abs() <= 1e-3 * b.cost.abs().max(1.0),
+            "packed vs f32 {steps} {i}: {} vs {}",
+            a.cost,
+            b.cost
+        );
+    }
 }
 
 /// The candidates a CU-MPPI tick reports are its draws placed at the tick's pose, whether
