@@ -180,10 +180,11 @@ impl Controller for CuMppi {
         {
             self.packed = Some(Arc::new(PackedBank::new(&self.bank, steps)));
         }
-        let packed = self
-            .packed
-            .as_deref()
-            .filter(|_| fast && self.params.packed);
+        let rows = match self.packed.as_deref() {
+            Some(p) if fast && self.params.packed => Some(fast::CandidateRows::Packed(p)),
+            _ if fast => Some(fast::CandidateRows::Bank(&self.bank)),
+            _ => None,
+        };
         let bank = &*self.bank;
         let idx = &self.idx[..];
         let evals = &mut self.evals[..n];
@@ -195,10 +196,8 @@ impl Controller for CuMppi {
             Some(j) => {
                 self.placed = OnceLock::new();
                 let work = |(ids, e): (&[usize], &mut [Eval])| {
-                    if let Some(pb) = packed {
-                        fast::score_packed(&j, pb, ids, state, steps, e);
-                    } else if fast {
-                        fast::score_placed(&j, bank, ids, state, steps, e);
+                    if let Some(r) = rows {
+                        fast::score_candidates(&j, r, ids, state, steps, e);
                     } else {
                         cost_placed_lanes_block(level, &j, bank, ids, state, steps, e);
                     }

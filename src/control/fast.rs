@@ -201,61 +201,79 @@ pub fn replay_states(
     }
 }
 
-/// Score bank trajectories `idx` placed at `pose`, over their first `steps` steps, with the fast path's J: the candidate scoring of CU-MPPI when the fast path is
-/// on. Same to a tolerance as placing them (`TrajectoryBank::place`) and
-/// [`super::rollout::cost_lanes_block`] (FMA in the placement and in J).
-///
-/// # Panics
-/// If AVX2 + FMA are not available, or an index or `steps` is out of the bank's range.
-#[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
-pub fn score_placed(
-    cost: &PathCost<'_>,
-    bank: &TrajectoryBank,
-    idx: &[usize],
-    pose: &State,
-    steps: usize,
-    evals: &mut [Eval],
-) {
-    assert!(available(SimdLevel::Avx2), "the fast path needs AVX2 + FMA");
-    assert!(steps <= bank.steps() && evals.len() <= idx.len());
-    assert!(idx.iter().all(|&i| i < bank.len()));
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: AVX2 and FMA were detected above; the ranges were checked.
-    unsafe {
-        let rows = avx2::BankRows {
-            local: bank.local_states(),
-            bank_steps: bank.steps(),
-        };
-        avx2::score_rows(cost, &rows, idx, *pose, steps, evals)
+/// The trajectories [`score_candidates`] reads: the bank's own f32 rows, or its packed copy
+/// (see [`packed`] for why and how close).
+#[derive(Debug, Clone, Copy)]
+pub enum CandidateRows<'a> {
+    /// The bank's f32 rows.
+    Bank(&'a TrajectoryBank),
+    /// The bank's packed 16-bit rows.
+    Packed(&'a PackedBank),
+}
+
+impl CandidateRows<'_> {
+    /// Trajectories.
+    pub fn len(&self) -> usize {
+        match self {
+            Self::Bank(b) => b.len(),
+            Self::Packed(p) => p.len(),
+        }
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Steps of each trajectory.
+    pub fn steps(&self) -> usize {
+        match self {
+            Self::Bank(b) => b.steps(),
+            Self::Packed(p) => p.steps(),
+        }
     }
 }
 
-/// [`score_placed`] from a [`PackedBank`] of the bank: the same kernel reading the packed
-/// 16-bit rows (see [`packed`] for why and how close).
+/// Score bank trajectories `idx` placed at `pose`, over their first `steps` steps, with the
+/// fast path's J: the candidate scoring of CU-MPPI when the fast path is on. From the bank's
+/// rows it is the same to a tolerance as placing them (`TrajectoryBank::place`) and
+/// [`super::rollout::cost_lanes_block`] (FMA in the placement and in J); from the packed rows,
+/// bit for bit the same kernel on their dequantised values.
 ///
 /// # Panics
-/// If AVX2 + FMA are not available, or an index or `steps` is out of the packed bank's range.
+/// If AVX2 + FMA are not available, or an index or `steps` is out of the rows' range.
 #[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
-pub fn score_packed(
+pub fn score_candidates(
     cost: &PathCost<'_>,
-    bank: &PackedBank,
+    rows: CandidateRows<'_>,
     idx: &[usize],
     pose: &State,
     steps: usize,
     evals: &mut [Eval],
 ) {
     assert!(available(SimdLevel::Avx2), "the fast path needs AVX2 + FMA");
-    assert!(steps <= bank.steps() && evals.len() <= idx.len());
-    assert!(idx.iter().all(|&i| i < bank.len()));
+    assert!(steps <= rows.steps() && evals.len() <= idx.len());
+    assert!(idx.iter().all(|&i| i < rows.len()));
     #[cfg(target_arch = "x86_64")]
     // SAFETY: AVX2 and FMA were detected above; the ranges were checked.
     unsafe {
-        let rows = avx2::PackedRows {
-            data: bank.data(),
-            cw: bank.channel_stride(),
-            units: bank.units(),
-        };
-        avx2::score_rows(cost, &rows, idx, *pose, steps, evals)
+        match rows {
+            CandidateRows::Bank(bank) => {
+                let r = avx2::BankRows {
+                    local: bank.local_states(),
+                    bank_steps: bank.steps(),
+                };
+                avx2::score_rows(cost, &r, idx, *pose, steps, evals)
+            }
+            CandidateRows::Packed(p) => {
+                let r = avx2::PackedRows {
+                    data: p.data(),
+                    cw: p.channel_stride(),
+                    units: p.units(),
+                };
+                avx2::score_rows(cost, &r, idx, *pose, steps, evals)
+            }
+        }
     }
 }
 
@@ -968,7 +986,7 @@ pub mod avx2 {
         }
     }
 
-    /// The bank-candidate scoring of [`super::score_placed`] and [`super::score_packed`]:
+    /// The bank-candidate scoring of [`super::score_candidates`]:
     /// each group of eight trajectories is read eight steps at a time per channel,
     /// transposed in registers, placed at the pose with FMA and scored.
     ///

@@ -533,7 +533,8 @@ fn placed_candidate_scoring_matches_placing_then_scoring() {
             }
             if fast::available(SimdLevel::Avx2) {
                 let mut got = vec![Eval::default(); idx.len()];
-                fast::score_placed(&cost, &bank, &idx, &pose, steps, &mut got);
+                let rows = fast::CandidateRows::Bank(&bank);
+                fast::score_candidates(&cost, rows, &idx, &pose, steps, &mut got);
                 for (i, (a, b)) in got.iter().zip(&want).enumerate() {
                     assert_eq!(a.collided, b.collided, "fast {steps} {i}");
                     assert!(
@@ -581,7 +582,8 @@ fn check_packed(
         }
     }
     let mut got = vec![Eval::default(); idx.len()];
-    fast::score_packed(cost, &pb, idx, pose, steps, &mut got);
+    let rows = fast::CandidateRows::Packed(&pb);
+    fast::score_candidates(cost, rows, idx, pose, steps, &mut got);
     #[cfg(target_arch = "x86_64")]
     {
         let rows = fast::avx2::BankRows {
