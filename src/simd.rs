@@ -25,25 +25,54 @@
 
 use std::sync::OnceLock;
 
+/// Taylor coefficients of sin x / x - 1 in x^2 to x^10 ([`sincos_small`] and the AVX2
+/// kernels' `sincos`; one table so the two cannot drift apart).
+pub const SIN_FULL: [f32; 5] = [
+    -1.0 / 6.0,
+    1.0 / 120.0,
+    -1.0 / 5040.0,
+    1.0 / 362_880.0,
+    -1.0 / 39_916_800.0,
+];
+
+/// Taylor coefficients of cos x - 1 in x^2 to x^12, as [`SIN_FULL`].
+pub const COS_FULL: [f32; 6] = [
+    -0.5,
+    1.0 / 24.0,
+    -1.0 / 720.0,
+    1.0 / 40_320.0,
+    -1.0 / 3_628_800.0,
+    1.0 / 479_001_600.0,
+];
+
 /// sin and cos for |x| <= pi/2 (Taylor to x^12; error < 6e-8 at the ends, ~1e-12 at 0.6):
 /// no libm call, so it vectorises inside the lane kernels (the rollout's heading rotation and
 /// the noise's Box-Muller angle).
 #[inline(always)]
 pub fn sincos_small(x: f32) -> (f32, f32) {
+    let [s0, s1, s2, s3, s4] = SIN_FULL;
+    let [c0, c1, c2, c3, c4, c5] = COS_FULL;
     let x2 = x * x;
-    let s = x
-        * (1.0
-            + x2 * (-1.0 / 6.0
-                + x2 * (1.0 / 120.0
-                    + x2 * (-1.0 / 5040.0 + x2 * (1.0 / 362_880.0 + x2 * (-1.0 / 39_916_800.0))))));
-    let c = 1.0
-        + x2 * (-0.5
-            + x2 * (1.0 / 24.0
-                + x2 * (-1.0 / 720.0
-                    + x2 * (1.0 / 40_320.0
-                        + x2 * (-1.0 / 3_628_800.0 + x2 * (1.0 / 479_001_600.0))))));
+    let s = x * (1.0 + x2 * (s0 + x2 * (s1 + x2 * (s2 + x2 * (s3 + x2 * s4)))));
+    let c = 1.0 + x2 * (c0 + x2 * (c1 + x2 * (c2 + x2 * (c3 + x2 * (c4 + x2 * c5)))));
     (s, c)
 }
+
+/// Polynomial of Cephes `expf` in the reduced argument r, coefficients of r^2 .. r^7 over
+/// r^2 (e^r = 1 + r + r^2 (p0 + p1 r + ...)): the fast path's exp, scalar and AVX2.
+pub const EXP_POLY: [f32; 6] = [
+    0.500_000_1,
+    1.666_666_5e-1,
+    4.166_579_6e-2,
+    8.333_452e-3,
+    1.398_199_9e-3,
+    1.987_569_1e-4,
+];
+
+/// ln 2 split into a short high part and the rest (Cody-Waite), for exact argument reduction.
+pub const LN2_HI: f32 = 0.693_359_4;
+/// The rest of ln 2 after [`LN2_HI`].
+pub const LN2_LO: f32 = -2.121_944_4e-4;
 
 /// The largest |x| [`sincos_short`] is accurate for: there its dropped Taylor terms are below
 /// 6e-8 (x^9 / 9! and x^10 / 10!), the accuracy of [`sincos_small`] at pi/2.

@@ -343,20 +343,18 @@ pub mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub fn sincos(x: F) -> (F, F) {
+        use crate::simd::{COS_FULL, SIN_FULL};
         let x2 = _mm256_mul_ps(x, x);
-        let mut s = set(-1.0 / 39_916_800.0);
-        s = _mm256_fmadd_ps(s, x2, set(1.0 / 362_880.0));
-        s = _mm256_fmadd_ps(s, x2, set(-1.0 / 5040.0));
-        s = _mm256_fmadd_ps(s, x2, set(1.0 / 120.0));
-        s = _mm256_fmadd_ps(s, x2, set(-1.0 / 6.0));
+        let mut s = set(SIN_FULL[4]);
+        for &k in SIN_FULL[..4].iter().rev() {
+            s = _mm256_fmadd_ps(s, x2, set(k));
+        }
         s = _mm256_mul_ps(s, x2);
         let s = _mm256_fmadd_ps(s, x, x);
-        let mut c = set(1.0 / 479_001_600.0);
-        c = _mm256_fmadd_ps(c, x2, set(-1.0 / 3_628_800.0));
-        c = _mm256_fmadd_ps(c, x2, set(1.0 / 40_320.0));
-        c = _mm256_fmadd_ps(c, x2, set(-1.0 / 720.0));
-        c = _mm256_fmadd_ps(c, x2, set(1.0 / 24.0));
-        c = _mm256_fmadd_ps(c, x2, set(-0.5));
+        let mut c = set(COS_FULL[5]);
+        for &k in COS_FULL[..5].iter().rev() {
+            c = _mm256_fmadd_ps(c, x2, set(k));
+        }
         let c = _mm256_fmadd_ps(c, x2, set(1.0));
         (s, c)
     }
@@ -418,20 +416,17 @@ pub mod avx2 {
         let e = _mm256_add_epi32(e, _mm256_castps_si256(small));
         let m = _mm256_sub_ps(_mm256_add_ps(m, _mm256_and_ps(small, m)), set(1.0));
         let z = _mm256_mul_ps(m, m);
-        let mut y = set(7.037_683_6e-2);
-        y = _mm256_fmadd_ps(y, m, set(-1.151_461e-1));
-        y = _mm256_fmadd_ps(y, m, set(1.167_699_9e-1));
-        y = _mm256_fmadd_ps(y, m, set(-1.242_014_1e-1));
-        y = _mm256_fmadd_ps(y, m, set(1.424_932_3e-1));
-        y = _mm256_fmadd_ps(y, m, set(-1.666_805_8e-1));
-        y = _mm256_fmadd_ps(y, m, set(2.000_071_4e-1));
-        y = _mm256_fmadd_ps(y, m, set(-2.499_999_4e-1));
-        y = _mm256_fmadd_ps(y, m, set(3.333_333e-1));
+        use crate::sampler::noise::LN_POLY;
+        use crate::simd::{LN2_HI, LN2_LO};
+        let mut y = set(LN_POLY[8]);
+        for &k in LN_POLY[..8].iter().rev() {
+            y = _mm256_fmadd_ps(y, m, set(k));
+        }
         y = _mm256_mul_ps(_mm256_mul_ps(y, m), z);
         let ef = _mm256_cvtepi32_ps(e);
-        y = _mm256_fmadd_ps(set(-2.121_944_4e-4), ef, y);
+        y = _mm256_fmadd_ps(set(LN2_LO), ef, y);
         y = _mm256_fmadd_ps(set(-0.5), z, y);
-        _mm256_fmadd_ps(set(0.693_359_4), ef, _mm256_add_ps(m, y))
+        _mm256_fmadd_ps(set(LN2_HI), ef, _mm256_add_ps(m, y))
     }
 
     /// e^x for x <= 0 (Cephes `expf`: 2^n split and a degree-5 polynomial; about 2e-7
@@ -447,14 +442,13 @@ pub mod avx2 {
         let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(
             _mm256_mul_ps(xc, set(std::f32::consts::LOG2_E)),
         );
-        let r = _mm256_fnmadd_ps(n, set(0.693_359_4), xc);
-        let r = _mm256_fnmadd_ps(n, set(-2.121_944_4e-4), r);
-        let mut p = set(1.987_569_1e-4);
-        p = _mm256_fmadd_ps(p, r, set(1.398_199_9e-3));
-        p = _mm256_fmadd_ps(p, r, set(8.333_452e-3));
-        p = _mm256_fmadd_ps(p, r, set(4.166_579_6e-2));
-        p = _mm256_fmadd_ps(p, r, set(1.666_666_5e-1));
-        p = _mm256_fmadd_ps(p, r, set(0.500_000_1));
+        use crate::simd::{EXP_POLY, LN2_HI, LN2_LO};
+        let r = _mm256_fnmadd_ps(n, set(LN2_HI), xc);
+        let r = _mm256_fnmadd_ps(n, set(LN2_LO), r);
+        let mut p = set(EXP_POLY[5]);
+        for &k in EXP_POLY[..5].iter().rev() {
+            p = _mm256_fmadd_ps(p, r, set(k));
+        }
         let r2 = _mm256_mul_ps(r, r);
         let y = _mm256_add_ps(_mm256_fmadd_ps(p, r2, r), set(1.0));
         let pow = _mm256_slli_epi32(

@@ -16,6 +16,7 @@
 //! to the steering std (`v = sigma`); the released code derives it from the mean of its std
 //! vector (0.1), and whether its 0.05 runs changed `v` too is not known.
 
+use crate::simd::{LN2_HI, LN2_LO};
 use rand::{Rng, RngCore};
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
@@ -141,21 +142,30 @@ pub fn ln_f32(x: f32) -> f32 {
     e -= i32::from(small);
     m = if small { m + m - 1.0 } else { m - 1.0 };
     let z = m * m;
-    let mut y = 7.037_683_6e-2;
-    y = y * m - 1.151_461e-1;
-    y = y * m + 1.167_699_9e-1;
-    y = y * m - 1.242_014_1e-1;
-    y = y * m + 1.424_932_3e-1;
-    y = y * m - 1.666_805_8e-1;
-    y = y * m + 2.000_071_4e-1;
-    y = y * m - 2.499_999_4e-1;
-    y = y * m + 3.333_333e-1;
+    let mut y = LN_POLY[8];
+    for &k in LN_POLY[..8].iter().rev() {
+        y = y * m + k;
+    }
     y = y * m * z;
     let ef = e as f32;
-    y += -2.121_944_4e-4 * ef;
+    y += LN2_LO * ef;
     y += -0.5 * z;
-    m + y + 0.693_359_4 * ef
+    m + y + LN2_HI * ef
 }
+
+/// Polynomial of Cephes `logf` in the reduced mantissa m, lowest order first (ln(1 + m) = m
+/// - m^2 / 2 + m^3 (p0 + p1 m + ...)): [`ln_f32`] and the AVX2 kernels' `ln`.
+pub const LN_POLY: [f32; 9] = [
+    3.333_333e-1,
+    -2.499_999_4e-1,
+    2.000_071_4e-1,
+    -1.666_805_8e-1,
+    1.424_932_3e-1,
+    -1.242_014_1e-1,
+    1.167_699_9e-1,
+    -1.151_461e-1,
+    7.037_683_6e-2,
+];
 
 /// Two standard normals from two Philox words (Box-Muller). `a` gives the radius (its top
 /// 31 bits, `u1` in (0, 1], so the largest |z| is sqrt(-2 ln 2^-32) = 6.66) and, in its lowest

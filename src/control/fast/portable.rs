@@ -13,7 +13,7 @@ use super::batch::{model_code, short_trig, with_lane_model, DriveConsts, FastBat
 use crate::control::rollout::RolloutModel;
 use crate::cost::{Eval, PathCost, PathLanes, PATH_LANES};
 use crate::dynamics::State;
-use crate::simd::{sincos_short, sincos_small};
+use crate::simd::{sincos_short, sincos_small, EXP_POLY, LN2_HI, LN2_LO};
 
 const L: usize = PATH_LANES;
 type Lanes = [f32; L];
@@ -304,14 +304,12 @@ fn exp_neg(x: f32) -> f32 {
     let t = xc * std::f32::consts::LOG2_E + SHIFT;
     let n = t - SHIFT;
     let ni = t.to_bits() as i32 - SHIFT.to_bits() as i32;
-    let r = xc - n * 0.693_359_4;
-    let r = r - n * -2.121_944_4e-4;
-    let mut p = 1.987_569_1e-4;
-    p = p * r + 1.398_199_9e-3;
-    p = p * r + 8.333_452e-3;
-    p = p * r + 4.166_579_6e-2;
-    p = p * r + 1.666_666_5e-1;
-    p = p * r + 0.500_000_1;
+    let r = xc - n * LN2_HI;
+    let r = r - n * LN2_LO;
+    let mut p = EXP_POLY[5];
+    for &k in EXP_POLY[..5].iter().rev() {
+        p = p * r + k;
+    }
     let y = p * (r * r) + r + 1.0;
     // n >= -126 (x >= -87), so the biased exponent is at least 1.
     keep(!under, y * f32::from_bits(((ni + 127) as u32) << 23))
