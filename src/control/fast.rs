@@ -904,19 +904,26 @@ pub mod avx2 {
         }
     }
 
-    /// Where [`score_rows`] reads the candidates' states from.
+    /// Where [`score_rows`] reads the candidates' states from. The kernel computes each
+    /// load's place as `row_start(i) + channel_offsets()[c] + t0` from values it holds in
+    /// registers (a place computed inside each load, from the rows' fields, made the f32
+    /// bank's scoring about 1.6x slower: measured).
     pub trait Rows {
         /// Element type of the rows.
         type T;
         /// Trajectory `i`'s values (prefetched a few groups ahead of use).
         fn row(&self, i: usize) -> &[Self::T];
-        /// Channel `c` (0 x, 1 y, 2 cos, 3 sin, in the bank's frame) of the states `t0 ..
-        /// t0 + m` (`m <= 8`) of trajectory `i`, as eight f32 lanes (lanes past `m` are
-        /// unspecified and never used).
+        /// Where trajectory `i`'s values start.
+        fn row_start(&self, i: usize) -> usize;
+        /// Where channels 0 x, 1 y, 2 cos and 3 sin (in the bank's frame) start in a row.
+        fn channel_offsets(&self) -> [usize; 4];
+        /// The values at `at .. at + m` (`m <= 8`) of channel `c` (a position channel for
+        /// `c < 2`), as eight f32 lanes (lanes past `m` are unspecified and never used).
         ///
         /// # Safety
-        /// AVX2 + FMA; `i` and `t0 + m` within the rows.
-        unsafe fn load(&self, i: usize, c: usize, t0: usize, m: usize) -> F;
+        /// AVX2 + FMA; `at + m` within the channel, `at` from `row_start`,
+        /// `channel_offsets` and a step.
+        unsafe fn load(&self, at: usize, c: usize, m: usize) -> F;
     }
 
     /// The bank's own f32 rows ([`crate::sampler::TrajectoryBank::local_states`]).
@@ -933,14 +940,18 @@ pub mod avx2 {
             let src = 5 * (self.bank_steps + 1);
             &self.local[i * src..(i + 1) * src]
         }
+        fn row_start(&self, i: usize) -> usize {
+            i * 5 * (self.bank_steps + 1)
+        }
+        fn channel_offsets(&self) -> [usize; 4] {
+            let sw = self.bank_steps + 1;
+            [0, sw, 3 * sw, 4 * sw]
+        }
         #[inline]
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn load(&self, i: usize, c: usize, t0: usize, m: usize) -> F {
-            let sw = self.bank_steps + 1;
-            let off = [0, sw, 3 * sw, 4 * sw][c];
-            let at = i * 5 * sw + off + t0;
+        unsafe fn load(&self, at: usize, _c: usize, m: usize) -> F {
             if m == GROUP {
-                // SAFETY: at + 8 <= the channel's end (the contract: t0 + m <= sw).
+                // SAFETY: at + 8 <= the channel's end (the contract).
                 unsafe { _mm256_loadu_ps(self.local.as_ptr().add(at)) }
             } else {
                 let mut tmp = [0f32; GROUP];
@@ -966,13 +977,18 @@ pub mod avx2 {
         fn row(&self, i: usize) -> &[i16] {
             &self.data[i * 4 * self.cw..(i + 1) * 4 * self.cw]
         }
+        fn row_start(&self, i: usize) -> usize {
+            i * 4 * self.cw
+        }
+        fn channel_offsets(&self) -> [usize; 4] {
+            [0, self.cw, 2 * self.cw, 3 * self.cw]
+        }
         #[inline]
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn load(&self, i: usize, c: usize, t0: usize, _m: usize) -> F {
-            let at = (i * 4 + c) * self.cw + t0;
-            debug_assert!(t0 % GROUP == 0 && at + GROUP <= self.data.len());
-            // SAFETY: t0 is a multiple of 8 below cw, which is one too, so the eight values
-            // lie in the channel.
+        unsafe fn load(&self, at: usize, c: usize, _m: usize) -> F {
+            debug_assert!(at + GROUP <= self.data.len());
+            // SAFETY: steps start on multiples of 8 and the channel stride is one, so the
+            // eight values lie in the channel (the contract).
             let q = unsafe { _mm_loadu_si128(self.data.as_ptr().add(at) as *const __m128i) };
             let unit = if c < 2 { self.units.0 } else { self.units.1 };
             // Exactly PackedBank::dequantised: i16 -> f32, times the unit.
@@ -1008,6 +1024,7 @@ pub mod avx2 {
             set(pc as f32),
         );
         let n = evals.len();
+        let offsets = rows.channel_offsets();
         let mut g = 0;
         while g < n {
             let lanes = GROUP.min(n - g);
@@ -1016,9 +1033,9 @@ pub mod avx2 {
                 crate::simd::prefetch(rows.row(i));
             }
             // Lanes past a partial group's end read its last trajectory (never written out).
-            let mut tr = [0usize; GROUP];
-            for (l, r) in tr.iter_mut().enumerate() {
-                *r = idx[g + l.min(lanes - 1)];
+            let mut starts = [0usize; GROUP];
+            for (l, r) in starts.iter_mut().enumerate() {
+                *r = rows.row_start(idx[g + l.min(lanes - 1)]);
             }
             let mut acc = fresh();
             let mut t0 = 0;
@@ -1026,11 +1043,12 @@ pub mod avx2 {
                 let m = GROUP.min(w - t0);
                 // ch[c][i]: channel c (x, y, cos, sin) of step t0 + i, one lane per trajectory.
                 let mut ch = [[set(0.0); GROUP]; 4];
-                for (c, chc) in ch.iter_mut().enumerate() {
+                for (c, (chc, &off)) in ch.iter_mut().zip(&offsets).enumerate() {
                     let mut r = [set(0.0); GROUP];
                     for (l, v) in r.iter_mut().enumerate() {
-                        // SAFETY: tr[l] is a trajectory of rows and t0 + m <= w (contract).
-                        *v = unsafe { rows.load(tr[l], c, t0, m) };
+                        // SAFETY: starts[l] is a trajectory's start and t0 + m <= w (the
+                        // contract).
+                        *v = unsafe { rows.load(starts[l] + off + t0, c, m) };
                     }
                     *chc = transpose8(&r);
                 }
