@@ -50,11 +50,9 @@ pub const COS_FULL: [f32; 6] = [
 /// the noise's Box-Muller angle).
 #[inline(always)]
 pub fn sincos_small(x: f32) -> (f32, f32) {
-    let [s0, s1, s2, s3, s4] = SIN_FULL;
-    let [c0, c1, c2, c3, c4, c5] = COS_FULL;
     let x2 = x * x;
-    let s = x * (1.0 + x2 * (s0 + x2 * (s1 + x2 * (s2 + x2 * (s3 + x2 * s4)))));
-    let c = 1.0 + x2 * (c0 + x2 * (c1 + x2 * (c2 + x2 * (c3 + x2 * (c4 + x2 * c5)))));
+    let s = x * (1.0 + x2 * horner(x2, &SIN_FULL));
+    let c = 1.0 + x2 * horner(x2, &COS_FULL);
     (s, c)
 }
 
@@ -78,12 +76,29 @@ pub const LN2_LO: f32 = -2.121_944_4e-4;
 /// 6e-8 (x^9 / 9! and x^10 / 10!), the accuracy of [`sincos_small`] at pi/2.
 pub const SHORT_TRIG_MAX: f32 = 0.65;
 
-/// Taylor coefficients of sin x / x - 1 in x^2 to x^6, for [`sincos_short`] and the AVX2
-/// kernels' copy of it.
-pub const SIN_SHORT: [f32; 3] = [-1.0 / 6.0, 1.0 / 120.0, -1.0 / 5040.0];
+/// Terms of [`SIN_FULL`] and [`COS_FULL`] the short series keeps (to x^7 and x^8).
+pub const SHORT_TERMS: (usize, usize) = (3, 4);
 
-/// Taylor coefficients of cos x - 1 in x^2 to x^8, as [`SIN_SHORT`].
-pub const COS_SHORT: [f32; 4] = [-0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40_320.0];
+/// `c[0] + x c[1] + x^2 c[2] + ...` by Horner's rule, highest coefficient first (the
+/// polynomials of the lane kernels; a constant-length slice unrolls).
+#[inline(always)]
+pub fn horner(x: f32, c: &[f32]) -> f32 {
+    let (&last, rest) = c.split_last().expect("a polynomial has a coefficient");
+    rest.iter().rev().fold(last, |p, &k| p * x + k)
+}
+
+/// All ones where `b`, else zero: a select mask that vectorises on every baseline (SSE2 has
+/// no blend instruction, and `if` on floats stays scalar there).
+#[inline(always)]
+pub fn lane_mask(b: bool) -> u32 {
+    (b as u32).wrapping_neg()
+}
+
+/// `a` where `m` is all ones, else `b` (`m` from [`lane_mask`]): exactly the branch's value.
+#[inline(always)]
+pub fn lane_pick(m: u32, a: f32, b: f32) -> f32 {
+    f32::from_bits((a.to_bits() & m) | (b.to_bits() & !m))
+}
 
 /// sin and cos for |x| <= [`SHORT_TRIG_MAX`] (Taylor to x^7 and x^8; error below 1e-7 there,
 /// tested): the rollouts' angles when the vehicle's limits bound them (steering angles and
@@ -92,9 +107,8 @@ pub const COS_SHORT: [f32; 4] = [-0.5, 1.0 / 24.0, -1.0 / 720.0, 1.0 / 40_320.0]
 #[inline(always)]
 pub fn sincos_short(x: f32) -> (f32, f32) {
     let x2 = x * x;
-    let s = ((SIN_SHORT[2] * x2 + SIN_SHORT[1]) * x2 + SIN_SHORT[0]) * x2 * x + x;
-    let c =
-        (((COS_SHORT[3] * x2 + COS_SHORT[2]) * x2 + COS_SHORT[1]) * x2 + COS_SHORT[0]) * x2 + 1.0;
+    let s = horner(x2, &SIN_FULL[..SHORT_TERMS.0]) * x2 * x + x;
+    let c = horner(x2, &COS_FULL[..SHORT_TERMS.1]) * x2 + 1.0;
     (s, c)
 }
 

@@ -47,7 +47,7 @@ pub struct CuMppi {
     placed: OnceLock<TrajBuffer>,
     placed_u: Vec<f32>,
     /// The bank's packed copy for the fast path's scoring (`cu.packed`), for the controller's
-    /// horizon (rebuilt if a tick's horizon differs).
+    /// horizon; `None` off the fast path.
     packed: Option<Arc<PackedBank>>,
     evals: Vec<Eval>,
     prev: Vec<f64>,
@@ -55,6 +55,12 @@ pub struct CuMppi {
     single: Rollouts,
     ties: Vec<usize>,
     diag: Diagnostics,
+}
+
+/// Whether `core`'s candidates are scored by the fast path's kernel: `mppi.noise_rng =
+/// "philox"` on an AVX2 + FMA CPU (the same to a tolerance as the lane kernels).
+fn fast_scoring(core: &MppiCore) -> bool {
+    core.noise_rng == NoiseRng::Philox && fast::available(core.rollouts.simd)
 }
 
 impl CuMppi {
@@ -89,10 +95,8 @@ impl CuMppi {
         let n = cfg.cu.samples.min(bank.len());
         // Packed here rather than on the first tick (it reads the whole bank once), so no
         // tick carries that latency.
-        let packed = (cfg.cu.packed
-            && core.noise_rng == NoiseRng::Philox
-            && fast::available(core.rollouts.simd))
-        .then(|| Arc::new(PackedBank::new(&bank, t.min(bank.steps()))));
+        let packed = (cfg.cu.packed && fast_scoring(&core))
+            .then(|| Arc::new(PackedBank::new(&bank, t.min(bank.steps()))));
         Ok(Self {
             core,
             bank,
@@ -169,21 +173,17 @@ impl Controller for CuMppi {
         self.evals.resize(n + 1, Eval::default());
         let level = self.core.rollouts.simd;
         let inline = run_inline(n);
-        // With the fast path on (`mppi.noise_rng = "philox"` on an AVX2 CPU) the candidates
-        // are scored by its FMA kernel, the same to a tolerance, from the packed bank unless
-        // `cu.packed` is off.
-        let fast = self.core.noise_rng == NoiseRng::Philox && fast::available(level);
-        if fast
-            && self.params.packed
-            && cost.lanes().is_some()
-            && self.packed.as_ref().is_none_or(|p| p.steps() != steps)
-        {
-            self.packed = Some(Arc::new(PackedBank::new(&self.bank, steps)));
-        }
+        // With the fast path on the candidates are scored by its FMA kernel, from the packed
+        // bank unless `cu.packed` is off.
+        // The packed copy exists only where the fast path runs (see `new`); horizon, noise
+        // generator and SIMD level are fixed at construction.
         let rows = match self.packed.as_deref() {
-            Some(p) if fast && self.params.packed => Some(fast::CandidateRows::Packed(p)),
-            _ if fast => Some(fast::CandidateRows::Bank(&self.bank)),
-            _ => None,
+            Some(p) => {
+                debug_assert_eq!(p.steps(), steps);
+                Some(fast::CandidateRows::Packed(p))
+            }
+            None if fast_scoring(&self.core) => Some(fast::CandidateRows::Bank(&self.bank)),
+            None => None,
         };
         let bank = &*self.bank;
         let idx = &self.idx[..];

@@ -335,6 +335,16 @@ pub mod avx2 {
         _mm256_set1_ps(v)
     }
 
+    /// [`crate::simd::horner`] with FMA, over eight lanes.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn horner(x: F, c: &[f32]) -> F {
+        let (&last, rest) = c.split_last().expect("a polynomial has a coefficient");
+        rest.iter()
+            .rev()
+            .fold(set(last), |p, &k| _mm256_fmadd_ps(p, x, set(k)))
+    }
+
     /// sin and cos for |x| <= pi/2: the Taylor series of [`crate::simd::sincos_small`]
     /// evaluated with FMA (max error about 1e-7 against libm over [-pi/2, pi/2], tested).
     ///
@@ -345,17 +355,8 @@ pub mod avx2 {
     pub fn sincos(x: F) -> (F, F) {
         use crate::simd::{COS_FULL, SIN_FULL};
         let x2 = _mm256_mul_ps(x, x);
-        let mut s = set(SIN_FULL[4]);
-        for &k in SIN_FULL[..4].iter().rev() {
-            s = _mm256_fmadd_ps(s, x2, set(k));
-        }
-        s = _mm256_mul_ps(s, x2);
-        let s = _mm256_fmadd_ps(s, x, x);
-        let mut c = set(COS_FULL[5]);
-        for &k in COS_FULL[..5].iter().rev() {
-            c = _mm256_fmadd_ps(c, x2, set(k));
-        }
-        let c = _mm256_fmadd_ps(c, x2, set(1.0));
+        let s = _mm256_fmadd_ps(_mm256_mul_ps(horner(x2, &SIN_FULL), x2), x, x);
+        let c = _mm256_fmadd_ps(horner(x2, &COS_FULL), x2, set(1.0));
         (s, c)
     }
 
@@ -367,18 +368,11 @@ pub mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub fn sincos_short(x: F) -> (F, F) {
-        use crate::simd::{COS_SHORT, SIN_SHORT};
+        use crate::simd::{COS_FULL, SHORT_TERMS, SIN_FULL};
         let x2 = _mm256_mul_ps(x, x);
-        let mut s = set(SIN_SHORT[2]);
-        s = _mm256_fmadd_ps(s, x2, set(SIN_SHORT[1]));
-        s = _mm256_fmadd_ps(s, x2, set(SIN_SHORT[0]));
-        s = _mm256_mul_ps(s, x2);
-        let s = _mm256_fmadd_ps(s, x, x);
-        let mut c = set(COS_SHORT[3]);
-        c = _mm256_fmadd_ps(c, x2, set(COS_SHORT[2]));
-        c = _mm256_fmadd_ps(c, x2, set(COS_SHORT[1]));
-        c = _mm256_fmadd_ps(c, x2, set(COS_SHORT[0]));
-        let c = _mm256_fmadd_ps(c, x2, set(1.0));
+        let ps = horner(x2, &SIN_FULL[..SHORT_TERMS.0]);
+        let s = _mm256_fmadd_ps(_mm256_mul_ps(ps, x2), x, x);
+        let c = _mm256_fmadd_ps(horner(x2, &COS_FULL[..SHORT_TERMS.1]), x2, set(1.0));
         (s, c)
     }
 
@@ -418,11 +412,7 @@ pub mod avx2 {
         let z = _mm256_mul_ps(m, m);
         use crate::sampler::noise::LN_POLY;
         use crate::simd::{LN2_HI, LN2_LO};
-        let mut y = set(LN_POLY[8]);
-        for &k in LN_POLY[..8].iter().rev() {
-            y = _mm256_fmadd_ps(y, m, set(k));
-        }
-        y = _mm256_mul_ps(_mm256_mul_ps(y, m), z);
+        let mut y = _mm256_mul_ps(_mm256_mul_ps(horner(m, &LN_POLY), m), z);
         let ef = _mm256_cvtepi32_ps(e);
         y = _mm256_fmadd_ps(set(LN2_LO), ef, y);
         y = _mm256_fmadd_ps(set(-0.5), z, y);
@@ -445,10 +435,7 @@ pub mod avx2 {
         use crate::simd::{EXP_POLY, LN2_HI, LN2_LO};
         let r = _mm256_fnmadd_ps(n, set(LN2_HI), xc);
         let r = _mm256_fnmadd_ps(n, set(LN2_LO), r);
-        let mut p = set(EXP_POLY[5]);
-        for &k in EXP_POLY[..5].iter().rev() {
-            p = _mm256_fmadd_ps(p, r, set(k));
-        }
+        let p = horner(r, &EXP_POLY);
         let r2 = _mm256_mul_ps(r, r);
         let y = _mm256_add_ps(_mm256_fmadd_ps(p, r2, r), set(1.0));
         let pow = _mm256_slli_epi32(

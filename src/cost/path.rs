@@ -355,17 +355,9 @@ impl PathCost<'_> {
             // has far fewer than 2^31 cells; HW only inside AVX2 code (the caller's contract).
             unsafe { crate::simd::gather_f32::<HW>(cells, &idx, &mut obs) };
         }
-        // Selects as bit masks (all ones or zero), which vectorise on every baseline (SSE2
-        // has no blend instruction, and `if` on f32 flags stayed scalar there); the values
-        // are exactly those of the branches.
-        #[inline(always)]
-        fn pick(m: u32, a: f32, b: f32) -> f32 {
-            f32::from_bits((a.to_bits() & m) | (b.to_bits() & !m))
-        }
-        #[inline(always)]
-        fn mask(b: bool) -> u32 {
-            (b as u32).wrapping_neg()
-        }
+        // Selects as bit masks (all ones or zero), which vectorise on every baseline; the
+        // values are exactly those of the branches.
+        use crate::simd::{lane_mask as mask, lane_pick as pick};
         for l in 0..L {
             let obs = pick(mask(inside[l] != 0.0), obs[l], outside);
             let g = g[l];

@@ -142,10 +142,7 @@ pub fn ln_f32(x: f32) -> f32 {
     e -= i32::from(small);
     m = if small { m + m - 1.0 } else { m - 1.0 };
     let z = m * m;
-    let mut y = LN_POLY[8];
-    for &k in LN_POLY[..8].iter().rev() {
-        y = y * m + k;
-    }
+    let mut y = crate::simd::horner(m, &LN_POLY);
     y = y * m * z;
     let ef = e as f32;
     y += LN2_LO * ef;

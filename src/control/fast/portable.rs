@@ -13,7 +13,9 @@ use super::batch::{model_code, short_trig, with_lane_model, DriveConsts, FastBat
 use crate::control::rollout::RolloutModel;
 use crate::cost::{Eval, PathCost, PathLanes, PATH_LANES};
 use crate::dynamics::State;
-use crate::simd::{sincos_short, sincos_small, EXP_POLY, LN2_HI, LN2_LO};
+use crate::simd::{
+    horner, lane_mask, lane_pick, sincos_short, sincos_small, EXP_POLY, LN2_HI, LN2_LO,
+};
 
 const L: usize = PATH_LANES;
 type Lanes = [f32; L];
@@ -277,26 +279,13 @@ fn replay_model<const M: u8, const S: bool>(
     }
 }
 
-/// All ones where `b`, else zero: a select mask that vectorises on every baseline (SSE2 has
-/// no blend instruction, and `if` on floats stays scalar there).
-#[inline(always)]
-fn mask(b: bool) -> u32 {
-    (b as u32).wrapping_neg()
-}
-
-/// `v` where `m` is all ones, else 0.
-#[inline(always)]
-fn keep(m: u32, v: f32) -> f32 {
-    f32::from_bits(v.to_bits() & m)
-}
-
 /// e^x for x <= 0 ([`super::avx2`]'s `exp_neg` without FMA: 2^n split and a degree-5
 /// polynomial, about 2e-7 relative); x below -87 gives 0. Branch-free and without a
 /// saturating float-to-int cast (which compiles to scalar code at SSE2), so lane loops that
 /// call it vectorise.
 #[inline(always)]
 fn exp_neg(x: f32) -> f32 {
-    let under = mask(x < -87.0);
+    let under = lane_mask(x < -87.0);
     let xc = x.max(-87.0);
     // Nearest integer to x log2 e by the 1.5 x 2^23 shift: the sum's low mantissa bits hold
     // it, the subtraction gives it as a float (|x log2 e| < 126, far inside the trick's range).
@@ -306,13 +295,10 @@ fn exp_neg(x: f32) -> f32 {
     let ni = t.to_bits() as i32 - SHIFT.to_bits() as i32;
     let r = xc - n * LN2_HI;
     let r = r - n * LN2_LO;
-    let mut p = EXP_POLY[5];
-    for &k in EXP_POLY[..5].iter().rev() {
-        p = p * r + k;
-    }
+    let p = horner(r, &EXP_POLY);
     let y = p * (r * r) + r + 1.0;
     // n >= -126 (x >= -87), so the biased exponent is at least 1.
-    keep(!under, y * f32::from_bits(((ni + 127) as u32) << 23))
+    lane_pick(!under, y * f32::from_bits(((ni + 127) as u32) << 23), 0.0)
 }
 
 /// The portable [`super::weights_update`]; `costs` is padded with +inf to a multiple of
@@ -328,9 +314,7 @@ pub fn weights_update(
     let mut mn = [f32::INFINITY; GROUP];
     for ch in costs.chunks_exact(GROUP) {
         for (m, &c) in mn.iter_mut().zip(ch) {
-            let fin = mask(c.is_finite());
-            let v = f32::from_bits((c.to_bits() & fin) | (f32::INFINITY.to_bits() & !fin));
-            *m = m.min(v);
+            *m = m.min(lane_pick(lane_mask(c.is_finite()), c, f32::INFINITY));
         }
     }
     let min = mn.iter().copied().fold(f32::INFINITY, f32::min);
@@ -345,8 +329,8 @@ pub fn weights_update(
         for l in 0..GROUP {
             let c = ch[l];
             let a = (min - c) * inv_lambda;
-            let ok = mask(c.is_finite()) & mask(a >= cut);
-            let wv = keep(ok, exp_neg(a.max(cut)));
+            let ok = lane_mask(c.is_finite()) & lane_mask(a >= cut);
+            let wv = lane_pick(ok, exp_neg(a.max(cut)), 0.0);
             sum[l] += wv;
             sq[l] += wv * wv;
             ch[l] = wv;
