@@ -289,7 +289,7 @@ macro_rules! simd_dispatch {
     };
 }
 
-/// `out[l] = table[idx[l]]` for [`LANES`] lanes. With `HW` the loads use the AVX2 hardware
+/// `out[l] = table[idx[l]]` for `N` lanes (a multiple of 8 with `HW`). With `HW` the loads use the AVX2 hardware
 /// gather (`vgatherdps`); LLVM emits gathers by itself for AVX-512 but, without a CPU tuning
 /// that marks gathers fast, scalarises them for AVX2, so the AVX2 kernels ask for them. `HW`
 /// must only be true inside a function compiled with AVX2 enabled.
@@ -298,19 +298,25 @@ macro_rules! simd_dispatch {
 /// Every `idx[l]` must be `< table.len()` and `table.len() <= i32::MAX`; with `HW` the CPU must
 /// support AVX2.
 #[inline(always)]
-pub unsafe fn gather_f32<const HW: bool>(
+pub unsafe fn gather_f32<const HW: bool, const N: usize>(
     table: &[f32],
-    idx: &[u32; LANES],
-    out: &mut [f32; LANES],
+    idx: &[u32; N],
+    out: &mut [f32; N],
 ) {
     #[cfg(target_arch = "x86_64")]
     if HW {
         use std::arch::x86_64::{
             __m256i, _mm256_i32gather_ps, _mm256_loadu_si256, _mm256_storeu_ps,
         };
-        for h in 0..LANES / 8 {
+        const {
+            assert!(
+                N % 8 == 0,
+                "the hardware gather takes whole groups of 8 lanes"
+            )
+        };
+        for h in 0..N / 8 {
             // SAFETY: the caller guarantees AVX2 and in-range indices; loads and stores stay
-            // within the 16-lane arrays.
+            // within the N-lane arrays (N a multiple of 8).
             unsafe {
                 let vi = _mm256_loadu_si256(idx.as_ptr().add(8 * h) as *const __m256i);
                 let v = _mm256_i32gather_ps::<4>(table.as_ptr(), vi);
@@ -319,7 +325,7 @@ pub unsafe fn gather_f32<const HW: bool>(
         }
         return;
     }
-    for l in 0..LANES {
+    for l in 0..N {
         // SAFETY: the caller guarantees idx[l] < table.len().
         out[l] = unsafe { *table.get_unchecked(idx[l] as usize) };
     }

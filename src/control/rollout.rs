@@ -407,7 +407,7 @@ fn lanes_kernel<M: LaneModel, const HW: bool>(
         let mut acc = PathLanes::default();
         if let Some((j, _)) = &cost {
             if j.start() == 0 {
-                j.lanes_state::<HW>(&mut acc, t_n as f32, &x, &y, &c, &s);
+                j.lanes_state::<HW, LANES>(&mut acc, t_n as f32, &x, &y, &c, &s);
             }
         }
         let mut t_base = 0;
@@ -431,7 +431,7 @@ fn lanes_kernel<M: LaneModel, const HW: bool>(
                 m.step(&d0[ti], &d1[ti], &mut x, &mut y, &mut th, &mut c, &mut s);
                 if let Some((j, _)) = &cost {
                     let later = (t_n - (t_base + ti + 1)) as f32;
-                    j.lanes_state::<HW>(&mut acc, later, &x, &y, &c, &s);
+                    j.lanes_state::<HW, LANES>(&mut acc, later, &x, &y, &c, &s);
                 }
                 out[0][ti] = x;
                 out[1][ti] = y;
@@ -600,7 +600,7 @@ fn cost_lanes_body<const HW: bool>(
                 c[l] = states[b + 3 * w];
                 s[l] = states[b + 4 * w];
             }
-            cost.lanes_state::<HW>(&mut acc, (steps - k) as f32, &x, &y, &c, &s);
+            cost.lanes_state::<HW, LANES>(&mut acc, (steps - k) as f32, &x, &y, &c, &s);
             if acc.all_done() {
                 break;
             }
@@ -696,7 +696,7 @@ fn cost_placed_body<const HW: bool>(
                 c[l] = pc * lc - ps * ls;
                 s[l] = ps * lc + pc * ls;
             }
-            cost.lanes_state::<HW>(&mut acc, (steps - k) as f32, &x, &y, &c, &s);
+            cost.lanes_state::<HW, LANES>(&mut acc, (steps - k) as f32, &x, &y, &c, &s);
             if acc.all_done() {
                 break;
             }

@@ -272,35 +272,36 @@ impl<'a> PathCost<'a> {
     }
 }
 
-/// Lanes of [`PathLanes`].
+/// Lanes of [`PathLanes`] by default: two AVX2 registers per lane array.
 pub const PATH_LANES: usize = crate::simd::LANES;
 
-/// The running state of J over [`PATH_LANES`] trajectories scored in lock-step, one state at a
-/// time ([`PathCost::lanes_state`]); each lane follows exactly the operations of
-/// [`PathCost::evaluate`], so results are bit-identical to it. Flags are f32 (1 or 0) so that
-/// the lane loops vectorise with plain compares and blends.
+/// The running state of J over `N` ([`PATH_LANES`] unless a kernel picks another width)
+/// trajectories scored in lock-step, one state at a time ([`PathCost::lanes_state`]); each
+/// lane follows exactly the operations of [`PathCost::evaluate`], so results are
+/// bit-identical to it. Flags are f32 (1 or 0) so that the lane loops vectorise with plain
+/// compares and blends.
 #[derive(Debug, Clone, Copy)]
-pub struct PathLanes {
-    j: [f32; PATH_LANES],
-    min_goal: [f32; PATH_LANES],
-    cost: [f32; PATH_LANES],
-    active: [f32; PATH_LANES],
-    collided: [f32; PATH_LANES],
+pub struct PathLanes<const N: usize = PATH_LANES> {
+    j: [f32; N],
+    min_goal: [f32; N],
+    cost: [f32; N],
+    active: [f32; N],
+    collided: [f32; N],
 }
 
-impl Default for PathLanes {
+impl<const N: usize> Default for PathLanes<N> {
     fn default() -> Self {
         Self {
-            j: [0.0; PATH_LANES],
-            min_goal: [f32::INFINITY; PATH_LANES],
-            cost: [0.0; PATH_LANES],
-            active: [1.0; PATH_LANES],
-            collided: [0.0; PATH_LANES],
+            j: [0.0; N],
+            min_goal: [f32::INFINITY; N],
+            cost: [0.0; N],
+            active: [1.0; N],
+            collided: [0.0; N],
         }
     }
 }
 
-impl PathLanes {
+impl<const N: usize> PathLanes<N> {
     /// Whether every lane has stopped (reached the goal or collided).
     #[inline(always)]
     pub fn all_done(&self) -> bool {
@@ -318,19 +319,19 @@ impl PathCost<'_> {
     /// Score one state of each lane: `later` is the number of states after it in the
     /// trajectory (`T - k` for state k of T + 1). Call for states `start()..=T` in order.
     /// `HW`: use the AVX2 hardware gather for the costmap ([`crate::simd::gather_f32`]); only
-    /// inside code compiled with AVX2.
+    /// inside code compiled with AVX2. `L` lanes: [`PATH_LANES`] for the AVX2 kernels, fewer
+    /// where a narrower baseline would spill 16-lane arrays out of its registers.
     #[inline(always)]
     #[allow(clippy::needless_range_loop)] // lane loops index several arrays in lock-step
-    pub fn lanes_state<const HW: bool>(
+    pub fn lanes_state<const HW: bool, const L: usize>(
         &self,
-        acc: &mut PathLanes,
+        acc: &mut PathLanes<L>,
         later: f32,
-        x: &[f32; PATH_LANES],
-        y: &[f32; PATH_LANES],
-        c: &[f32; PATH_LANES],
-        s: &[f32; PATH_LANES],
+        x: &[f32; L],
+        y: &[f32; L],
+        c: &[f32; L],
+        s: &[f32; L],
     ) {
-        const L: usize = PATH_LANES;
         let cells = self.costmap.cells();
         let n = cells.len() as u32;
         let outside = self.costmap.outside_cost();
@@ -353,7 +354,7 @@ impl PathCost<'_> {
         } else {
             // SAFETY: idx[l] < n = cells.len() (0 when off the map, and n > 0); a costmap
             // has far fewer than 2^31 cells; HW only inside AVX2 code (the caller's contract).
-            unsafe { crate::simd::gather_f32::<HW>(cells, &idx, &mut obs) };
+            unsafe { crate::simd::gather_f32::<HW, L>(cells, &idx, &mut obs) };
         }
         // Selects as bit masks (all ones or zero), which vectorise on every baseline; the
         // values are exactly those of the branches.
@@ -380,8 +381,8 @@ impl PathCost<'_> {
 
     /// The costs of the first `out.len()` lanes after their last state.
     #[inline(always)]
-    pub fn lanes_finish(&self, acc: &PathLanes, out: &mut [Eval]) {
-        for (l, e) in out.iter_mut().enumerate().take(PATH_LANES) {
+    pub fn lanes_finish<const L: usize>(&self, acc: &PathLanes<L>, out: &mut [Eval]) {
+        for (l, e) in out.iter_mut().enumerate().take(L) {
             let cost = if acc.active[l] != 0.0 {
                 let mg = acc.min_goal[l];
                 let term = if mg.is_finite() { mg } else { 0.0 };

@@ -3,21 +3,25 @@
 //! state-independent terms of every step, then the state recurrence with J), the same
 //! lane-major deviations and weighted update, and no sample states written by the step.
 //!
-//! Groups are [`PATH_LANES`] samples wide so that J is [`PathCost::lanes_state`], the lane
-//! form of the paper's cost shared with the bit-identical lane kernels; every loop runs over
+//! Groups are [`L`] = [`GROUP`] samples wide, half the AVX2 kernels' [`PATH_LANES`]: at
+//! SSE2 or NEON an 8-lane array is two registers, so the five state arrays and the step terms
+//! of a group fit the register file where 16-lane ones spilled. J is
+//! [`PathCost::lanes_state`] at that width, the lane form of the paper's cost shared with the
+//! bit-identical lane kernels; every loop runs over
 //! fixed-size lane arrays with no libm call, so LLVM vectorises them for the build's baseline
 //! (SSE2 on x86-64, NEON on aarch64). There is no FMA here, so results match the AVX2 kernels
 //! to a tolerance, not bit for bit.
 
 use super::batch::{model_code, short_trig, with_lane_model, DriveConsts, FastBatch, GROUP};
 use crate::control::rollout::RolloutModel;
-use crate::cost::{Eval, PathCost, PathLanes, PATH_LANES};
+use crate::cost::{Eval, PathCost, PathLanes};
 use crate::dynamics::State;
 use crate::simd::{
     horner, lane_mask, lane_pick, sincos_short, sincos_small, EXP_POLY, LN2_HI, LN2_LO,
 };
 
-const L: usize = PATH_LANES;
+/// Lanes per group of the portable kernels (see the module's comment).
+const L: usize = GROUP;
 type Lanes = [f32; L];
 
 /// sin and cos of the rollout's angles: [`sincos_short`] when `S` (see [`short_trig`]), else
@@ -147,18 +151,16 @@ impl<'u> Drive<'u> {
                     for l in 0..L {
                         v[l] = if self.clipped { ud[l] - ufj } else { e[l] };
                     }
-                    // The group starts on a multiple of L, so each half of the lanes is one
-                    // lane-major run of GROUP entries: two slice copies, not a scattered store
-                    // with a bounds check per lane.
-                    for (h, half) in v.chunks_exact(GROUP).enumerate() {
-                        let lo = h * GROUP;
-                        if lo >= lanes {
-                            break;
-                        }
-                        let m = GROUP.min(lanes - lo);
-                        let at = (((first + lo) / GROUP) * row + j) * GROUP;
-                        dev[at..at + m].copy_from_slice(&half[..m]);
-                    }
+                    // The group is one lane-major run of GROUP entries (L = GROUP and the
+                    // group starts on a multiple of it), written whole as the AVX2 kernel
+                    // does: lanes past `lanes` repeat the last sample, whose +inf-padded cost
+                    // gives them weight 0; `run_block` checks that `dev` has room. A copy of
+                    // fixed length is two stores, one of variable length a call to memmove.
+                    let at = ((first / GROUP) * row + j) * GROUP;
+                    let to: &mut [f32; GROUP] = (&mut dev[at..at + GROUP])
+                        .try_into()
+                        .expect("GROUP entries");
+                    *to = v;
                 }
             }
             step_terms::<M, S>(self.c.kc, &u[0], &u[1], tm);
@@ -211,13 +213,13 @@ fn rollout_model<const M: u8, const S: bool>(
         let mut st = d.c.x0.map(|v| [v; L]);
         let mut acc = PathLanes::default();
         if start == 0 {
-            cost.lanes_state::<false>(&mut acc, t_n as f32, &st[0], &st[1], &st[3], &st[4]);
+            cost.lanes_state::<false, L>(&mut acc, t_n as f32, &st[0], &st[1], &st[3], &st[4]);
         }
         for (t, tm) in terms.iter().enumerate() {
             advance::<M>(tm, &mut st);
             if t + 1 >= start {
                 let later = (t_n - (t + 1)) as f32;
-                cost.lanes_state::<false>(&mut acc, later, &st[0], &st[1], &st[3], &st[4]);
+                cost.lanes_state::<false, L>(&mut acc, later, &st[0], &st[1], &st[3], &st[4]);
             }
         }
         cost.lanes_finish(&acc, &mut evals[g..g + lanes]);
