@@ -452,7 +452,9 @@ pub mod avx2 {
     fn mulhilo(a: I, m: I) -> (I, I) {
         let even = _mm256_mul_epu32(a, m);
         let odd = _mm256_mul_epu32(_mm256_srli_epi64(a, 32), m);
-        let lo = _mm256_blend_epi32::<0b1010_1010>(even, _mm256_slli_epi64(odd, 32));
+        // The low words are one multiply (vpmulld is a single fast op on Zen 3), not a shift
+        // and blend of the two widening products.
+        let lo = _mm256_mullo_epi32(a, m);
         let hi = _mm256_blend_epi32::<0b1010_1010>(_mm256_srli_epi64(even, 32), odd);
         (hi, lo)
     }
