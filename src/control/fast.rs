@@ -894,25 +894,42 @@ pub mod avx2 {
     }
 
     /// Where [`score_rows`] reads the candidates' states from. The kernel computes each
-    /// load's place as `row_start(i) + channel_offsets()[c] + t0` from values it holds in
-    /// registers (a place computed inside each load, from the rows' fields, made the f32
-    /// bank's scoring about 1.6x slower: measured).
+    /// chunk's place from `row_start(i)` and `channel_offsets()`, values it holds in registers
+    /// (a place computed inside each load, from the rows' fields, made the f32 bank's scoring
+    /// about 1.6x slower: measured).
     pub trait Rows {
         /// Element type of the rows.
         type T;
+        /// Every trajectory's values, one row of [`Rows::row_len`] after another.
+        fn data(&self) -> &[Self::T];
+        /// Values per trajectory.
+        fn row_len(&self) -> usize;
         /// Trajectory `i`'s values (prefetched a few groups ahead of use).
-        fn row(&self, i: usize) -> &[Self::T];
+        fn row(&self, i: usize) -> &[Self::T] {
+            let len = self.row_len();
+            &self.data()[i * len..(i + 1) * len]
+        }
         /// Where trajectory `i`'s values start.
-        fn row_start(&self, i: usize) -> usize;
-        /// Where channels 0 x, 1 y, 2 cos and 3 sin (in the bank's frame) start in a row.
+        fn row_start(&self, i: usize) -> usize {
+            i * self.row_len()
+        }
+        /// Where channels 0 x, 1 y, 2 cos and 3 sin (in the bank's frame) of state 0 start in
+        /// a row.
         fn channel_offsets(&self) -> [usize; 4];
-        /// The values at `at .. at + m` (`m <= 8`) of channel `c` (a position channel for
-        /// `c < 2`), as eight f32 lanes (lanes past `m` are unspecified and never used).
+        /// States `t0 .. t0 + m` (`t0` a multiple of 8, `m <= 8`) of the eight trajectories
+        /// whose rows start at `starts`, one lane per trajectory: `out[c][i]` is channel `c`
+        /// (x, y, cos, sin) of state `t0 + i`; lanes past `m` are unspecified and never used.
         ///
         /// # Safety
-        /// AVX2 + FMA; `at + m` within the channel, `at` from `row_start`,
-        /// `channel_offsets` and a step.
-        unsafe fn load(&self, at: usize, c: usize, m: usize) -> F;
+        /// AVX2 + FMA; `starts` from `row_start`, `offsets` from `channel_offsets`,
+        /// `t0 + m` within the rows' states.
+        unsafe fn chunk(
+            &self,
+            starts: &[usize; GROUP],
+            offsets: &[usize; 4],
+            t0: usize,
+            m: usize,
+        ) -> [[F; GROUP]; 4];
     }
 
     /// The bank's own f32 rows ([`crate::sampler::TrajectoryBank::local_states`]).
@@ -923,22 +940,14 @@ pub mod avx2 {
         pub bank_steps: usize,
     }
 
-    impl Rows for BankRows<'_> {
-        type T = f32;
-        fn row(&self, i: usize) -> &[f32] {
-            let src = 5 * (self.bank_steps + 1);
-            &self.local[i * src..(i + 1) * src]
-        }
-        fn row_start(&self, i: usize) -> usize {
-            i * 5 * (self.bank_steps + 1)
-        }
-        fn channel_offsets(&self) -> [usize; 4] {
-            let sw = self.bank_steps + 1;
-            [0, sw, 3 * sw, 4 * sw]
-        }
+    impl BankRows<'_> {
+        /// The values at `at .. at + m` (`m <= 8`) as eight f32 lanes (lanes past `m` 0).
+        ///
+        /// # Safety
+        /// AVX2 + FMA; `at + m <= local.len()`.
         #[inline]
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn load(&self, at: usize, _c: usize, m: usize) -> F {
+        unsafe fn load(&self, at: usize, m: usize) -> F {
             if m == GROUP {
                 // SAFETY: at + 8 <= the channel's end (the contract).
                 unsafe { _mm256_loadu_ps(self.local.as_ptr().add(at)) }
@@ -951,11 +960,46 @@ pub mod avx2 {
         }
     }
 
-    /// The 16-bit rows of a [`super::PackedBank`].
+    impl Rows for BankRows<'_> {
+        type T = f32;
+        fn data(&self) -> &[f32] {
+            self.local
+        }
+        fn row_len(&self) -> usize {
+            5 * (self.bank_steps + 1)
+        }
+        fn channel_offsets(&self) -> [usize; 4] {
+            let sw = self.bank_steps + 1;
+            [0, sw, 3 * sw, 4 * sw]
+        }
+        /// Eight loads per channel and a register transpose.
+        #[inline]
+        #[target_feature(enable = "avx2,fma")]
+        unsafe fn chunk(
+            &self,
+            starts: &[usize; GROUP],
+            offsets: &[usize; 4],
+            t0: usize,
+            m: usize,
+        ) -> [[F; GROUP]; 4] {
+            let mut ch = [[set(0.0); GROUP]; 4];
+            for (chc, &off) in ch.iter_mut().zip(offsets) {
+                let mut r = [set(0.0); GROUP];
+                for (l, v) in r.iter_mut().enumerate() {
+                    // SAFETY: the channel holds states t0 .. t0 + m (the contract).
+                    *v = unsafe { self.load(starts[l] + off + t0, m) };
+                }
+                *chc = transpose8(&r);
+            }
+            ch
+        }
+    }
+
+    /// The 16-bit rows of a [`super::PackedBank`] (chunk-major: see its layout).
     pub struct PackedRows<'a> {
-        /// Per trajectory four channels of `cw` values.
+        /// Per trajectory `cw / 8` chunks of x, y, cos and sin of eight states.
         pub data: &'a [i16],
-        /// Channel stride, a multiple of eight.
+        /// Values per channel, a multiple of eight.
         pub cw: usize,
         /// Position unit and cos / sin unit.
         pub units: (f32, f32),
@@ -963,26 +1007,86 @@ pub mod avx2 {
 
     impl Rows for PackedRows<'_> {
         type T = i16;
-        fn row(&self, i: usize) -> &[i16] {
-            &self.data[i * 4 * self.cw..(i + 1) * 4 * self.cw]
+        fn data(&self) -> &[i16] {
+            self.data
         }
-        fn row_start(&self, i: usize) -> usize {
-            i * 4 * self.cw
+        fn row_len(&self) -> usize {
+            4 * self.cw
         }
         fn channel_offsets(&self) -> [usize; 4] {
-            [0, self.cw, 2 * self.cw, 3 * self.cw]
+            // In chunk 0; the chunk of state t0 starts 4 t0 further.
+            [0, GROUP, 2 * GROUP, 3 * GROUP]
         }
+        /// x and y of a chunk are one 256-bit load per trajectory, as are cos and sin; one
+        /// 16-bit 8 x 8 transpose in each 128-bit half turns eight of them into one register
+        /// per state holding x (low half) and y (high half) of the eight trajectories: 24
+        /// shuffles per channel pair instead of 24 per channel.
         #[inline]
         #[target_feature(enable = "avx2,fma")]
-        unsafe fn load(&self, at: usize, c: usize, _m: usize) -> F {
-            debug_assert!(at + GROUP <= self.data.len());
-            // SAFETY: steps start on multiples of 8 and the channel stride is one, so the
-            // eight values lie in the channel (the contract).
-            let q = unsafe { _mm_loadu_si128(self.data.as_ptr().add(at) as *const __m128i) };
-            let unit = if c < 2 { self.units.0 } else { self.units.1 };
-            // Exactly PackedBank::dequantised: i16 -> f32, times the unit.
-            _mm256_mul_ps(_mm256_cvtepi32_ps(_mm256_cvtepi16_epi32(q)), set(unit))
+        unsafe fn chunk(
+            &self,
+            starts: &[usize; GROUP],
+            offsets: &[usize; 4],
+            t0: usize,
+            _m: usize,
+        ) -> [[F; GROUP]; 4] {
+            debug_assert_eq!(t0 % GROUP, 0);
+            let mut out = [[set(0.0); GROUP]; 4];
+            for (pair, unit) in [(0usize, self.units.0), (1, self.units.1)] {
+                let mut r = [_mm256_setzero_si256(); GROUP];
+                for (l, v) in r.iter_mut().enumerate() {
+                    let at = starts[l] + 4 * t0 + offsets[2 * pair];
+                    debug_assert!(at + 2 * GROUP <= self.data.len());
+                    // SAFETY: rows hold whole chunks and t0 is within the rows' states (the
+                    // contract), so the pair's 16 values lie in the row.
+                    *v =
+                        unsafe { _mm256_loadu_si256(self.data.as_ptr().add(at) as *const __m256i) };
+                }
+                let t = transpose8_i16(&r);
+                let u = set(unit);
+                for (i, v) in t.iter().enumerate() {
+                    // Exactly PackedBank::dequantised: i16 -> f32, times the unit.
+                    let lo = _mm256_cvtepi16_epi32(_mm256_castsi256_si128(*v));
+                    let hi = _mm256_cvtepi16_epi32(_mm256_extracti128_si256::<1>(*v));
+                    out[2 * pair][i] = _mm256_mul_ps(_mm256_cvtepi32_ps(lo), u);
+                    out[2 * pair + 1][i] = _mm256_mul_ps(_mm256_cvtepi32_ps(hi), u);
+                }
+            }
+            out
         }
+    }
+
+    /// Transpose 8 x 8 16-bit values in each 128-bit half: half h of `r[i]` entry `j`
+    /// becomes half h of output `j` entry `i`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn transpose8_i16(r: &[I; 8]) -> [I; 8] {
+        let a0 = _mm256_unpacklo_epi16(r[0], r[1]);
+        let a1 = _mm256_unpackhi_epi16(r[0], r[1]);
+        let a2 = _mm256_unpacklo_epi16(r[2], r[3]);
+        let a3 = _mm256_unpackhi_epi16(r[2], r[3]);
+        let a4 = _mm256_unpacklo_epi16(r[4], r[5]);
+        let a5 = _mm256_unpackhi_epi16(r[4], r[5]);
+        let a6 = _mm256_unpacklo_epi16(r[6], r[7]);
+        let a7 = _mm256_unpackhi_epi16(r[6], r[7]);
+        let b0 = _mm256_unpacklo_epi32(a0, a2);
+        let b1 = _mm256_unpackhi_epi32(a0, a2);
+        let b2 = _mm256_unpacklo_epi32(a1, a3);
+        let b3 = _mm256_unpackhi_epi32(a1, a3);
+        let b4 = _mm256_unpacklo_epi32(a4, a6);
+        let b5 = _mm256_unpackhi_epi32(a4, a6);
+        let b6 = _mm256_unpacklo_epi32(a5, a7);
+        let b7 = _mm256_unpackhi_epi32(a5, a7);
+        [
+            _mm256_unpacklo_epi64(b0, b4),
+            _mm256_unpackhi_epi64(b0, b4),
+            _mm256_unpacklo_epi64(b1, b5),
+            _mm256_unpackhi_epi64(b1, b5),
+            _mm256_unpacklo_epi64(b2, b6),
+            _mm256_unpackhi_epi64(b2, b6),
+            _mm256_unpacklo_epi64(b3, b7),
+            _mm256_unpackhi_epi64(b3, b7),
+        ]
     }
 
     /// The bank-candidate scoring of [`super::score_candidates`]:
@@ -1031,16 +1135,8 @@ pub mod avx2 {
             while t0 < w && _mm256_movemask_ps(acc.active) != 0 {
                 let m = GROUP.min(w - t0);
                 // ch[c][i]: channel c (x, y, cos, sin) of step t0 + i, one lane per trajectory.
-                let mut ch = [[set(0.0); GROUP]; 4];
-                for (c, (chc, &off)) in ch.iter_mut().zip(&offsets).enumerate() {
-                    let mut r = [set(0.0); GROUP];
-                    for (l, v) in r.iter_mut().enumerate() {
-                        // SAFETY: starts[l] is a trajectory's start and t0 + m <= w (the
-                        // contract).
-                        *v = unsafe { rows.load(starts[l] + off + t0, c, m) };
-                    }
-                    *chc = transpose8(&r);
-                }
+                // SAFETY: starts[l] is a trajectory's start and t0 + m <= w (the contract).
+                let ch = unsafe { rows.chunk(&starts, &offsets, t0, m) };
                 let [cx, cy, cc, cs] = &ch;
                 for (i, (((&a, &b), &lc), &ls)) in
                     cx.iter().zip(cy).zip(cc).zip(cs).take(m).enumerate()

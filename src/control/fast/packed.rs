@@ -11,6 +11,14 @@
 //! per channel for a T = 15 controller (128 bytes, two cache lines, per candidate) and the
 //! whole copy is about 13 MB, so a quarter of the lines move and more of them stay in L3.
 //!
+//! # Layout
+//!
+//! Each trajectory's states are kept in chunks of [`PACK_STEPS`] = 8: chunk k holds x, y, cos
+//! and sin of states `8 k .. 8 k + 8`, eight values each, one after the other (64 bytes, one
+//! cache line). So x and y of a chunk are one 256-bit load, as are cos and sin, and the
+//! scoring kernel transposes eight trajectories' x and y (or cos and sin) together, one
+//! channel in each 128-bit half of the registers.
+//!
 //! # Accuracy
 //!
 //! Positions are stored in units of `max |x|, |y| / 32767` over the kept states (0.14 mm for
@@ -36,11 +44,12 @@ pub struct PackedBank {
     n: usize,
     /// States kept per trajectory (`T + 1`).
     w: usize,
-    /// Channel stride in values: `w` rounded up to [`PACK_STEPS`].
+    /// Values per channel and trajectory: `w` rounded up to [`PACK_STEPS`].
     cw: usize,
     /// Metres per position unit.
     pos_unit: f32,
-    /// Per trajectory `[x; cw] [y; cw] [cos; cw] [sin; cw]`; values past `w` are 0.
+    /// Per trajectory `cw / 8` chunks `[x; 8] [y; 8] [cos; 8] [sin; 8]` (see the module
+    /// docs); values past `w` are 0.
     data: LargeBuf<i16>,
 }
 
@@ -83,8 +92,8 @@ impl PackedBank {
             .into_iter()
             .enumerate()
             {
-                for (o, &v) in out[k * cw..k * cw + w].iter_mut().zip(&r[off..off + w]) {
-                    *o = q(v, unit);
+                for (t, &v) in r[off..off + w].iter().enumerate() {
+                    out[Self::place(k, t)] = q(v, unit);
                 }
             }
         }
@@ -112,9 +121,16 @@ impl PackedBank {
         self.w - 1
     }
 
-    /// Channel stride in values (a multiple of [`PACK_STEPS`]).
+    /// Values per channel and trajectory (a multiple of [`PACK_STEPS`]); a trajectory's row
+    /// is four times as long.
     pub fn channel_stride(&self) -> usize {
         self.cw
+    }
+
+    /// Where channel `k` (0 x, 1 y, 2 cos, 3 sin) of state `t` lies in a trajectory's row.
+    #[inline]
+    pub const fn place(k: usize, t: usize) -> usize {
+        (t / PACK_STEPS) * 4 * PACK_STEPS + k * PACK_STEPS + t % PACK_STEPS
     }
 
     /// Metres per position unit, and the unit of cos and sin.
@@ -140,8 +156,8 @@ impl PackedBank {
             .zip(out.chunks_exact_mut(5 * w))
         {
             for (k, (dst, unit)) in [(0, pu), (1, pu), (3, cu), (4, cu)].into_iter().enumerate() {
-                for (d, &v) in o[dst * w..(dst + 1) * w].iter_mut().zip(&r[k * cw..]) {
-                    *d = v as f32 * unit;
+                for (t, d) in o[dst * w..(dst + 1) * w].iter_mut().enumerate() {
+                    *d = r[Self::place(k, t)] as f32 * unit;
                 }
             }
         }
