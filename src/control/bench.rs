@@ -304,6 +304,7 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
     let mut part: Vec<Vec<f64>> = (0..5).map(|_| Vec::with_capacity(spec.iters)).collect();
     let mut rollouts = 0;
     let mut placed = 0;
+    let mut packed = false;
     let mut cpu0 = None;
     for i in 0..spec.warmup + spec.iters {
         if i == spec.warmup {
@@ -321,6 +322,7 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
             select.push(d.timing.select_ns as f64 * 1e-6);
             rollouts = d.rollouts;
             placed = d.placed;
+            packed = d.packed;
             let per = 1.0 / (d.rollouts.max(1) * spec.steps) as f64;
             let tm = &d.timing;
             let noise = tm.noise_ns as f64;
@@ -382,12 +384,8 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
         noise_rng: spec.noise_rng,
         bank: cu.then(|| bank_name(&spec.bank)),
         draw: cu.then_some(spec.draw),
-        packed: cu.then_some(
-            spec.packed
-                && spec.noise_rng == NoiseRng::Philox
-                && crate::control::fast::available(level)
-                && cost.lanes().is_some(),
-        ),
+        // As the controller reported it (CU variants only).
+        packed: cu.then_some(packed),
     })
 }
 

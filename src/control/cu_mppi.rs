@@ -185,6 +185,8 @@ impl Controller for CuMppi {
             None if fast_scoring(&self.core) => Some(fast::CandidateRows::Bank(&self.bank)),
             None => None,
         };
+        self.diag.packed =
+            cost.lanes().is_some() && matches!(rows, Some(fast::CandidateRows::Packed(_)));
         let bank = &*self.bank;
         let idx = &self.idx[..];
         let evals = &mut self.evals[..n];

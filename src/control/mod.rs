@@ -206,6 +206,9 @@ pub struct Diagnostics {
     /// CU variants: bank trajectories placed at the state and scored this tick (not rolled
     /// out); 0 for the others.
     pub placed: usize,
+    /// CU variants: the candidates were scored from the bank's 16-bit packed copy (the fast
+    /// path with `cu.packed`) rather than its f32 rows.
+    pub packed: bool,
     /// Per-stage timing.
     pub timing: StageTiming,
 }

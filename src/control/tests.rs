@@ -535,15 +535,7 @@ fn placed_candidate_scoring_matches_placing_then_scoring() {
                 let mut got = vec![Eval::default(); idx.len()];
                 let rows = fast::CandidateRows::Bank(&bank);
                 fast::score_candidates(&cost, rows, &idx, &pose, steps, &mut got);
-                for (i, (a, b)) in got.iter().zip(&want).enumerate() {
-                    assert_eq!(a.collided, b.collided, "fast {steps} {i}");
-                    assert!(
-                        (a.cost - b.cost).abs() <= 1e-4 * b.cost.abs().max(1.0),
-                        "fast {steps} {i}: {} vs {}",
-                        a.cost,
-                        b.cost
-                    );
-                }
+                assert_evals_close(&got, &want, 1e-4, &format!("fast {steps}"));
                 check_packed(&cost, &bank, &idx, &pose, steps, &want);
             }
         }
@@ -599,11 +591,17 @@ fn check_packed(
             assert_eq!(a.cost.to_bits(), b.cost.to_bits(), "packed {steps} {i}");
         }
     }
+    assert_evals_close(&got, want, 1e-3, &format!("packed vs f32 {steps}"));
+}
+
+/// The same collision flags and costs within `rel` relative (absolute below 1).
+fn assert_evals_close(got: &[Eval], want: &[Eval], rel: f32, what: &str) {
+    assert_eq!(got.len(), want.len(), "{what}");
     for (i, (a, b)) in got.iter().zip(want).enumerate() {
-        assert_eq!(a.collided, b.collided, "packed vs f32 {steps} {i}");
+        assert_eq!(a.collided, b.collided, "{what} {i}");
         assert!(
-            (a.cost - b.cost).abs() <= 1e-3 * b.cost.abs().max(1.0),
-            "packed vs f32 {steps} {i}: {} vs {}",
+            (a.cost - b.cost).abs() <= rel * b.cost.abs().max(1.0),
+            "{what} {i}: {} vs {}",
             a.cost,
             b.cost
         );
