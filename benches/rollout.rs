@@ -50,12 +50,13 @@ fn bench(c: &mut Criterion) {
     let bank = Arc::new(TrajectoryBank::new(&tr, &sys).unwrap());
     let mut scratch = Vec::new();
     let mut rng = block_rng(0, 0);
-    let idx: Vec<usize> = bank.draw(2500, &mut rng, &mut scratch).to_vec();
+    let as_usize = |d: &[u32]| -> Vec<usize> { d.iter().map(|&i| i as usize).collect() };
+    let idx = as_usize(bank.draw(2500, &mut rng, &mut scratch));
     let mut placed = TrajBuffer::default();
     c.bench_function("bank_draw_place_2500x16", |b| {
         b.iter(|| {
-            let idx = bank.draw(2500, &mut rng, &mut scratch);
-            bank.place(idx, black_box(&[1.0, 2.0, 0.5]), &mut placed)
+            let idx = as_usize(bank.draw(2500, &mut rng, &mut scratch));
+            bank.place(&idx, black_box(&[1.0, 2.0, 0.5]), &mut placed)
                 .unwrap();
         })
     });

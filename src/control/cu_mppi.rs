@@ -38,7 +38,7 @@ pub struct CuMppi {
     seed: u64,
     shift: f64,
     tick: u64,
-    scratch: Vec<usize>,
+    scratch: Vec<u32>,
     idx: Vec<usize>,
     /// The pose the last tick's candidates were drawn at.
     pose: State,
@@ -153,7 +153,7 @@ impl Controller for CuMppi {
             match self.params.draw {
                 CandidateDraw::Random => {
                     let drawn = self.bank.draw(n_req, &mut rng, &mut self.scratch);
-                    self.idx.extend_from_slice(drawn);
+                    self.idx.extend(drawn.iter().map(|&i| i as usize));
                 }
                 CandidateDraw::Window => {
                     let len = self.bank.len();

@@ -1306,7 +1306,11 @@ mod perf {
         let bank = crate::sampler::TrajectoryBank::new(&tr, &sys).unwrap();
         let mut scratch = Vec::new();
         let mut rng = crate::sampler::block_rng(0, 0);
-        let idx: Vec<usize> = bank.draw(2500, &mut rng, &mut scratch).to_vec();
+        let idx: Vec<usize> = bank
+            .draw(2500, &mut rng, &mut scratch)
+            .iter()
+            .map(|&i| i as usize)
+            .collect();
         let mut out = TrajBuffer::default();
         let reps = 2000;
         let t0 = cpu_ns(w);

@@ -55,6 +55,13 @@ impl TrajectoryBank {
         if traj.n == 0 || traj.steps == 0 {
             return Err(Error::Input("trajectory bank is empty".into()));
         }
+        if traj.n > u32::MAX as usize {
+            return Err(Error::Input(format!(
+                "a trajectory bank holds at most {} trajectories, got {}",
+                u32::MAX,
+                traj.n
+            )));
+        }
         if traj.dims != vehicle.dims() {
             return Err(Error::Input(format!(
                 "trajectories have {} control entries per step, the {} vehicle {}",
@@ -158,18 +165,22 @@ impl TrajectoryBank {
     /// Draw `min(k, len)` distinct indices uniformly at random. `scratch` holds a permutation of
     /// `0..len` between calls (initialised on first use) and is partially shuffled in place, so
     /// drawing allocates nothing after the first call; the drawn indices are `&scratch[..k]`.
+    /// The scratch is u32 (a bank holds at most `u32::MAX` trajectories, checked when it is
+    /// built): its random swaps touch half the memory of usize entries, 0.4 MB instead of
+    /// 0.8 MB for 100 000 trajectories.
     pub fn draw<'s, R: Rng + ?Sized>(
         &self,
         k: usize,
         rng: &mut R,
-        scratch: &'s mut Vec<usize>,
-    ) -> &'s [usize] {
+        scratch: &'s mut Vec<u32>,
+    ) -> &'s [u32] {
         // A permutation of 0..n stays one under the swaps below, so only a scratch of another
         // length needs refilling (checking every entry cost a pass over the whole bank per
         // draw); `place` refuses any index out of range anyway.
         if scratch.len() != self.n {
             scratch.clear();
-            scratch.extend(0..self.n);
+            // n <= u32::MAX (checked in `for_vehicle`).
+            scratch.extend(0..self.n as u32);
         }
         let k = k.min(self.n);
         if k < self.n {
@@ -312,7 +323,11 @@ mod tests {
         let bank = TrajectoryBank::new(&tr, &sys).unwrap();
         let mut rng = block_rng(9, 0);
         let mut scratch = Vec::new();
-        let idx: Vec<usize> = bank.draw(20, &mut rng, &mut scratch).to_vec();
+        let idx: Vec<usize> = bank
+            .draw(20, &mut rng, &mut scratch)
+            .iter()
+            .map(|&i| i as usize)
+            .collect();
         let mut sorted = idx.clone();
         sorted.sort();
         sorted.dedup();
