@@ -818,8 +818,11 @@ pub mod avx2 {
         let stop = _mm256_or_ps(reached, coll);
         let fin = _mm256_and_ps(a, stop);
         acc.cost = _mm256_blendv_ps(acc.cost, _mm256_fmadd_ps(k.w_term, mg, jf), fin);
-        acc.j = _mm256_blendv_ps(acc.j, jf, a);
-        acc.min_goal = _mm256_blendv_ps(acc.min_goal, mg, a);
+        // A stopped lane's running sum and minimum are never read again (its cost is kept
+        // in `acc.cost`, and `finish` takes that for every inactive lane), so they need no
+        // blend back to the stopped values.
+        acc.j = jf;
+        acc.min_goal = mg;
         acc.collided = _mm256_or_ps(acc.collided, _mm256_and_ps(a, coll));
         acc.active = _mm256_andnot_ps(stop, a);
     }
