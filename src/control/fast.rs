@@ -1272,20 +1272,59 @@ pub mod avx2 {
     /// first sample).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    fn group_lanes(g: usize, n: usize, row: usize, zero_first: bool) -> (usize, I, F) {
+    fn group_lanes(g: usize, n: usize, zero_first: bool) -> (usize, F) {
         let lanes = GROUP.min(n - g * GROUP);
-        let mut offs = [0i32; GROUP];
-        for (l, o) in offs.iter_mut().enumerate() {
-            *o = (l.min(lanes - 1) * row) as i32;
-        }
-        // SAFETY: offs holds eight i32.
-        let offs = unsafe { _mm256_loadu_si256(offs.as_ptr() as *const I) };
         let zmask = if zero_first && g == 0 {
             _mm256_setr_ps(0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0)
         } else {
             set(1.0)
         };
-        (lanes, offs, zmask)
+        (lanes, zmask)
+    }
+
+    /// The unit normals of a group, lane-major: `zt[j]` lane `l` is entry `j` of the group's
+    /// sample `l` (rows of `row` entries from `zb[0]`; lanes past `lanes` repeat the last
+    /// sample). Eight rows are read eight entries at a time and transposed in registers,
+    /// which costs fewer operations than one hardware gather per entry.
+    ///
+    /// # Safety
+    /// AVX2 + FMA; `zb` holds `lanes * row` floats, `zt` `row` vectors.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn lane_major(zb: &[f32], row: usize, lanes: usize, zt: &mut [F]) {
+        debug_assert!(zb.len() >= lanes * row && zt.len() >= row && lanes >= 1);
+        let mut base = [0usize; GROUP];
+        for (l, b) in base.iter_mut().enumerate() {
+            *b = l.min(lanes - 1) * row;
+        }
+        let mut j0 = 0;
+        while j0 + GROUP <= row {
+            let mut r = [set(0.0); GROUP];
+            for (v, &b) in r.iter_mut().zip(&base) {
+                // SAFETY: b + j0 + 8 <= (lanes - 1) * row + row <= zb.len().
+                *v = unsafe { _mm256_loadu_ps(zb.as_ptr().add(b + j0)) };
+            }
+            let t = transpose8(&r);
+            zt[j0..j0 + GROUP].copy_from_slice(&t);
+            j0 += GROUP;
+        }
+        if j0 < row {
+            let m = row - j0;
+            // Lanes 0..m of a masked load (the others read nothing).
+            let mut mk = [0i32; GROUP];
+            for v in mk.iter_mut().take(m) {
+                *v = -1;
+            }
+            // SAFETY: mk holds eight i32.
+            let mask = unsafe { _mm256_loadu_si256(mk.as_ptr() as *const I) };
+            let mut r = [set(0.0); GROUP];
+            for (v, &b) in r.iter_mut().zip(&base) {
+                // SAFETY: only entries b + j0 .. b + row are read, all in zb.
+                *v = unsafe { _mm256_maskload_ps(zb.as_ptr().add(b + j0), mask) };
+            }
+            let t = transpose8(&r);
+            zt[j0..row].copy_from_slice(&t[..m]);
+        }
     }
 
     /// Pass 1 of a group: its clamped controls from the unit normals `zb` (the group's first
@@ -1300,8 +1339,7 @@ pub mod avx2 {
     #[target_feature(enable = "avx2,fma")]
     unsafe fn group_terms<const M: u8, const S: bool, const DEV: bool>(
         d: &Drive<'_>,
-        zb: &[f32],
-        offs: I,
+        zt: &[F],
         zmask: F,
         db: &mut [f32],
         terms: &mut [[F; 4]],
@@ -1312,9 +1350,7 @@ pub mod avx2 {
             let mut u = [set(0.0); 2];
             for (c, uc_out) in u.iter_mut().enumerate().take(dims) {
                 let j = t * dims + c;
-                // SAFETY: the lane offsets are within the group's rows of zb.
-                let zv = unsafe { _mm256_i32gather_ps::<4>(zb.as_ptr().add(j), offs) };
-                let e = _mm256_mul_ps(_mm256_mul_ps(d.sig[c], zv), zmask);
+                let e = _mm256_mul_ps(_mm256_mul_ps(d.sig[c], zt[j]), zmask);
                 // SAFETY: j < uf.len() (the contract).
                 let ufj = set(unsafe { *d.uf.get_unchecked(j) });
                 let uc = _mm256_min_ps(_mm256_max_ps(_mm256_add_ps(ufj, e), d.lo[c]), d.hi[c]);
@@ -1351,17 +1387,18 @@ pub mod avx2 {
         let k = consts(p.cost);
         let start = p.cost.consts().start;
         let cells = p.cost.costmap().cells();
-        // The state-independent terms of each step of the current group (see `step_terms`).
+        // The state-independent terms of each step of the current group (see `step_terms`),
+        // and its unit normals lane-major.
         let mut terms = vec![[set(0.0); 4]; t_n];
+        let mut zt = vec![set(0.0); row];
         let mut g = 0;
         while g * GROUP < n {
-            let (lanes, offs, zmask) = group_lanes(g, n, row, zero_first);
+            let (lanes, zmask) = group_lanes(g, n, zero_first);
             let db = &mut dev[g * row * GROUP..(g + 1) * row * GROUP];
-            // SAFETY: z holds n * row floats and g * 8 + lanes <= n; uf and db hold row
-            // entries (checked by run_block).
-            unsafe {
-                group_terms::<M, S, true>(&d, &z[g * GROUP * row..], offs, zmask, db, &mut terms)
-            };
+            // SAFETY: z holds n * row floats and g * 8 + lanes <= n (checked by run_block).
+            unsafe { lane_major(&z[g * GROUP * row..], row, lanes, &mut zt) };
+            // SAFETY: uf and db hold row entries (checked by run_block).
+            unsafe { group_terms::<M, S, true>(&d, &zt, zmask, db, &mut terms) };
             // Pass 2: the state recurrence and J.
             let mut st = d.x0;
             let mut acc = fresh();
@@ -1400,20 +1437,14 @@ pub mod avx2 {
         let w = t_n + 1;
         let stride = 5 * w;
         let mut terms = vec![[set(0.0); 4]; t_n];
+        let mut zt = vec![set(0.0); row];
         let mut g = 0;
         while g * GROUP < n {
-            let (lanes, offs, zmask) = group_lanes(g, n, row, zero_first);
+            let (lanes, zmask) = group_lanes(g, n, zero_first);
             // SAFETY: as in rollout_block; no deviations are written.
-            unsafe {
-                group_terms::<M, S, false>(
-                    d,
-                    &z[g * GROUP * row..],
-                    offs,
-                    zmask,
-                    &mut [],
-                    &mut terms,
-                )
-            };
+            unsafe { lane_major(&z[g * GROUP * row..], row, lanes, &mut zt) };
+            // SAFETY: as in rollout_block.
+            unsafe { group_terms::<M, S, false>(d, &zt, zmask, &mut [], &mut terms) };
             let sb = &mut states[g * GROUP * stride..];
             let mut st = d.x0;
             let mut buf = [[st.0; 8]; 5];
@@ -1726,8 +1757,9 @@ mod tests {
 
     /// The fused block against the reference path fed the same Philox normals (scaled,
     /// clamped, rolled out by `rollout_block`, scored by `PathCost::evaluate`), for every
-    /// vehicle model, both `include_initial` settings, a partial lane group (37 samples) and a
-    /// horizon that is not a multiple of the 8-state transpose (T = 40).
+    /// vehicle model, both `include_initial` settings, partial lane groups (37 and 21
+    /// samples), a horizon that is not a multiple of the 8-state transpose (T = 40) and rows
+    /// of unit normals that end mid-way through an 8-entry chunk (T = 21).
     /// Tolerance: states 1e-4 absolute, costs 1e-4 relative, identical collision flags,
     /// deviations 1e-5.
     #[test]
@@ -1767,81 +1799,83 @@ mod tests {
             for v in every_vehicle() {
                 let m = RolloutModel::for_vehicle(&v, 0.2).unwrap();
                 let d = m.dims();
-                let (t_n, n) = (40, 37);
-                let row = t_n * d;
-                let uf: Vec<f32> = (0..row)
-                    .map(|j| m.clamp_f32(j, ((j * 7919 % 101) as f32 / 50.0 - 1.0) * 0.8))
-                    .collect();
-                let sigma = [0.6f32, 0.5];
-                let x0 = [0.0, 0.0, 0.1];
-                for (block, level) in [0usize, 3]
-                    .into_iter()
-                    .flat_map(|b| [(b, SimdLevel::Avx2), (b, SimdLevel::Scalar)])
-                    .filter(|&(_, l)| l == SimdLevel::Scalar || available(l))
-                {
-                    let p = FastBatch {
-                        model: &m,
-                        x0,
-                        steps: t_n,
-                        uf: &uf,
-                        sigma,
-                        clipped: true,
-                        zero_first: true,
-                        seed: 11,
-                        cost: &cost,
-                        level,
-                    };
-                    let mut z = vec![0f32; n * row];
-                    let mut dev = vec![0f32; n.div_ceil(GROUP) * row * GROUP];
-                    let mut states = TrajBuffer::new(n, t_n);
-                    let mut evals = vec![Eval::default(); n];
-                    run_block(&p, block, &mut z, &mut dev, &mut evals);
-                    // The block writes no states; they are replayed from its noise.
-                    replay_states(level, &m, x0, &uf, sigma, block == 0, &z, &mut states);
-                    // The reference.
-                    let mut zr = vec![0f32; n * row];
-                    philox_normals(SimdLevel::Scalar, 11, block as u64, 0, &mut zr);
-                    let mut ctl = vec![0f32; n * row];
-                    for i in 0..n {
-                        for j in 0..row {
-                            let e = if block == 0 && i == 0 {
-                                0.0
-                            } else {
-                                sigma[j % d] * zr[i * row + j]
-                            };
-                            ctl[i * row + j] = (uf[j] + e).max(m.lo[j % d]).min(m.hi[j % d]);
+                // T = 21: rows that end mid-way through an 8-entry chunk.
+                for (t_n, n) in [(40usize, 37usize), (21, 21)] {
+                    let row = t_n * d;
+                    let uf: Vec<f32> = (0..row)
+                        .map(|j| m.clamp_f32(j, ((j * 7919 % 101) as f32 / 50.0 - 1.0) * 0.8))
+                        .collect();
+                    let sigma = [0.6f32, 0.5];
+                    let x0 = [0.0, 0.0, 0.1];
+                    for (block, level) in [0usize, 3]
+                        .into_iter()
+                        .flat_map(|b| [(b, SimdLevel::Avx2), (b, SimdLevel::Scalar)])
+                        .filter(|&(_, l)| l == SimdLevel::Scalar || available(l))
+                    {
+                        let p = FastBatch {
+                            model: &m,
+                            x0,
+                            steps: t_n,
+                            uf: &uf,
+                            sigma,
+                            clipped: true,
+                            zero_first: true,
+                            seed: 11,
+                            cost: &cost,
+                            level,
+                        };
+                        let mut z = vec![0f32; n * row];
+                        let mut dev = vec![0f32; n.div_ceil(GROUP) * row * GROUP];
+                        let mut states = TrajBuffer::new(n, t_n);
+                        let mut evals = vec![Eval::default(); n];
+                        run_block(&p, block, &mut z, &mut dev, &mut evals);
+                        // The block writes no states; they are replayed from its noise.
+                        replay_states(level, &m, x0, &uf, sigma, block == 0, &z, &mut states);
+                        // The reference.
+                        let mut zr = vec![0f32; n * row];
+                        philox_normals(SimdLevel::Scalar, 11, block as u64, 0, &mut zr);
+                        let mut ctl = vec![0f32; n * row];
+                        for i in 0..n {
+                            for j in 0..row {
+                                let e = if block == 0 && i == 0 {
+                                    0.0
+                                } else {
+                                    sigma[j % d] * zr[i * row + j]
+                                };
+                                ctl[i * row + j] = (uf[j] + e).max(m.lo[j % d]).min(m.hi[j % d]);
+                            }
                         }
-                    }
-                    let mut rs = TrajBuffer::new(n, t_n);
-                    let mut re = vec![Eval::default(); n];
-                    rollout_block(&m, &x0, t_n, &ctl, rs.data_mut());
-                    cost_block(&cost, t_n, rs.data_mut(), &ctl, d, &mut re);
-                    assert!(re.iter().any(|e| e.collided), "{}", v.name());
-                    for (a, b) in states.data_mut().iter().zip(rs.data_mut().iter()) {
-                        assert!((a - b).abs() <= 1e-4, "{} {a} {b}", v.name());
-                    }
-                    for (i, (a, b)) in evals.iter().zip(&re).enumerate() {
-                        assert_eq!(a.collided, b.collided, "{} {i}", v.name());
-                        assert!(
-                            (a.cost - b.cost).abs() <= 1e-4 * b.cost.abs().max(1.0),
-                            "{} {i}: {} vs {}",
-                            v.name(),
-                            a.cost,
-                            b.cost
-                        );
-                    }
-                    for i in 0..n {
-                        for j in 0..row {
-                            let dv = dev[((i / GROUP) * row + j) * GROUP + i % GROUP];
-                            let want = ctl[i * row + j] - uf[j];
-                            assert!((dv - want).abs() <= 1e-5, "{} {i} {j}", v.name());
+                        let mut rs = TrajBuffer::new(n, t_n);
+                        let mut re = vec![Eval::default(); n];
+                        rollout_block(&m, &x0, t_n, &ctl, rs.data_mut());
+                        cost_block(&cost, t_n, rs.data_mut(), &ctl, d, &mut re);
+                        assert!(re.iter().any(|e| e.collided), "{}", v.name());
+                        for (a, b) in states.data_mut().iter().zip(rs.data_mut().iter()) {
+                            assert!((a - b).abs() <= 1e-4, "{} {a} {b}", v.name());
                         }
+                        for (i, (a, b)) in evals.iter().zip(&re).enumerate() {
+                            assert_eq!(a.collided, b.collided, "{} {i}", v.name());
+                            assert!(
+                                (a.cost - b.cost).abs() <= 1e-4 * b.cost.abs().max(1.0),
+                                "{} {i}: {} vs {}",
+                                v.name(),
+                                a.cost,
+                                b.cost
+                            );
+                        }
+                        for i in 0..n {
+                            for j in 0..row {
+                                let dv = dev[((i / GROUP) * row + j) * GROUP + i % GROUP];
+                                let want = ctl[i * row + j] - uf[j];
+                                assert!((dv - want).abs() <= 1e-5, "{} {i} {j}", v.name());
+                            }
+                        }
+                        checked += 1;
                     }
-                    checked += 1;
                 }
             }
         }
-        assert_eq!(checked, if available(SimdLevel::Avx2) { 64 } else { 32 });
+        assert_eq!(checked, if available(SimdLevel::Avx2) { 128 } else { 64 });
     }
 
     /// The MPPI step on the fast path (AVX2 kernels where available, and the portable ones)
