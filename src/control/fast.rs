@@ -8,9 +8,11 @@
 //! under each `#[target_feature]` level; they are bit-identical to the reference path but
 //! spend much of their time moving lanes through memory (transposing controls in, states
 //! out, 16-wide arrays that AVX2 splits in two). Here each group of eight samples lives in
-//! `__m256` registers from the noise to the cost: controls are gathered straight from the
-//! block's normals (`vgatherdps`), the costmap is read with a masked hardware gather, and the
-//! weighted update runs over lane-major deviations. Each group runs in two passes: first the
+//! `__m256` registers from the noise to the cost: each group's normals are read eight rows at
+//! a time and transposed in registers (a hardware gather per entry cost 7 % of the step on
+//! Zen 3, whose `vgatherdps` is slow), the costmap is read with a masked hardware gather (its
+//! cells are random places, and eight scalar loads measured no faster), and the weighted
+//! update runs over lane-major deviations. Each group runs in two passes: first the
 //! state-independent terms of every step (controls, deviations, heading change and its sine
 //! and cosine: the long trigonometric chains, free to overlap), then the short state
 //! recurrence with J. The sample states are not written by the step (nothing in it reads
@@ -1266,10 +1268,9 @@ pub mod avx2 {
         }
     }
 
-    /// Group `g` of a batch of `n` samples with rows of `row` entries: its live lanes, the
-    /// gather offsets of its rows in the noise (lanes past a partial group's end read its
-    /// last sample and are never written out) and the noise multiplier (0 for the noise-free
-    /// first sample).
+    /// Group `g` of a batch of `n` samples: its live lanes (lanes past a partial group's end
+    /// read its last sample, see [`lane_major`], and are never written out) and the noise
+    /// multiplier (0 for the noise-free first sample).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     fn group_lanes(g: usize, n: usize, zero_first: bool) -> (usize, F) {
