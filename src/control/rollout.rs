@@ -573,6 +573,41 @@ crate::simd_dispatch!(
     ) => gather cost_lanes_body
 );
 
+/// The loop both lane scorers share: groups of [`LANES`] of the first `evals.len()`
+/// trajectories, each scored state by state through [`PathCost::lanes_state`] until every
+/// lane has stopped. `group(g, lanes)` prepares group `g` (its first trajectory's index) and
+/// returns what `fill(&ctx, lanes, k, x, y, c, s)` needs to write state `k` of its live lanes;
+/// lanes past a partial group's end stay at the origin.
+#[inline(always)]
+fn score_lane_groups<const HW: bool, G>(
+    cost: &PathCost<'_>,
+    steps: usize,
+    evals: &mut [Eval],
+    mut group: impl FnMut(usize, usize) -> G,
+    mut fill: impl FnMut(&G, usize, usize, &mut [[f32; LANES]; 4]),
+) {
+    let w = steps + 1;
+    let nb = evals.len();
+    let mut g = 0;
+    while g < nb {
+        let lanes = LANES.min(nb - g);
+        let ctx = group(g, lanes);
+        let mut acc = PathLanes::default();
+        // x, y, cos, sin of the current state of every lane.
+        let mut st = [[0.0f32; LANES], [0.0; LANES], [1.0; LANES], [0.0; LANES]];
+        for k in cost.start().min(w)..w {
+            fill(&ctx, lanes, k, &mut st);
+            let [x, y, c, s] = &st;
+            cost.lanes_state::<HW, LANES>(&mut acc, (steps - k) as f32, x, y, c, s);
+            if acc.all_done() {
+                break;
+            }
+        }
+        cost.lanes_finish(&acc, &mut evals[g..g + lanes]);
+        g += lanes;
+    }
+}
+
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // lane loops index several arrays in lock-step
 fn cost_lanes_body<const HW: bool>(
@@ -583,31 +618,21 @@ fn cost_lanes_body<const HW: bool>(
 ) {
     let w = steps + 1;
     let stride = 5 * w;
-    let nb = evals.len();
-    let mut g = 0;
-    while g < nb {
-        let lanes = LANES.min(nb - g);
-        let mut acc = PathLanes::default();
-        let mut x = [0.0f32; LANES];
-        let mut y = [0.0f32; LANES];
-        let mut c = [1.0f32; LANES];
-        let mut s = [0.0f32; LANES];
-        for k in cost.start().min(w)..w {
+    score_lane_groups::<HW, usize>(
+        cost,
+        steps,
+        evals,
+        |g, _| g,
+        |&g, lanes, k, st| {
             for l in 0..lanes {
                 let b = (g + l) * stride + k;
-                x[l] = states[b];
-                y[l] = states[b + w];
-                c[l] = states[b + 3 * w];
-                s[l] = states[b + 4 * w];
+                st[0][l] = states[b];
+                st[1][l] = states[b + w];
+                st[2][l] = states[b + 3 * w];
+                st[3][l] = states[b + 4 * w];
             }
-            cost.lanes_state::<HW, LANES>(&mut acc, (steps - k) as f32, &x, &y, &c, &s);
-            if acc.all_done() {
-                break;
-            }
-        }
-        cost.lanes_finish(&acc, &mut evals[g..g + lanes]);
-        g += lanes;
-    }
+        },
+    );
 }
 
 /// Score bank trajectories `idx` as if placed at `pose` by [`TrajectoryBank::place`], over
@@ -651,7 +676,6 @@ crate::simd_dispatch!(
 );
 
 #[inline(always)]
-#[allow(clippy::needless_range_loop)] // lane loops index several arrays in lock-step
 fn cost_placed_body<const HW: bool>(
     cost: &PathCost<'_>,
     local: &[f32],
@@ -661,49 +685,40 @@ fn cost_placed_body<const HW: bool>(
     steps: usize,
     evals: &mut [Eval],
 ) {
-    let (sw, w) = (bank_steps + 1, steps + 1);
+    let sw = bank_steps + 1;
     let src = TrajBuffer::stride(bank_steps);
     let nb = evals.len().min(idx.len());
     let [px, py, ps, pc] = *frame;
     // Groups this far ahead have their trajectories' cache lines requested early: the bank
     // is tens of MB and the draws are random.
     const AHEAD: usize = 2;
-    let mut g = 0;
-    while g < nb {
-        let lanes = LANES.min(nb - g);
-        for &i in idx.iter().skip(g + AHEAD * LANES).take(LANES) {
-            crate::simd::prefetch(&local[i * src..(i + 1) * src]);
-        }
-        let mut rows: [&[f32]; LANES] = [&[]; LANES];
-        for l in 0..lanes {
-            let i = idx[g + l];
-            rows[l] = &local[i * src..(i + 1) * src];
-        }
-        let mut acc = PathLanes::default();
-        // Lanes past the group's end stay at the origin, as in `cost_lanes_body`.
-        let mut x = [0.0f32; LANES];
-        let mut y = [0.0f32; LANES];
-        let mut c = [1.0f32; LANES];
-        let mut s = [0.0f32; LANES];
-        for k in cost.start().min(w)..w {
-            for l in 0..lanes {
-                let r = rows[l];
+    score_lane_groups::<HW, [&[f32]; LANES]>(
+        cost,
+        steps,
+        &mut evals[..nb],
+        |g, lanes| {
+            for &i in idx.iter().skip(g + AHEAD * LANES).take(LANES) {
+                crate::simd::prefetch(&local[i * src..(i + 1) * src]);
+            }
+            let mut rows: [&[f32]; LANES] = [&[]; LANES];
+            for (l, r) in rows.iter_mut().enumerate().take(lanes) {
+                let i = idx[g + l];
+                *r = &local[i * src..(i + 1) * src];
+            }
+            rows
+        },
+        |rows, lanes, k, st| {
+            for (l, r) in rows.iter().enumerate().take(lanes) {
                 let (a, b) = (r[k], r[sw + k]);
                 let (lc, ls) = (r[3 * sw + k], r[4 * sw + k]);
                 // The arithmetic of `TrajectoryBank::place`, operation for operation.
-                x[l] = px + pc * a - ps * b;
-                y[l] = py + ps * a + pc * b;
-                c[l] = pc * lc - ps * ls;
-                s[l] = ps * lc + pc * ls;
+                st[0][l] = px + pc * a - ps * b;
+                st[1][l] = py + ps * a + pc * b;
+                st[2][l] = pc * lc - ps * ls;
+                st[3][l] = ps * lc + pc * ls;
             }
-            cost.lanes_state::<HW, LANES>(&mut acc, (steps - k) as f32, &x, &y, &c, &s);
-            if acc.all_done() {
-                break;
-            }
-        }
-        cost.lanes_finish(&acc, &mut evals[g..g + lanes]);
-        g += lanes;
-    }
+        },
+    );
 }
 
 /// Score `nb` trajectories stored in `states` (layout of [`TrajBuffer`]); `controls` holds
