@@ -112,7 +112,7 @@ pub fn sincos_short(x: f32) -> (f32, f32) {
     (s, c)
 }
 
-/// Lanes of every SIMD kernel (one AVX-512 vector of f32).
+/// Lanes of the lane kernels (one AVX-512 vector of f32; the portable fast path uses 8).
 pub const LANES: usize = 16;
 
 /// An instruction set for the hot kernels.
@@ -289,10 +289,10 @@ macro_rules! simd_dispatch {
     };
 }
 
-/// `out[l] = table[idx[l]]` for `N` lanes (a multiple of 8 with `HW`). With `HW` the loads use the AVX2 hardware
-/// gather (`vgatherdps`); LLVM emits gathers by itself for AVX-512 but, without a CPU tuning
-/// that marks gathers fast, scalarises them for AVX2, so the AVX2 kernels ask for them. `HW`
-/// must only be true inside a function compiled with AVX2 enabled.
+/// `out[l] = table[idx[l]]` for `N` lanes (a multiple of 8 with `HW`). With `HW` the loads
+/// use the AVX2 hardware gather (`vgatherdps`); LLVM emits gathers by itself for AVX-512 but,
+/// without a CPU tuning that marks gathers fast, scalarises them for AVX2, so the AVX2 kernels
+/// ask for them. `HW` must only be true inside a function compiled with AVX2 enabled.
 ///
 /// # Safety
 /// Every `idx[l]` must be `< table.len()` and `table.len() <= i32::MAX`; with `HW` the CPU must

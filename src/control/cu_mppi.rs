@@ -185,8 +185,6 @@ impl Controller for CuMppi {
             None if fast_scoring(&self.core) => Some(fast::CandidateRows::Bank(&self.bank)),
             None => None,
         };
-        self.diag.packed =
-            cost.lanes().is_some() && matches!(rows, Some(fast::CandidateRows::Packed(_)));
         let bank = &*self.bank;
         let idx = &self.idx[..];
         let evals = &mut self.evals[..n];
@@ -197,6 +195,7 @@ impl Controller for CuMppi {
             // are only written if `candidates` asks for them.
             Some(j) => {
                 self.placed = OnceLock::new();
+                self.diag.packed = matches!(rows, Some(fast::CandidateRows::Packed(_)));
                 let work = |(ids, e): (&[usize], &mut [Eval])| {
                     if let Some(r) = rows {
                         fast::score_candidates(&j, r, ids, state, steps, e);
@@ -215,6 +214,7 @@ impl Controller for CuMppi {
             // Cost terms that see controls: each block of candidates is placed, its controls
             // copied, and scored while it is still in cache.
             None => {
+                self.diag.packed = false;
                 // Last tick's buffer, for its allocation.
                 let mut placed = self.placed.take().unwrap_or_default();
                 placed.resize(n, steps);

@@ -945,26 +945,6 @@ pub mod avx2 {
         pub bank_steps: usize,
     }
 
-    impl BankRows<'_> {
-        /// The values at `at .. at + m` (`m <= 8`) as eight f32 lanes (lanes past `m` 0).
-        ///
-        /// # Safety
-        /// AVX2 + FMA; `at + m <= local.len()`.
-        #[inline]
-        #[target_feature(enable = "avx2,fma")]
-        unsafe fn load(&self, at: usize, m: usize) -> F {
-            if m == GROUP {
-                // SAFETY: at + 8 <= the channel's end (the contract).
-                unsafe { _mm256_loadu_ps(self.local.as_ptr().add(at)) }
-            } else {
-                let mut tmp = [0f32; GROUP];
-                tmp[..m].copy_from_slice(&self.local[at..at + m]);
-                // SAFETY: tmp holds eight floats.
-                unsafe { _mm256_loadu_ps(tmp.as_ptr()) }
-            }
-        }
-    }
-
     impl Rows for BankRows<'_> {
         type T = f32;
         fn data(&self) -> &[f32] {
@@ -977,7 +957,7 @@ pub mod avx2 {
             let sw = self.bank_steps + 1;
             [0, sw, 3 * sw, 4 * sw]
         }
-        /// Eight loads per channel and a register transpose.
+        /// Eight row loads per channel and a register transpose ([`rows_transposed`]).
         #[inline]
         #[target_feature(enable = "avx2,fma")]
         unsafe fn chunk(
@@ -989,12 +969,8 @@ pub mod avx2 {
         ) -> [[F; GROUP]; 4] {
             let mut ch = [[set(0.0); GROUP]; 4];
             for (chc, &off) in ch.iter_mut().zip(offsets) {
-                let mut r = [set(0.0); GROUP];
-                for (l, v) in r.iter_mut().enumerate() {
-                    // SAFETY: the channel holds states t0 .. t0 + m (the contract).
-                    *v = unsafe { self.load(starts[l] + off + t0, m) };
-                }
-                *chc = transpose8(&r);
+                // SAFETY: each channel holds states t0 .. t0 + m (the contract).
+                *chc = unsafe { rows_transposed(self.local, starts, off + t0, m) };
             }
             ch
         }
@@ -1163,6 +1139,44 @@ pub mod avx2 {
         }
     }
 
+    /// Entries `at .. at + m` (`m <= 8`) of the eight rows of `data` that start at `starts`,
+    /// one lane per row: output `i` lane `l` is `data[starts[l] + at + i]` (outputs past `m`
+    /// are 0). Eight row loads (masked for a partial chunk, so nothing past it is read) and a
+    /// register transpose: on Zen 3 this costs a fraction of one hardware gather per entry.
+    ///
+    /// # Safety
+    /// AVX2 + FMA; `starts[l] + at + m <= data.len()` for every `l`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn rows_transposed(
+        data: &[f32],
+        starts: &[usize; GROUP],
+        at: usize,
+        m: usize,
+    ) -> [F; 8] {
+        debug_assert!(m <= GROUP && starts.iter().all(|&b| b + at + m <= data.len()));
+        let mut r = [set(0.0); GROUP];
+        if m == GROUP {
+            for (v, &b) in r.iter_mut().zip(starts) {
+                // SAFETY: b + at + 8 <= data.len() (the contract).
+                *v = unsafe { _mm256_loadu_ps(data.as_ptr().add(b + at)) };
+            }
+        } else {
+            // Lanes 0..m of a masked load (the others read nothing and are 0).
+            let mut mk = [0i32; GROUP];
+            for v in mk.iter_mut().take(m) {
+                *v = -1;
+            }
+            // SAFETY: mk holds eight i32.
+            let mask = unsafe { _mm256_loadu_si256(mk.as_ptr() as *const I) };
+            for (v, &b) in r.iter_mut().zip(starts) {
+                // SAFETY: only entries b + at .. b + at + m are read, all in data.
+                *v = unsafe { _mm256_maskload_ps(data.as_ptr().add(b + at), mask) };
+            }
+        }
+        transpose8(&r)
+    }
+
     /// Transpose an 8 x 8 block: `r[i]` lane `l` becomes output `l` lane `i`.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
@@ -1285,8 +1299,7 @@ pub mod avx2 {
 
     /// The unit normals of a group, lane-major: `zt[j]` lane `l` is entry `j` of the group's
     /// sample `l` (rows of `row` entries from `zb[0]`; lanes past `lanes` repeat the last
-    /// sample). Eight rows are read eight entries at a time and transposed in registers,
-    /// which costs fewer operations than one hardware gather per entry.
+    /// sample), eight entries at a time by [`rows_transposed`].
     ///
     /// # Safety
     /// AVX2 + FMA; `zb` holds `lanes * row` floats, `zt` `row` vectors.
@@ -1298,33 +1311,11 @@ pub mod avx2 {
         for (l, b) in base.iter_mut().enumerate() {
             *b = l.min(lanes - 1) * row;
         }
-        let mut j0 = 0;
-        while j0 + GROUP <= row {
-            let mut r = [set(0.0); GROUP];
-            for (v, &b) in r.iter_mut().zip(&base) {
-                // SAFETY: b + j0 + 8 <= (lanes - 1) * row + row <= zb.len().
-                *v = unsafe { _mm256_loadu_ps(zb.as_ptr().add(b + j0)) };
-            }
-            let t = transpose8(&r);
-            zt[j0..j0 + GROUP].copy_from_slice(&t);
-            j0 += GROUP;
-        }
-        if j0 < row {
-            let m = row - j0;
-            // Lanes 0..m of a masked load (the others read nothing).
-            let mut mk = [0i32; GROUP];
-            for v in mk.iter_mut().take(m) {
-                *v = -1;
-            }
-            // SAFETY: mk holds eight i32.
-            let mask = unsafe { _mm256_loadu_si256(mk.as_ptr() as *const I) };
-            let mut r = [set(0.0); GROUP];
-            for (v, &b) in r.iter_mut().zip(&base) {
-                // SAFETY: only entries b + j0 .. b + row are read, all in zb.
-                *v = unsafe { _mm256_maskload_ps(zb.as_ptr().add(b + j0), mask) };
-            }
-            let t = transpose8(&r);
-            zt[j0..row].copy_from_slice(&t[..m]);
+        for j0 in (0..row).step_by(GROUP) {
+            let m = GROUP.min(row - j0);
+            // SAFETY: base[l] + row <= lanes * row <= zb.len().
+            let t = unsafe { rows_transposed(zb, &base, j0, m) };
+            zt[j0..j0 + m].copy_from_slice(&t[..m]);
         }
     }
 

@@ -576,8 +576,8 @@ crate::simd_dispatch!(
 /// The loop both lane scorers share: groups of [`LANES`] of the first `evals.len()`
 /// trajectories, each scored state by state through [`PathCost::lanes_state`] until every
 /// lane has stopped. `group(g, lanes)` prepares group `g` (its first trajectory's index) and
-/// returns what `fill(&ctx, lanes, k, x, y, c, s)` needs to write state `k` of its live lanes;
-/// lanes past a partial group's end stay at the origin.
+/// returns what `fill(&ctx, lanes, k, st)` needs to write x, y, cos and sin of state `k` of
+/// its live lanes into `st[0..4]`; lanes past a partial group's end stay at the origin.
 #[inline(always)]
 fn score_lane_groups<const HW: bool, G>(
     cost: &PathCost<'_>,
