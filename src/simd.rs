@@ -310,7 +310,7 @@ pub unsafe fn gather_f32<const HW: bool, const N: usize>(
         };
         const {
             assert!(
-                N % 8 == 0,
+                N.is_multiple_of(8),
                 "the hardware gather takes whole groups of 8 lanes"
             )
         };

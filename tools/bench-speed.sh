@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The speed figures of the README's "Speed" section, in one run: the full MPPI step (noise,
 # rollouts + cost, weights and update) at K = 5000, T = 15 on one thread for every SIMD path
-# and both noise generators, CU-MPPI 2500 + 2500 x 15 with the shipped neural bank, and the
+# and every noise generator, CU-MPPI 2500 + 2500 x 15 with the shipped neural bank, and the
 # 1 -> 2 thread speedup at K = 5000, 20 000 and 80 000. Prints one line per run (median and
 # p99 wall ms, ns per sample-step and its parts) and the machine's load.
 #
@@ -27,26 +27,33 @@ print("%-44s median %.3f ms  p99 %.3f ms  %.2f ns/sample-step (noise %.2f, rollo
           r["threads"], r["rollouts_per_step"], r["bank"]))' "$1"
 }
 echo "commit $(git rev-parse --short HEAD 2>/dev/null || echo '?'); $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2); load $(cut -d' ' -f1-3 /proc/loadavg)"
+# Noise generators: the default xoshiro, Philox (`--fast-noise`) and ARS (`--noise-rng ars`;
+# builds before ARS print "not available").
+noises=("" "--fast-noise" "--noise-rng ars")
+name() { case "$1" in "") echo xoshiro ;; --fast-noise) echo philox ;; *) echo "${1##* }" ;; esac; }
 for simd in avx512 avx2 scalar reference; do
-    for noise in "" --fast-noise; do
+    for noise in "${noises[@]}"; do
         if RAYON_NUM_THREADS=1 $bin bench --controller mppi --samples 5000 --steps 15 \
             --iters "$iters" --simd $simd $noise --json >/tmp/bench.$$ 2>/dev/null; then
-            line "mppi K=5000 1 thread $simd ${noise:-xoshiro}" </tmp/bench.$$
+            line "mppi K=5000 1 thread $simd $(name "$noise")" </tmp/bench.$$
         else
-            echo "mppi $simd ${noise:-xoshiro}: not available on this CPU"
+            echo "mppi $simd $(name "$noise"): not available on this CPU or build"
         fi
     done
 done
-for noise in "" --fast-noise; do
-    RAYON_NUM_THREADS=1 $bin bench --controller cu_mppi --samples 2500 --cu-samples 2500 \
-        --bank neural --bank-size 100000 --iters "$iters" $noise --json >/tmp/bench.$$
-    line "cu_mppi 2500+2500 neural 1 thread ${noise:-xoshiro}" </tmp/bench.$$
+for noise in "${noises[@]}"; do
+    if RAYON_NUM_THREADS=1 $bin bench --controller cu_mppi --samples 2500 --cu-samples 2500 \
+        --bank neural --bank-size 100000 --iters "$iters" $noise --json >/tmp/bench.$$ 2>/dev/null; then
+        line "cu_mppi 2500+2500 neural 1 thread $(name "$noise")" </tmp/bench.$$
+    else
+        echo "cu_mppi $(name "$noise"): not available in this build"
+    fi
 done
 for k in 5000 20000 80000; do
     for t in 1 2; do
         RAYON_NUM_THREADS=$t $bin bench --controller mppi --samples $k --steps 15 \
             --iters $((iters * 5000 / k + 20)) --fast-noise --json >/tmp/bench.$$
-        line "mppi K=$k $t threads fast-noise" </tmp/bench.$$
+        line "mppi K=$k $t threads philox" </tmp/bench.$$
     done
 done
 rm -f /tmp/bench.$$

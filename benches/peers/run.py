@@ -297,6 +297,7 @@ def main():
     rust = {
         "cuniform MPPI, default (xoshiro noise)": [],
         "cuniform MPPI, fast path (--fast-noise: Philox, AVX2 kernels)": ["--fast-noise"],
+        "cuniform MPPI, fast path (--noise-rng ars: ARS, AVX2 kernels)": ["--noise-rng", "ars"],
     }
     py = {"NumPy MPPI": NumpyMppi(sc)}
     pt = torch_mppi(sc)

@@ -38,8 +38,13 @@ pub struct BenchArgs {
     pub bank_size: usize,
     /// Draw the MPPI noise with the counter-based Philox generator and the vectorised
     /// Box-Muller transform (`mppi.noise_rng = "philox"`) instead of the default xoshiro.
-    #[arg(long = "fast-noise")]
+    #[arg(long = "fast-noise", conflicts_with = "noise_rng")]
     pub fast_noise: bool,
+    /// The MPPI noise generator (`mppi.noise_rng`): `xoshiro` (the default), or the
+    /// counter-based `philox` (as `--fast-noise`) or `ars` (AES rounds; the fastest on CPUs
+    /// with AES instructions).
+    #[arg(long = "noise-rng", value_parser = ["xoshiro", "philox", "ars"])]
+    pub noise_rng: Option<String>,
     /// How CU variants draw their candidates: `random` (N distinct, the paper) or `window`
     /// (N consecutive bank entries from a random start; `cu.draw` in a config).
     #[arg(long, default_value = "random", value_parser = ["random", "window"])]
@@ -75,10 +80,10 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         iters: args.iters,
         bank: BankSource::parse(&args.bank)?,
         bank_size: args.bank_size,
-        noise_rng: if args.fast_noise {
-            NoiseRng::Philox
-        } else {
-            NoiseRng::Xoshiro
+        noise_rng: match (args.fast_noise, args.noise_rng.as_deref()) {
+            (true, _) | (_, Some("philox")) => NoiseRng::Philox,
+            (_, Some("ars")) => NoiseRng::Ars,
+            _ => NoiseRng::Xoshiro,
         },
         simd: match &args.simd {
             None => None,

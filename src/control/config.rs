@@ -189,8 +189,10 @@ pub struct MppiParams {
     /// added to each sample's cost (Williams et al.; `var` is the effective noise variance).
     /// 0 = off, as in the released CU-MPPI code; 1 = the full importance-sampling term.
     pub control_cost: f64,
-    /// The noise generator: `xoshiro` (default; the committed results were made with it) or
-    /// `philox` (counter-based, vectorised; a different random stream).
+    /// The noise generator: `xoshiro` (default; the committed results were made with it), or
+    /// the counter-based, vectorised `philox` or `ars` (AES rounds, the cheaper of the two
+    /// where the CPU has AES instructions); each is a different random stream, and either
+    /// counter-based one engages the fast path.
     #[serde(skip_serializing_if = "is_default_rng")]
     pub noise_rng: super::noise::NoiseRng,
     /// Force the SIMD level of the rollout engine (`avx512`, `avx2`, `scalar`, `reference`);
@@ -318,7 +320,7 @@ pub struct CuParams {
     /// How a redraw picks its N trajectories: `random` (N distinct ones uniformly at random,
     /// the paper) or `window` (N consecutive bank entries from a random start, wrapping).
     pub draw: CandidateDraw,
-    /// On the fast path (`mppi.noise_rng = "philox"` on an AVX2 CPU), score the candidates
+    /// On the fast path (`mppi.noise_rng = "philox"` or `"ars"` on an AVX2 CPU), score the candidates
     /// from a packed 16-bit copy of the bank's first T + 1 states (about 13 MB more for
     /// 100 000 trajectories at T = 15; positions within 0.07 mm of a 4.6 m bank's, see
     /// `control::fast::packed`), which moves a quarter of the memory per candidate; `false`

@@ -10,7 +10,7 @@
 
 use super::fast::{self, PackedBank};
 use super::mppi::MppiCore;
-use super::noise::{FastRng, Noise, NoiseRng};
+use super::noise::{FastRng, Noise};
 use super::rollout::{
     cost_block, cost_placed_lanes_block, run_inline, RolloutModel, Rollouts, TrajBuffer,
     SAMPLE_BLOCK,
@@ -57,10 +57,11 @@ pub struct CuMppi {
     diag: Diagnostics,
 }
 
-/// Whether `core`'s candidates are scored by the fast path's kernel: `mppi.noise_rng =
-/// "philox"` on an AVX2 + FMA CPU (the same to a tolerance as the lane kernels).
+/// Whether `core`'s candidates are scored by the fast path's kernel: a counter-based
+/// `mppi.noise_rng` (`"philox"` or `"ars"`) on an AVX2 + FMA CPU (the same to a tolerance as
+/// the lane kernels).
 fn fast_scoring(core: &MppiCore) -> bool {
-    core.noise_rng == NoiseRng::Philox && fast::available(core.rollouts.simd)
+    core.noise_rng.counter().is_some() && fast::available(core.rollouts.simd)
 }
 
 impl CuMppi {

@@ -1,5 +1,5 @@
-//! The AVX2 + FMA fast path of the MPPI step: Philox normals with a vectorised Box-Muller
-//! transform, clamped controls, the rollout of every vehicle model and the paper's J fused in
+//! The AVX2 + FMA fast path of the MPPI step: counter-based normals (Philox4x32-10, or ARS-7
+//! on the CPU's AES instructions) with a vectorised Box-Muller transform, clamped controls, the rollout of every vehicle model and the paper's J fused in
 //! one pass over groups of eight samples, and vectorised softmax weights and update.
 //!
 //! # Why hand-written `std::arch` intrinsics
@@ -27,10 +27,10 @@
 //!
 //! The path uses FMA, so it is not bit-identical to the reference: it is the same to a
 //! stated tolerance (tests: normals within 2e-6 relative, states within 1e-4, costs within
-//! 1e-4 relative with the same collision flags, the command within 1e-4 rad of the Philox
+//! 1e-4 relative with the same collision flags, the command within 1e-4 rad of its generator's
 //! reference path). It is deterministic: the same seed gives the same command on every run and
 //! for every thread count (each block of [`SAMPLE_BLOCK`] samples depends only on its index).
-//! It runs only when `mppi.noise_rng = "philox"` (opt-in), the noise is Gaussian, the control
+//! It runs only when `mppi.noise_rng` is `"philox"` or `"ars"` (opt-in), the noise is Gaussian, the control
 //! cost is off, the cost is J ([`crate::cost::Cost::lanes`]) and the SIMD level is not the
 //! per-trajectory reference ([`runs`]); the default (xoshiro) path and the committed
 //! experiment results are unchanged. On CPUs without AVX2 + FMA (and at a forced `scalar`
@@ -40,6 +40,7 @@
 use super::rollout::{RolloutModel, Rollouts, SAMPLE_BLOCK};
 use crate::cost::{Eval, PathCost};
 use crate::dynamics::State;
+use crate::sampler::noise::CounterRng;
 use crate::sampler::TrajectoryBank;
 use crate::simd::SimdLevel;
 
@@ -80,17 +81,51 @@ pub fn available(level: SimdLevel) -> bool {
 /// # Panics
 /// If AVX2 + FMA are not available (check [`available`]).
 // Off x86-64 the arguments are unused: the function only panics there.
-#[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
 pub fn philox_normals_fast(seed: u64, block: u64, stream: u32, out: &mut [f32]) {
+    counter_normals_fast(CounterRng::Philox, seed, block, stream, out)
+}
+
+/// Fill `out` with the same unit normals as [`crate::sampler::noise::counter_normals`] with
+/// `gen` (same words; the transform uses FMA, so values agree to about 1e-6 relative): the
+/// AVX2 kernels, with VAES or AES-NI for ARS (the reference's AES rounds where the CPU has
+/// neither).
+///
+/// # Panics
+/// If AVX2 + FMA are not available (check [`available`]).
+#[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
+pub fn counter_normals_fast(gen: CounterRng, seed: u64, block: u64, stream: u32, out: &mut [f32]) {
     assert!(
         available(SimdLevel::Avx2),
-        "philox_normals_fast needs AVX2 + FMA"
+        "counter_normals_fast needs AVX2 + FMA"
     );
     assert!(out.len() <= 4 * u32::MAX as usize);
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: AVX2 and FMA were detected above.
-    unsafe {
-        avx2::philox_fill([seed as u32, (seed >> 32) as u32], block, stream, out)
+    match gen {
+        CounterRng::Philox => {
+            // SAFETY: AVX2 and FMA were detected above.
+            unsafe { avx2::philox_fill([seed as u32, (seed >> 32) as u32], block, stream, out) }
+        }
+        CounterRng::Ars => {
+            let key = crate::sampler::noise::ars_key(seed);
+            if std::arch::is_x86_feature_detected!("aes") {
+                if std::arch::is_x86_feature_detected!("vaes") {
+                    // SAFETY: AVX2, FMA, AES and VAES were detected.
+                    unsafe { avx2::ars_fill_vaes(key, block, stream, out) }
+                } else {
+                    // SAFETY: AVX2, FMA and AES were detected.
+                    unsafe { avx2::ars_fill_aesni(key, block, stream, out) }
+                }
+            } else {
+                crate::sampler::noise::counter_normals(
+                    gen,
+                    SimdLevel::Avx2,
+                    seed,
+                    block,
+                    stream,
+                    out,
+                )
+            }
+        }
     }
 }
 
@@ -133,7 +168,8 @@ pub fn run_block(
     let zero = p.zero_first && block == 0;
     let t0 = std::time::Instant::now();
     if !available(p.level) {
-        crate::sampler::noise::philox_normals(
+        crate::sampler::noise::counter_normals(
+            p.rng,
             SimdLevel::Scalar,
             p.seed,
             block as u64,
@@ -144,12 +180,7 @@ pub fn run_block(
         portable::rollout_block(p, zero, &z[..n * row], dev, evals);
         return noise_ns;
     }
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: AVX2 and FMA were detected (`available`); the sizes were checked.
-    unsafe {
-        let key = [p.seed as u32, (p.seed >> 32) as u32];
-        avx2::philox_fill(key, block as u64, 0, &mut z[..n * row]);
-    }
+    counter_normals_fast(p.rng, p.seed, block as u64, 0, &mut z[..n * row]);
     let noise_ns = t0.elapsed().as_nanos() as u64;
     #[cfg(target_arch = "x86_64")]
     // SAFETY: as above.
@@ -325,6 +356,7 @@ pub mod avx2 {
     use crate::control::rollout::RolloutModel;
     use crate::cost::{Eval, PathCost};
     use crate::dynamics::State;
+    use crate::sampler::noise::ARS_ROUNDS;
     use std::arch::x86_64::*;
 
     /// A vector of eight f32.
@@ -615,6 +647,162 @@ pub mod avx2 {
             _mm256_storeu_ps(p.add(16), _mm256_permute2f128_ps::<0x31>(u0, u1));
             _mm256_storeu_ps(p.add(24), _mm256_permute2f128_ps::<0x31>(u2, u3));
         }
+    }
+
+    /// ARS's round keys ([`crate::sampler::noise::ars_round_keys`]), each in both 128-bit
+    /// halves.
+    pub struct ArsKeys([I; ARS_ROUNDS + 1]);
+
+    impl ArsKeys {
+        /// The round keys of `key`.
+        ///
+        /// # Safety
+        /// The CPU must have AVX2 ([`super::available`]).
+        #[inline]
+        #[target_feature(enable = "avx2,fma")]
+        pub fn new(key: [u32; 4]) -> Self {
+            let ks = crate::sampler::noise::ars_round_keys(key, ARS_ROUNDS);
+            Self(std::array::from_fn(|i| {
+                let k = ks[i];
+                _mm256_setr_epi32(
+                    k[0] as i32,
+                    k[1] as i32,
+                    k[2] as i32,
+                    k[3] as i32,
+                    k[0] as i32,
+                    k[1] as i32,
+                    k[2] as i32,
+                    k[3] as i32,
+                )
+            }))
+        }
+    }
+
+    /// One AES round (`aesenc`, or `aesenclast` when `LAST`) of both 128-bit halves: one VAES
+    /// instruction when `V`, else two AES-NI ones.
+    ///
+    /// # Safety
+    /// AVX2 and AES; VAES when `V`.
+    #[inline(always)]
+    unsafe fn aes_round<const V: bool, const LAST: bool>(v: I, k: I) -> I {
+        // SAFETY: the caller's contract.
+        unsafe {
+            if V {
+                if LAST {
+                    _mm256_aesenclast_epi128(v, k)
+                } else {
+                    _mm256_aesenc_epi128(v, k)
+                }
+            } else {
+                let (lo, hi) = (_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
+                let (kl, kh) = (_mm256_castsi256_si128(k), _mm256_extracti128_si256::<1>(k));
+                let (lo, hi) = if LAST {
+                    (_mm_aesenclast_si128(lo, kl), _mm_aesenclast_si128(hi, kh))
+                } else {
+                    (_mm_aesenc_si128(lo, kl), _mm_aesenc_si128(hi, kh))
+                };
+                _mm256_inserti128_si256::<1>(_mm256_castsi128_si256(lo), hi)
+            }
+        }
+    }
+
+    /// The 64 normals of two groups of eight ARS counters (`ctr`: counters `2p, 2p + 1` of
+    /// group 0 in vector `p`, of group 1 in `4 + p`; `[word 0, block lo, block hi, stream]`
+    /// each), counter-major as [`emit32`], into `out` (64 floats).
+    ///
+    /// # Safety
+    /// AVX2, FMA and AES; VAES when `V`; `out` holds 64 floats.
+    #[inline(always)]
+    unsafe fn ars_emit64<const V: bool>(ctr: [I; 8], keys: &ArsKeys, out: *mut f32) {
+        let mut v: [I; 8] = std::array::from_fn(|p| _mm256_xor_si256(ctr[p], keys.0[0]));
+        for k in &keys.0[1..ARS_ROUNDS] {
+            for x in v.iter_mut() {
+                // SAFETY: the caller's contract.
+                *x = unsafe { aes_round::<V, false>(*x, *k) };
+            }
+        }
+        for x in v.iter_mut() {
+            // SAFETY: as above.
+            *x = unsafe { aes_round::<V, true>(*x, keys.0[ARS_ROUNDS]) };
+        }
+        for q in 0..4 {
+            let (a, b) = (
+                _mm256_castsi256_ps(v[2 * q]),
+                _mm256_castsi256_ps(v[2 * q + 1]),
+            );
+            // Words 0 and 2 of each counter (radius and sign), then words 1 and 3 (angle):
+            // [c0 w0, c0 w2, c2 w0, c2 w2 | c1 w0, c1 w2, c3 w0, c3 w2] for vectors (c0 c1),
+            // (c2 c3).
+            let even = _mm256_castps_si256(_mm256_shuffle_ps::<0x88>(a, b));
+            let odd = _mm256_castps_si256(_mm256_shuffle_ps::<0xDD>(a, b));
+            // SAFETY: AVX2 + FMA (the caller's contract).
+            let (zc, zs) = unsafe { box_muller(even, odd) };
+            // [c0 z0..z3 | c1 z0..z3] and [c2 z0..z3 | c3 z0..z3].
+            // SAFETY: `out` holds 64 floats.
+            unsafe {
+                _mm256_storeu_ps(out.add(16 * q), _mm256_unpacklo_ps(zc, zs));
+                _mm256_storeu_ps(out.add(16 * q + 8), _mm256_unpackhi_ps(zc, zs));
+            }
+        }
+    }
+
+    /// The normals of [`crate::sampler::noise::counter_normals`] with ARS.
+    ///
+    /// # Safety
+    /// AVX2, FMA and AES; VAES when `V`.
+    #[inline(always)]
+    unsafe fn ars_fill_body<const V: bool>(
+        key: [u32; 4],
+        block: u64,
+        stream: u32,
+        out: &mut [f32],
+    ) {
+        let (b0, b1) = (block as i32, (block >> 32) as i32);
+        // SAFETY: AVX2 (the caller's contract).
+        let keys = unsafe { ArsKeys::new(key) };
+        let s = stream as i32;
+        let base = _mm256_setr_epi32(0, b0, b1, s, 1, b0, b1, s);
+        let two = _mm256_setr_epi32(2, 0, 0, 0, 2, 0, 0, 0);
+        let mut next = base;
+        let mut counters = || {
+            std::array::from_fn(|_| {
+                let c = next;
+                next = _mm256_add_epi32(next, two);
+                c
+            })
+        };
+        let mut pairs = out.chunks_exact_mut(8 * GROUP);
+        for pair in &mut pairs {
+            // SAFETY: the caller's contract; the chunk holds 64 floats.
+            unsafe { ars_emit64::<V>(counters(), &keys, pair.as_mut_ptr()) };
+        }
+        let rest = pairs.into_remainder();
+        if !rest.is_empty() {
+            let mut z = [0f32; 8 * GROUP];
+            // SAFETY: as above.
+            unsafe { ars_emit64::<V>(counters(), &keys, z.as_mut_ptr()) };
+            rest.copy_from_slice(&z[..rest.len()]);
+        }
+    }
+
+    /// [`ars_fill_body`] with VAES.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2, FMA, AES and VAES.
+    #[target_feature(enable = "avx2,fma,aes,vaes")]
+    pub unsafe fn ars_fill_vaes(key: [u32; 4], block: u64, stream: u32, out: &mut [f32]) {
+        // SAFETY: the features are enabled.
+        unsafe { ars_fill_body::<true>(key, block, stream, out) }
+    }
+
+    /// [`ars_fill_body`] with 128-bit AES-NI.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2, FMA and AES.
+    #[target_feature(enable = "avx2,fma,aes")]
+    pub unsafe fn ars_fill_aesni(key: [u32; 4], block: u64, stream: u32, out: &mut [f32]) {
+        // SAFETY: the features are enabled.
+        unsafe { ars_fill_body::<false>(key, block, stream, out) }
     }
 
     /// The normals of [`super::philox_normals_fast`].
@@ -1586,7 +1774,6 @@ pub mod avx2 {
 mod tests {
     use super::*;
     use crate::dynamics::Vehicle;
-    use crate::sampler::noise::philox_normals;
 
     #[test]
     fn vector_math_is_accurate() {
@@ -1630,24 +1817,46 @@ mod tests {
     }
 
     #[test]
-    fn fast_normals_match_the_philox_stream() {
+    fn fast_normals_match_the_counter_streams() {
+        use crate::sampler::noise::counter_normals;
         if !available(SimdLevel::Avx2) {
             return;
         }
-        for n in [0usize, 3, 32, 100, 3840] {
-            let mut a = vec![0f32; n];
-            let mut b = vec![0f32; n];
-            philox_normals(SimdLevel::Scalar, 42, 7, 1, &mut a);
-            philox_normals_fast(42, 7, 1, &mut b);
-            for (x, y) in a.iter().zip(&b) {
-                assert!((x - y).abs() <= 2e-6 * x.abs().max(1.0), "{x} {y}");
+        for gen in [CounterRng::Philox, CounterRng::Ars] {
+            // Partial groups and pairs of groups (ARS draws 16 counters at a time).
+            for n in [0usize, 3, 32, 63, 64, 65, 100, 3840] {
+                let mut a = vec![0f32; n];
+                let mut b = vec![0f32; n];
+                counter_normals(gen, SimdLevel::Scalar, 42, 7, 1, &mut a);
+                counter_normals_fast(gen, 42, 7, 1, &mut b);
+                for (x, y) in a.iter().zip(&b) {
+                    assert!((x - y).abs() <= 2e-6 * x.abs().max(1.0), "{gen:?} {x} {y}");
+                }
             }
+            let mut c = vec![0f32; 3840];
+            let mut d = vec![0f32; 3840];
+            counter_normals_fast(gen, 42, 7, 1, &mut c);
+            counter_normals_fast(gen, 42, 7, 1, &mut d);
+            assert_eq!(c, d);
         }
-        let mut c = vec![0f32; 3840];
-        let mut d = vec![0f32; 3840];
-        philox_normals_fast(42, 7, 1, &mut c);
-        philox_normals_fast(42, 7, 1, &mut d);
-        assert_eq!(c, d);
+        // The 128-bit AES-NI kernel gives what the VAES one gives.
+        if std::arch::is_x86_feature_detected!("aes") && std::arch::is_x86_feature_detected!("vaes")
+        {
+            let key = crate::sampler::noise::ars_key(42);
+            let mut c = vec![0f32; 1000];
+            let mut d = vec![0f32; 1000];
+            // SAFETY: AVX2, FMA, AES and VAES were detected.
+            unsafe {
+                avx2::ars_fill_vaes(key, 7, 1, &mut c);
+                avx2::ars_fill_aesni(key, 7, 1, &mut d);
+            }
+            assert_eq!(c, d);
+        }
+        let mut e = vec![0f32; 100];
+        philox_normals_fast(42, 7, 1, &mut e);
+        let mut f = vec![0f32; 100];
+        counter_normals_fast(CounterRng::Philox, 42, 7, 1, &mut f);
+        assert_eq!(e, f);
     }
 
     /// Every lane model twice: with limits the short sine and cosine series covers (the
@@ -1799,10 +2008,11 @@ mod tests {
                         .collect();
                     let sigma = [0.6f32, 0.5];
                     let x0 = [0.0, 0.0, 0.1];
-                    for (block, level) in [0usize, 3]
+                    for (block, level, rng) in [0usize, 3]
                         .into_iter()
                         .flat_map(|b| [(b, SimdLevel::Avx2), (b, SimdLevel::Scalar)])
                         .filter(|&(_, l)| l == SimdLevel::Scalar || available(l))
+                        .flat_map(|(b, l)| [CounterRng::Philox, CounterRng::Ars].map(|g| (b, l, g)))
                     {
                         let p = FastBatch {
                             model: &m,
@@ -1813,6 +2023,7 @@ mod tests {
                             clipped: true,
                             zero_first: true,
                             seed: 11,
+                            rng,
                             cost: &cost,
                             level,
                         };
@@ -1825,7 +2036,14 @@ mod tests {
                         replay_states(level, &m, x0, &uf, sigma, block == 0, &z, &mut states);
                         // The reference.
                         let mut zr = vec![0f32; n * row];
-                        philox_normals(SimdLevel::Scalar, 11, block as u64, 0, &mut zr);
+                        crate::sampler::noise::counter_normals(
+                            rng,
+                            SimdLevel::Scalar,
+                            11,
+                            block as u64,
+                            0,
+                            &mut zr,
+                        );
                         let mut ctl = vec![0f32; n * row];
                         for i in 0..n {
                             for j in 0..row {
@@ -1867,24 +2085,30 @@ mod tests {
                 }
             }
         }
-        assert_eq!(checked, if available(SimdLevel::Avx2) { 128 } else { 64 });
+        assert_eq!(checked, if available(SimdLevel::Avx2) { 256 } else { 128 });
     }
 
     /// The MPPI step on the fast path (AVX2 kernels where available, and the portable ones)
-    /// against the Philox reference path (per-trajectory rollouts, f64 weights and update) on
+    /// against the reference path of each counter-based generator (per-trajectory rollouts, f64 weights and update) on
     /// the bench scene: the command within 1e-4 rad, the replayed sample states within 1e-4;
     /// every run and every thread count give the same command bit for bit.
     #[test]
-    fn fast_mppi_step_matches_the_philox_reference() {
+    fn fast_mppi_step_matches_the_counter_reference() {
+        use crate::sampler::noise::NoiseRng;
+        for rng in [NoiseRng::Philox, NoiseRng::Ars] {
+            fast_step_matches(rng);
+        }
+    }
+
+    fn fast_step_matches(rng: crate::sampler::noise::NoiseRng) {
         use crate::control::{ControllerConfig, ControllerKind, MppiCore};
         use crate::cost::{PathCost, PathCostParams};
-        use crate::sampler::noise::NoiseRng;
         let (cm, start, goal) = crate::control::bench::scene().unwrap();
         let cost = PathCost::new(&cm, &goal, &PathCostParams::default()).unwrap();
         let run = |level: SimdLevel, threads: usize| {
             let mut cfg = ControllerConfig::new(ControllerKind::Mppi);
             cfg.mppi.samples = 2500; // ten blocks, the last one partial
-            cfg.mppi.noise_rng = NoiseRng::Philox;
+            cfg.mppi.noise_rng = rng;
             cfg.mppi.simd = Some(level);
             let mut core = MppiCore::new(&cfg, cfg.mppi.gaussian_noise()).unwrap();
             core.rollouts.threads = Some(threads);
@@ -1921,9 +2145,12 @@ mod tests {
             }
             for ((uf, mf, ef), (ur, mr, er)) in fast.iter().zip(&reference) {
                 for (a, b) in uf.iter().zip(ur) {
-                    assert!((a - b).abs() <= 1e-4, "{level:?} {a} vs {b}");
+                    assert!((a - b).abs() <= 1e-4, "{rng:?} {level:?} {a} vs {b}");
                 }
-                assert!((mf - mr).abs() <= 1e-4 * mr.abs().max(1.0), "{mf} vs {mr}");
+                assert!(
+                    (mf - mr).abs() <= 1e-4 * mr.abs().max(1.0),
+                    "{rng:?} {mf} vs {mr}"
+                );
                 assert!((ef - er).abs() <= 1e-3 * er, "{ef} vs {er}");
             }
             assert_eq!(fast, run(level, 1).0);

@@ -3,7 +3,7 @@
 //! shifting. [`MppiCore`] is the MPPI stage that log-MPPI and the CU variants reuse.
 
 use super::fast::{self, FastBatch};
-use super::noise::{philox_normals, FastRng, Noise, NoiseRng};
+use super::noise::{counter_normals, FastRng, Noise, NoiseRng};
 use super::rollout::{softmax_weights, RolloutModel, Rollouts, TrajBuffer};
 use super::{
     check_state, mix_seed, shift_by_dims, Command, Controller, ControllerConfig, Diagnostics,
@@ -187,7 +187,7 @@ impl MppiCore {
             let level = self.rollouts.simd;
             let two = noise[..dims].iter().any(|n| n.needs_two_normals());
             let rng_kind = self.noise_rng;
-            if rng_kind == NoiseRng::Philox {
+            if rng_kind.counter().is_some() {
                 self.sig_row.clear();
                 self.lo_row.clear();
                 self.hi_row.clear();
@@ -202,16 +202,13 @@ impl MppiCore {
                 }
             }
             let lanes_cost = cost.lanes();
-            let fast_cost = if rng_kind == NoiseRng::Philox
-                && !two
-                && self.control_cost <= 0.0
-                && fast::runs(level)
-            {
-                lanes_cost
-            } else {
-                None
+            let fast_cost = match rng_kind.counter() {
+                Some(gen) if !two && self.control_cost <= 0.0 && fast::runs(level) => {
+                    lanes_cost.map(|j| (gen, j))
+                }
+                _ => None,
             };
-            if let Some(j) = fast_cost {
+            if let Some((rng, j)) = fast_cost {
                 // The AVX2 fast path: fused noise, rollout and J, then vectorised weights and
                 // update (same results to a tolerance, see `control::fast`).
                 let sigma = |d: usize| match noise[d] {
@@ -227,6 +224,7 @@ impl MppiCore {
                     clipped: matches!(self.update, UpdateRule::Clipped),
                     zero_first: zero,
                     seed: s,
+                    rng,
                     cost: &j,
                     level,
                 };
@@ -273,50 +271,54 @@ impl MppiCore {
             self.fast_batch = None;
             let (sig_row, lo_row, hi_row) = (&self.sig_row, &self.lo_row, &self.hi_row);
             self.rollouts
-                .run(&self.model, x0, cost, |b, first, eps, ctl| match rng_kind {
-                    NoiseRng::Xoshiro => {
-                        let mut rng = FastRng::for_block(s, b);
-                        for (i, (e, c)) in eps.chunks_mut(row).zip(ctl.chunks_mut(row)).enumerate()
-                        {
-                            let z = zero && first + i == 0;
-                            for j in 0..row {
-                                let d = if dims == 1 { 0 } else { j % dims };
-                                let n = if z { 0.0 } else { noise[d].sample(&mut rng) };
-                                e[j] = n;
-                                c[j] = model.clamp_f32(j, uf[j] + n);
-                            }
-                        }
-                    }
-                    NoiseRng::Philox => {
-                        // Block b's normals (stream 0), and for log-normal noise the
-                        // multipliers' normals (stream 1) parked in `ctl` until combined.
-                        philox_normals(level, s, b as u64, 0, eps);
-                        if two {
-                            philox_normals(level, s, b as u64, 1, ctl);
-                        }
-                        for (i, (e, c)) in eps.chunks_mut(row).zip(ctl.chunks_mut(row)).enumerate()
-                        {
-                            let z = zero && first + i == 0;
-                            if z {
-                                e.fill(0.0);
-                            } else if two {
+                .run(&self.model, x0, cost, |b, first, eps, ctl| {
+                    match rng_kind.counter() {
+                        None => {
+                            let mut rng = FastRng::for_block(s, b);
+                            for (i, (e, c)) in
+                                eps.chunks_mut(row).zip(ctl.chunks_mut(row)).enumerate()
+                            {
+                                let z = zero && first + i == 0;
                                 for j in 0..row {
                                     let d = if dims == 1 { 0 } else { j % dims };
-                                    e[j] = noise[d].from_normals(e[j], c[j]);
-                                }
-                            } else {
-                                // Gaussian: a plain vectorisable loop over per-entry stds.
-                                for (e, &sig) in e.iter_mut().zip(sig_row) {
-                                    *e *= sig;
+                                    let n = if z { 0.0 } else { noise[d].sample(&mut rng) };
+                                    e[j] = n;
+                                    c[j] = model.clamp_f32(j, uf[j] + n);
                                 }
                             }
-                            // clamp as max / min (the same for the finite values here);
-                            // zipped, so no bounds checks and the loop vectorises.
-                            let bounds = lo_row.iter().zip(hi_row);
-                            for (((c, &e), &u), (&lo, &hi)) in
-                                c.iter_mut().zip(e.iter()).zip(uf).zip(bounds)
+                        }
+                        Some(gen) => {
+                            // Block b's normals (stream 0), and for log-normal noise the
+                            // multipliers' normals (stream 1) parked in `ctl` until combined.
+                            counter_normals(gen, level, s, b as u64, 0, eps);
+                            if two {
+                                counter_normals(gen, level, s, b as u64, 1, ctl);
+                            }
+                            for (i, (e, c)) in
+                                eps.chunks_mut(row).zip(ctl.chunks_mut(row)).enumerate()
                             {
-                                *c = (u + e).max(lo).min(hi);
+                                let z = zero && first + i == 0;
+                                if z {
+                                    e.fill(0.0);
+                                } else if two {
+                                    for j in 0..row {
+                                        let d = if dims == 1 { 0 } else { j % dims };
+                                        e[j] = noise[d].from_normals(e[j], c[j]);
+                                    }
+                                } else {
+                                    // Gaussian: a plain vectorisable loop over per-entry stds.
+                                    for (e, &sig) in e.iter_mut().zip(sig_row) {
+                                        *e *= sig;
+                                    }
+                                }
+                                // clamp as max / min (the same for the finite values here);
+                                // zipped, so no bounds checks and the loop vectorises.
+                                let bounds = lo_row.iter().zip(hi_row);
+                                for (((c, &e), &u), (&lo, &hi)) in
+                                    c.iter_mut().zip(e.iter()).zip(uf).zip(bounds)
+                                {
+                                    *c = (u + e).max(lo).min(hi);
+                                }
                             }
                         }
                     }

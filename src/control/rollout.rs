@@ -923,7 +923,7 @@ impl Rollouts {
         if k == 0 {
             return;
         }
-        assert!(group > 0 && SAMPLE_BLOCK % group == 0);
+        assert!(group > 0 && SAMPLE_BLOCK.is_multiple_of(group));
         let dev_len = k.div_ceil(group) * row * group;
         if dev.len() < dev_len {
             dev.resize(dev_len, 0.0);

@@ -178,7 +178,7 @@ fn worker(sh: &Shared, me: usize) {
                 break;
             }
             spins = spins.wrapping_add(1);
-            if spins % 64 == 0 && t0.elapsed() > SPIN {
+            if spins.is_multiple_of(64) && t0.elapsed() > SPIN {
                 sh.sleeping[me].store(true, Ordering::SeqCst);
                 if sh.generation.load(Ordering::SeqCst) == seen {
                     std::thread::park();

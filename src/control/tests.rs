@@ -412,7 +412,7 @@ fn every_simd_level_gives_the_same_commands() {
     for sys in ["ks", "ks-speed", "diff-drive", "dubins"] {
         let system = resolve(sys).unwrap();
         for kind in [ControllerKind::Mppi, ControllerKind::LogMppi] {
-            for rng in [NoiseRng::Xoshiro, NoiseRng::Philox] {
+            for rng in [NoiseRng::Xoshiro, NoiseRng::Philox, NoiseRng::Ars] {
                 let run = |level: SimdLevel| {
                     let mut cfg = ControllerConfig::for_system(kind, &system).unwrap();
                     cfg.seed = 5;
@@ -431,11 +431,11 @@ fn every_simd_level_gives_the_same_commands() {
                 };
                 let reference = run(SimdLevel::Reference);
                 for level in SimdLevel::ALL.into_iter().filter(|l| l.supported()) {
-                    // The fast path (Philox, Gaussian noise, any level but the reference) uses
+                    // The fast path (Philox or ARS, Gaussian noise, any level but the reference) uses
                     // f32 weights (and FMA on AVX2): the same commands to 2e-3 over four
                     // closed-loop ticks at K = 300 (control::fast); every other path is
                     // bit-identical.
-                    let fast = rng == NoiseRng::Philox
+                    let fast = rng.counter().is_some()
                         && kind == ControllerKind::Mppi
                         && crate::control::fast::runs(level);
                     let tol = if fast { 2e-3 } else { 1e-6 };
@@ -453,12 +453,17 @@ fn every_simd_level_gives_the_same_commands() {
     }
 }
 
-/// Philox noise is a different stream from xoshiro but drives MPPI as well: same command
-/// sign in open space toward an offset goal, and the same seed gives the same command on 1
-/// and 2 threads.
+/// Philox and ARS noise are different streams from xoshiro: the same seed gives the same
+/// command on 1 and 2 threads.
 #[test]
-fn philox_noise_is_thread_count_independent() {
+fn counter_noise_is_thread_count_independent() {
     use crate::control::noise::NoiseRng;
+    for rng in [NoiseRng::Philox, NoiseRng::Ars] {
+        counter_noise_threads(rng);
+    }
+}
+
+fn counter_noise_threads(rng: crate::control::noise::NoiseRng) {
     let cm = scene();
     let cost = PathCost::new(&cm, &[4.0, 0.5, 0.0], &PathCostParams::default()).unwrap();
     let run = |threads: usize| {
@@ -469,7 +474,7 @@ fn philox_noise_is_thread_count_independent() {
         pool.install(|| {
             let mut cfg = small(ControllerKind::Mppi, 9);
             cfg.mppi.samples = 2000; // several sample blocks
-            cfg.mppi.noise_rng = NoiseRng::Philox;
+            cfg.mppi.noise_rng = rng;
             let mut c = build(&cfg);
             c.step(&[0.0, 0.0, 0.0], &Problem::new(&cost)).unwrap()
         })

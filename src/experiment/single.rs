@@ -192,7 +192,7 @@ pub fn run_with_picture(
         overlay = tick_overlay(c, m);
         driven.push(*s);
         if let Some(a) = gif {
-            if tick % a.every == 0 {
+            if tick.is_multiple_of(a.every) {
                 frames.push(crate::plot::Frame {
                     time: tick as f64 * period,
                     path_len: driven.len(),

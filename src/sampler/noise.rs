@@ -88,6 +88,31 @@ pub enum NoiseRng {
     /// Philox4x32-10 counters and a vectorised Box-Muller transform ([`philox_normals`]),
     /// about 5x cheaper per sample; a different (equally valid) random stream.
     Philox,
+    /// ARS-7 counters (AES rounds, [`ars4x32`]) and the same Box-Muller transform
+    /// ([`counter_normals`]): cheaper again than Philox on CPUs with AES instructions; a
+    /// third stream.
+    Ars,
+}
+
+impl NoiseRng {
+    /// The counter-based generator behind this choice, if it is one (the fast path's noise).
+    pub fn counter(self) -> Option<CounterRng> {
+        match self {
+            NoiseRng::Xoshiro => None,
+            NoiseRng::Philox => Some(CounterRng::Philox),
+            NoiseRng::Ars => Some(CounterRng::Ars),
+        }
+    }
+}
+
+/// A counter-based generator: every output word is a pure function of (key, counter), so a
+/// block of normals can be drawn in any order, on any thread, lanes in lock-step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CounterRng {
+    /// Philox4x32-10 ([`philox4x32`]).
+    Philox,
+    /// ARS-7 ([`ars4x32`]).
+    Ars,
 }
 
 /// Philox4x32-10 (Salmon et al., "Parallel random numbers: as easy as 1, 2, 3", SC 2011):
@@ -128,6 +153,138 @@ fn philox_round(c: [u32; 4], k: [u32; 2]) -> [u32; 4] {
         (p0 >> 32) as u32 ^ c[3] ^ k[1],
         p0 as u32,
     ]
+}
+
+/// Rounds of ARS the noise uses: Random123's default, a safety margin over the five that
+/// Salmon et al. found to pass BigCrush.
+pub const ARS_ROUNDS: usize = 7;
+
+/// The Weyl increments of ARS's key schedule (golden ratio and sqrt(3) - 1, as 64-bit
+/// fractions), added to the key's low and high 64-bit halves every round.
+pub const ARS_WEYL: [u64; 2] = [0x9E37_79B9_7F4A_7C15, 0xBB67_AE85_84CA_A73B];
+
+/// The round keys of ARS with `rounds` rounds: `key + i * ARS_WEYL` (two 64-bit halves,
+/// wrapping), `i = 0..=rounds`, as four little-endian words each.
+pub fn ars_round_keys(key: [u32; 4], rounds: usize) -> Vec<[u32; 4]> {
+    let mut lo = key[0] as u64 | (key[1] as u64) << 32;
+    let mut hi = key[2] as u64 | (key[3] as u64) << 32;
+    let mut v = Vec::with_capacity(rounds + 1);
+    for i in 0..=rounds {
+        if i > 0 {
+            lo = lo.wrapping_add(ARS_WEYL[0]);
+            hi = hi.wrapping_add(ARS_WEYL[1]);
+        }
+        v.push([lo as u32, (lo >> 32) as u32, hi as u32, (hi >> 32) as u32]);
+    }
+    v
+}
+
+fn ars_block(w: [u32; 4]) -> aes::Block {
+    let mut b = aes::Block::default();
+    for (i, x) in w.iter().enumerate() {
+        b[4 * i..4 * i + 4].copy_from_slice(&x.to_le_bytes());
+    }
+    b
+}
+
+fn ars_words(b: &aes::Block) -> [u32; 4] {
+    std::array::from_fn(|i| {
+        u32::from_le_bytes([b[4 * i], b[4 * i + 1], b[4 * i + 2], b[4 * i + 3]])
+    })
+}
+
+/// ARS (Salmon et al., "Parallel random numbers: as easy as 1, 2, 3", SC 2011) of eight
+/// counters with the round keys `keys` ([`ars_round_keys`]): the counter XOR the first key,
+/// then one AES round per further key, the last without MixColumns (x86's `aesenc` /
+/// `aesenclast`). The AES rounds are the `aes` crate's (AES-NI or ARMv8 instructions where
+/// the CPU has them, software otherwise).
+pub fn ars8(ctrs: &[[u32; 4]; 8], keys: &[[u32; 4]]) -> [[u32; 4]; 8] {
+    assert!(keys.len() >= 2, "ARS has at least one round");
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("aes") {
+        // SAFETY: AES-NI was detected.
+        return unsafe { ars8_aesni(ctrs, keys) };
+    }
+    ars8_crate(ctrs, keys)
+}
+
+/// [`ars8`] with AES-NI: `aesenc` and `aesenclast` themselves, eight counters in flight
+/// (the crate's round functions pass every block and key through memory, which made the
+/// portable path's noise 1.5x slower than Philox's).
+///
+/// # Safety
+/// The CPU must have AES-NI.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "aes,sse2")]
+unsafe fn ars8_aesni(ctrs: &[[u32; 4]; 8], keys: &[[u32; 4]]) -> [[u32; 4]; 8] {
+    use std::arch::x86_64::*;
+    // SAFETY: every [u32; 4] is 16 readable or writable bytes (unaligned loads and stores).
+    unsafe {
+        let load = |w: &[u32; 4]| _mm_loadu_si128(w.as_ptr().cast());
+        let k0 = load(&keys[0]);
+        let mut v: [__m128i; 8] = std::array::from_fn(|j| _mm_xor_si128(load(&ctrs[j]), k0));
+        let (last, mid) = keys[1..].split_last().expect("checked above");
+        for k in mid {
+            let k = load(k);
+            for x in v.iter_mut() {
+                *x = _mm_aesenc_si128(*x, k);
+            }
+        }
+        let kl = load(last);
+        let mut out = [[0u32; 4]; 8];
+        for (o, x) in out.iter_mut().zip(v) {
+            _mm_storeu_si128(o.as_mut_ptr().cast(), _mm_aesenclast_si128(x, kl));
+        }
+        out
+    }
+}
+
+/// [`ars8`] with the `aes` crate's round functions (ARMv8 instructions or constant-time
+/// software).
+fn ars8_crate(ctrs: &[[u32; 4]; 8], keys: &[[u32; 4]]) -> [[u32; 4]; 8] {
+    use aes::hazmat::{cipher_round_par, inv_mix_columns};
+    let (last, mid) = keys[1..].split_last().expect("ARS has at least one round");
+    let mut v: aes::Block8 = Default::default();
+    for (b, c) in v.iter_mut().zip(ctrs) {
+        *b = ars_block(std::array::from_fn(|i| c[i] ^ keys[0][i]));
+    }
+    for k in mid {
+        let kb = ars_block(*k);
+        let ks: aes::Block8 = std::array::from_fn(|_| kb).into();
+        cipher_round_par(&mut v, &ks);
+    }
+    // aesenclast = ShiftRows and SubBytes then the key: a full round with a zero key, its
+    // MixColumns undone.
+    let zero: aes::Block8 = Default::default();
+    cipher_round_par(&mut v, &zero);
+    let lw = *last;
+    std::array::from_fn(|j| {
+        let mut b = v[j];
+        inv_mix_columns(&mut b);
+        let w = ars_words(&b);
+        std::array::from_fn(|i| w[i] ^ lw[i])
+    })
+}
+
+/// ARS-`rounds` of one counter (`ars4x32` of Random123 with R = `rounds`): four 32-bit
+/// outputs from a 128-bit counter and a 128-bit key.
+///
+/// # Panics
+/// If `rounds` is 0.
+pub fn ars4x32_rounds(ctr: [u32; 4], key: [u32; 4], rounds: usize) -> [u32; 4] {
+    assert!(rounds > 0, "ARS needs at least one round");
+    let keys = ars_round_keys(key, rounds);
+    ars8(&[ctr; 8], &keys)[0]
+}
+
+/// ARS-7 ([`ARS_ROUNDS`]) of one counter.
+pub fn ars4x32(ctr: [u32; 4], key: [u32; 4]) -> [u32; 4] {
+    ars4x32_rounds(ctr, key, ARS_ROUNDS)
+}
+
+/// The ARS key of a noise seed (its two halves, then zeros).
+pub fn ars_key(seed: u64) -> [u32; 4] {
+    [seed as u32, (seed >> 32) as u32, 0, 0]
 }
 
 /// Natural log of a positive normal f32 (Cephes `logf`: exponent split and a degree-9
@@ -181,23 +338,65 @@ pub fn box_muller(a: u32, b: u32) -> (f32, f32) {
 /// Counters per lane group of [`philox_normals`] (each gives four normals).
 const PHILOX_GROUP: usize = crate::simd::LANES;
 
+/// The words of one lane group's counters (`[first + l, b0, b1, stream]`, l < 16).
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // lane loops index several arrays in lock-step
-fn philox_normals_body(key: [u32; 2], block: u64, stream: u32, out: &mut [f32]) {
+fn group_words(
+    gen: &CounterKeys,
+    first: u32,
+    b0: u32,
+    b1: u32,
+    stream: u32,
+) -> [[u32; PHILOX_GROUP]; 4] {
+    let mut w = [[0u32; PHILOX_GROUP]; 4];
+    match gen {
+        CounterKeys::Philox(key) => {
+            for l in 0..PHILOX_GROUP {
+                let r = philox4x32([first + l as u32, b0, b1, stream], *key);
+                for q in 0..4 {
+                    w[q][l] = r[q];
+                }
+            }
+        }
+        CounterKeys::Ars(keys) => {
+            for h in 0..PHILOX_GROUP / 8 {
+                let ctrs = std::array::from_fn(|l| [first + (8 * h + l) as u32, b0, b1, stream]);
+                let r = ars8(&ctrs, keys);
+                for l in 0..8 {
+                    for q in 0..4 {
+                        w[q][8 * h + l] = r[l][q];
+                    }
+                }
+            }
+        }
+    }
+    w
+}
+
+/// The words of one counter.
+fn counter_words(gen: &CounterKeys, ctr: [u32; 4]) -> [u32; 4] {
+    match gen {
+        CounterKeys::Philox(key) => philox4x32(ctr, *key),
+        CounterKeys::Ars(keys) => ars8(&[ctr; 8], keys)[0],
+    }
+}
+
+/// A counter-based generator with its key (ARS's round keys expanded).
+#[derive(Debug, Clone)]
+enum CounterKeys {
+    Philox([u32; 2]),
+    Ars(Vec<[u32; 4]>),
+}
+
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // lane loops index several arrays in lock-step
+fn counter_normals_body(gen: &CounterKeys, block: u64, stream: u32, out: &mut [f32]) {
     let (b0, b1) = (block as u32, (block >> 32) as u32);
     let per_group = 4 * PHILOX_GROUP;
     let mut chunks = out.chunks_exact_mut(per_group);
     let mut g = 0u32;
     for chunk in &mut chunks {
-        let mut w = [[0u32; PHILOX_GROUP]; 4];
-        for l in 0..PHILOX_GROUP {
-            let ctr = [g * PHILOX_GROUP as u32 + l as u32, b0, b1, stream];
-            let r = philox4x32(ctr, key);
-            w[0][l] = r[0];
-            w[1][l] = r[1];
-            w[2][l] = r[2];
-            w[3][l] = r[3];
-        }
+        let w = group_words(gen, g * PHILOX_GROUP as u32, b0, b1, stream);
         let mut z = [[0f32; PHILOX_GROUP]; 4];
         for l in 0..PHILOX_GROUP {
             let (z0, z1) = box_muller(w[0][l], w[1][l]);
@@ -218,7 +417,7 @@ fn philox_normals_body(key: [u32; 2], block: u64, stream: u32, out: &mut [f32]) 
     let rest = chunks.into_remainder();
     let base = g * PHILOX_GROUP as u32;
     for (i, quad) in rest.chunks_mut(4).enumerate() {
-        let r = philox4x32([base + i as u32, b0, b1, stream], key);
+        let r = counter_words(gen, [base + i as u32, b0, b1, stream]);
         let (z0, z1) = box_muller(r[0], r[1]);
         let (z2, z3) = box_muller(r[2], r[3]);
         for (o, z) in quad.iter_mut().zip([z0, z1, z2, z3]) {
@@ -228,7 +427,7 @@ fn philox_normals_body(key: [u32; 2], block: u64, stream: u32, out: &mut [f32]) 
 }
 
 crate::simd_dispatch!(
-    fn philox_dispatch(key: [u32; 2], block: u64, stream: u32, out: &mut [f32]) => philox_normals_body
+    fn counter_dispatch(gen: &CounterKeys, block: u64, stream: u32, out: &mut [f32]) => counter_normals_body
 );
 
 /// Fill `out` with standard normals: entry `i` is a pure function of `(seed, block, stream,
@@ -247,13 +446,31 @@ pub fn philox_normals(
         out.len() <= 4 * u32::MAX as usize,
         "philox_normals: block too large"
     );
-    philox_dispatch(
-        level,
-        [seed as u32, (seed >> 32) as u32],
-        block,
-        stream,
-        out,
+    counter_normals(CounterRng::Philox, level, seed, block, stream, out);
+}
+
+/// Fill `out` with standard normals from the counter-based generator `gen`: entry `i` is a
+/// pure function of `(gen, seed, block, stream, i)` (counter `[i / 4, block, stream]`, the
+/// key from `seed`; counter `c`'s words `w0 w1` give entries `4c, 4c + 1` by [`box_muller`],
+/// `w2 w3` entries `4c + 2, 4c + 3`), the same on every SIMD level and for any split of the
+/// work. [`philox_normals`] is this with Philox.
+pub fn counter_normals(
+    gen: CounterRng,
+    level: crate::simd::SimdLevel,
+    seed: u64,
+    block: u64,
+    stream: u32,
+    out: &mut [f32],
+) {
+    assert!(
+        out.len() <= 4 * u32::MAX as usize,
+        "counter_normals: block too large"
     );
+    let keys = match gen {
+        CounterRng::Philox => CounterKeys::Philox([seed as u32, (seed >> 32) as u32]),
+        CounterRng::Ars => CounterKeys::Ars(ars_round_keys(ars_key(seed), ARS_ROUNDS)),
+    };
+    counter_dispatch(level, &keys, block, stream, out);
 }
 
 /// Which log-normal parameterisation log-MPPI noise uses.
@@ -406,6 +623,45 @@ mod tests {
     }
 
     #[test]
+    fn ars_known_answers() {
+        // The AES-NI and the crate's round functions agree.
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("aes") {
+            let keys = ars_round_keys([5, 6, 7, 8], 10);
+            let ctrs: [[u32; 4]; 8] = std::array::from_fn(|l| [l as u32, 9, u32::MAX, 3]);
+            // SAFETY: AES-NI was detected.
+            assert_eq!(
+                unsafe { ars8_aesni(&ctrs, &keys) },
+                ars8_crate(&ctrs, &keys)
+            );
+        }
+        // Random123 kat_vectors, ars4x32 with 10 rounds.
+        assert_eq!(
+            ars4x32_rounds([0; 4], [0; 4], 10),
+            [0x8d73_ee19, 0x5064_01ef, 0x13c2_dbe4, 0x0cbe_9c0d]
+        );
+        assert_eq!(
+            ars4x32_rounds(
+                [0x243f_6a88, 0x85a3_08d3, 0x1319_8a2e, 0x0370_7344],
+                [0xa409_3822, 0x299f_31d0, 0x082e_fa98, 0xec4e_6c89],
+                10
+            ),
+            [0xa516_e7d6, 0x8357_ad74, 0x5b59_b3ec, 0x8763_fff3]
+        );
+        assert_eq!(
+            ars4x32_rounds([u32::MAX; 4], [u32::MAX, u32::MAX, 0, 0], 10),
+            [0xbb37_43b1, 0x9f63_5551, 0xecbc_87fc, 0xa194_78a9]
+        );
+        // The eight-counter form is eight single counters.
+        let keys = ars_round_keys(ars_key(99), ARS_ROUNDS);
+        let ctrs: [[u32; 4]; 8] = std::array::from_fn(|l| [l as u32 * 77, 1, 2, 3]);
+        let r = ars8(&ctrs, &keys);
+        for (c, w) in ctrs.iter().zip(r) {
+            assert_eq!(ars4x32(*c, ars_key(99)), w);
+        }
+    }
+
+    #[test]
     fn ln_is_accurate() {
         let mut worst = 0.0f64;
         for i in 0..200_000u32 {
@@ -423,17 +679,38 @@ mod tests {
         v
     }
 
+    fn gen_normals(
+        gen: CounterRng,
+        level: SimdLevel,
+        seed: u64,
+        block: u64,
+        stream: u32,
+        n: usize,
+    ) -> Vec<f32> {
+        let mut v = vec![0.0; n];
+        counter_normals(gen, level, seed, block, stream, &mut v);
+        v
+    }
+
+    const GENS: [CounterRng; 2] = [CounterRng::Philox, CounterRng::Ars];
+
     #[test]
-    fn philox_normals_are_standard_normal() {
+    fn counter_normals_are_standard_normal() {
+        for gen in GENS {
+            standard_normal(gen);
+        }
+    }
+
+    fn standard_normal(gen: CounterRng) {
         let n = 1 << 21;
-        let z = normals(SimdLevel::current(), 7, 3, 0, n);
+        let z = gen_normals(gen, SimdLevel::current(), 7, 3, 0, n);
         let mean = z.iter().map(|&v| v as f64).sum::<f64>() / n as f64;
         let var = z.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n as f64;
         let kurt = z.iter().map(|&v| (v as f64 - mean).powi(4)).sum::<f64>() / n as f64;
         // Standard errors: mean 1/sqrt(n) = 7e-4, variance sqrt(2/n) = 1e-3, 4th moment 0.007.
-        assert!(mean.abs() < 4e-3, "mean {mean}");
-        assert!((var - 1.0).abs() < 5e-3, "var {var}");
-        assert!((kurt - 3.0).abs() < 0.05, "kurtosis {kurt}");
+        assert!(mean.abs() < 4e-3, "{gen:?} mean {mean}");
+        assert!((var - 1.0).abs() < 5e-3, "{gen:?} var {var}");
+        assert!((kurt - 3.0).abs() < 0.05, "{gen:?} kurtosis {kurt}");
         // Tail mass beyond 2 and 3 sigma.
         let p2 = z.iter().filter(|v| v.abs() > 2.0).count() as f64 / n as f64;
         let p3 = z.iter().filter(|v| v.abs() > 3.0).count() as f64 / n as f64;
@@ -462,10 +739,18 @@ mod tests {
     }
 
     #[test]
-    fn philox_normals_are_independent_across_lanes_blocks_streams_and_seeds() {
+    fn counter_normals_are_independent_across_lanes_blocks_streams_and_seeds() {
+        for gen in GENS {
+            independent(gen);
+        }
+    }
+
+    fn independent(gen: CounterRng) {
         let n = 1 << 18;
         // 5 standard errors of a correlation estimate from n pairs.
         let tol = 5.0 / (n as f64).sqrt();
+        let normals =
+            |level, seed, block, stream, n| gen_normals(gen, level, seed, block, stream, n);
         let a = normals(SimdLevel::current(), 1, 0, 0, n);
         for (what, b) in [
             ("block", normals(SimdLevel::current(), 1, 1, 0, n)),
@@ -473,13 +758,13 @@ mod tests {
             ("seed", normals(SimdLevel::current(), 2, 0, 0, n)),
         ] {
             let r = corr(&a, &b);
-            assert!(r.abs() < tol, "{what}: {r}");
+            assert!(r.abs() < tol, "{gen:?} {what}: {r}");
         }
         // Within one block: neighbours (the two outputs of one Box-Muller pair, the four of
         // one counter, adjacent counters = adjacent SIMD lanes) and one group apart.
         for lag in [1, 2, 3, 4, 5, 63, 64, 65] {
             let r = corr(&a[..n - lag], &a[lag..]);
-            assert!(r.abs() < tol, "lag {lag}: {r}");
+            assert!(r.abs() < tol, "{gen:?} lag {lag}: {r}");
             // Squares too: Box-Muller pairs share a radius, which would show here.
             let sq = |v: &[f32]| v.iter().map(|x| x * x).collect::<Vec<_>>();
             let r2 = corr(&sq(&a[..n - lag]), &sq(&a[lag..]));
@@ -489,11 +774,24 @@ mod tests {
     }
 
     #[test]
-    fn philox_normals_agree_on_every_level_and_any_split() {
+    fn counter_normals_agree_on_every_level_and_any_split() {
+        for gen in GENS {
+            agree_on_every_level(gen);
+        }
+        // philox_normals is counter_normals with Philox.
+        assert_eq!(
+            normals(SimdLevel::Scalar, 3, 1, 0, 99),
+            gen_normals(CounterRng::Philox, SimdLevel::Scalar, 3, 1, 0, 99)
+        );
+    }
+
+    fn agree_on_every_level(gen: CounterRng) {
+        let normals =
+            |level, seed, block, stream, n| gen_normals(gen, level, seed, block, stream, n);
         let n = 1000; // not a multiple of the 64-sample group
         let reference = normals(SimdLevel::Scalar, 11, 5, 0, n);
         for level in SimdLevel::ALL {
-            assert_eq!(normals(level, 11, 5, 0, n), reference, "{level:?}");
+            assert_eq!(normals(level, 11, 5, 0, n), reference, "{gen:?} {level:?}");
         }
         // A prefix is the same samples (entry i depends on i only).
         assert_eq!(

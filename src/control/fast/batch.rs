@@ -5,6 +5,7 @@
 use crate::control::rollout::RolloutModel;
 use crate::cost::PathCost;
 use crate::dynamics::{State, Vehicle};
+use crate::sampler::noise::CounterRng;
 use crate::simd::{SimdLevel, SHORT_TRIG_MAX};
 
 /// Lanes of one group (one `__m256` of f32), and of the lane-major deviations.
@@ -81,8 +82,10 @@ pub struct FastBatch<'a> {
     pub clipped: bool,
     /// Sample 0 is noise-free.
     pub zero_first: bool,
-    /// Philox seed of this iteration.
+    /// Noise seed of this iteration.
     pub seed: u64,
+    /// The counter-based generator of the noise.
+    pub rng: CounterRng,
     /// The cost.
     pub cost: &'a PathCost<'a>,
     /// SIMD level: the AVX2 kernels where [`super::available`], else the portable ones.

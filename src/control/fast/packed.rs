@@ -26,7 +26,7 @@
 //! half a unit of the bank's. Scoring a packed row is the AVX2 scoring of the dequantised
 //! values (tested), so candidate costs differ from the f32 bank's by that rounding; a state
 //! within a tenth of a millimetre of a costmap cell's edge may land in the neighbouring cell.
-//! Only the fast path (`mppi.noise_rng = "philox"` on an AVX2 CPU), which already matches the
+//! Only the fast path (`mppi.noise_rng = "philox"` or `"ars"` on an AVX2 CPU), which already matches the
 //! reference to a tolerance, uses it.
 
 use crate::largebuf::LargeBuf;
