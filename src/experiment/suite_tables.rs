@@ -138,7 +138,70 @@ pub fn table(res: &Results) -> String {
     if let Some(a) = ablation_table(res) {
         let _ = write!(s, "\n## Bank ablation\n\n{a}");
     }
+    if let Some(p) = passage_table(res) {
+        let _ = write!(s, "\n## By narrowest passage\n\n{p}");
+    }
     s
+}
+
+/// Layouts whose narrowest passage is below this (m) count as narrow in [`passage_table`]:
+/// about three widths of the paper's car, which needs more than its width to turn.
+pub const NARROW_PASSAGE: f64 = 1.0;
+
+/// Sudden obstacles by layout difficulty: per method, the success rate (95 % Wilson interval)
+/// over the layouts whose narrowest passage ([`crate::scenario::dynamic::narrowest_passage`])
+/// is below [`NARROW_PASSAGE`] and over the others, with the narrow layouts listed. `None`
+/// for other experiments.
+pub fn passage_table(res: &Results) -> Option<String> {
+    use crate::scenario::dynamic::passage_of;
+    if res.experiment != "dynamic" {
+        return None;
+    }
+    let mut widths: BTreeMap<String, f64> = BTreeMap::new();
+    let mut by: BTreeMap<&str, [(usize, usize); 2]> = BTreeMap::new();
+    for r in &res.rows {
+        let layout = r
+            .scenario
+            .rsplit_once("-t")
+            .map_or(&r.scenario[..], |(l, _)| l);
+        let Some(w) = passage_of(&r.scenario) else {
+            continue;
+        };
+        widths.insert(layout.to_string(), w);
+        let e = &mut by.entry(&r.method).or_default()[usize::from(w >= NARROW_PASSAGE)];
+        e.0 += usize::from(r.success());
+        e.1 += 1;
+    }
+    if by.is_empty() {
+        return None;
+    }
+    let narrow: Vec<String> = widths
+        .iter()
+        .filter(|(_, &w)| w < NARROW_PASSAGE)
+        .map(|(l, w)| format!("{} {w:.2} m", l.trim_start_matches("dynamic/")))
+        .collect();
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{} of {} layouts have a narrowest passage below {NARROW_PASSAGE} m (the widest disc that \
+         fits between the obstacles and the walls on the best route; the car is 0.30 m wide): {}.\n",
+        narrow.len(),
+        widths.len(),
+        narrow.join(", ")
+    );
+    let _ = writeln!(
+        s,
+        "| method | narrowest passage < {NARROW_PASSAGE} m | >= {NARROW_PASSAGE} m |\n|---|---|---|"
+    );
+    for (m, [a, b]) in &by {
+        let _ = writeln!(
+            s,
+            "| {m} | {} | {} |",
+            rate_with_interval(a.0, a.1),
+            rate_with_interval(b.0, b.1)
+        );
+    }
+    Some(s)
 }
 
 /// The report group of a row: the BARN difficulty, the sudden-obstacle threshold, or the
@@ -435,6 +498,43 @@ mod tests {
                 all_collided_ticks: 0,
             })
             .collect()
+    }
+
+    #[test]
+    fn passage_table_splits_layouts_by_their_narrowest_passage() {
+        use crate::scenario::dynamic::{environment, narrowest_passage};
+        let at = |name: &str, ok: bool| {
+            let mut r = rows("cu_mppi/s0.10/k5000/std", usize::from(ok), 1).remove(0);
+            r.experiment = "dynamic".into();
+            r.scenario = name.into();
+            r
+        };
+        // n30-l8 is the narrowest layout of the 50 (0.44 m), n10-l0 a wide one.
+        let narrow = environment(30, 8, 1.5);
+        let wide = environment(10, 0, 0.5);
+        assert!(narrowest_passage(&narrow.circles) < NARROW_PASSAGE);
+        assert!(narrowest_passage(&wide.circles) >= NARROW_PASSAGE);
+        let res = Results {
+            experiment: "dynamic".into(),
+            shard: "1/1".into(),
+            rows: vec![
+                at(&narrow.name, false),
+                at(&wide.name, true),
+                at(&wide.name, true),
+            ],
+        };
+        let t = passage_table(&res).unwrap();
+        assert!(t.starts_with("1 of 2 layouts"), "{t}");
+        assert!(t.contains("n30-l8 0.44 m"), "{t}");
+        assert!(
+            t.contains("| cu_mppi/s0.10/k5000/std | 0.00 [0.00, 0.79] | 1.00 [0.34, 1.00] |"),
+            "{t}"
+        );
+        assert!(passage_table(&Results {
+            experiment: "c2c".into(),
+            ..res
+        })
+        .is_none());
     }
 
     #[test]

@@ -72,9 +72,104 @@ pub fn with_layouts(layouts: usize) -> Vec<Scenario> {
     v
 }
 
+/// The narrowest passage (m) of the corridor with obstacles `circles` on the best route from
+/// its start to its goal end: the largest diameter of a disc that can travel the corridor's
+/// length between the obstacles and the side walls (y = 0 and y = [`WIDTH`]). A disc passes
+/// unless a chain of obstacles joins the two walls with every gap in it narrower than the
+/// disc, so this is the smallest, over all wall-to-wall chains, of the chain's widest gap (a
+/// minimax path from one wall to the other over the gaps, Dijkstra's algorithm). The robot
+/// needs at least its width (0.30 m for the paper's car) and more to turn in it; whether a
+/// passage is reachable before the robot commits to another one is not considered.
+pub fn narrowest_passage(circles: &[Circle]) -> f64 {
+    let n = circles.len();
+    // Nodes 0..n are the obstacles, n the bottom wall, n + 1 the top wall.
+    let gap = |a: usize, b: usize| -> f64 {
+        let wall = |w: usize, c: &Circle| {
+            if w == n {
+                (c.y - c.r).max(0.0)
+            } else {
+                (WIDTH - c.y - c.r).max(0.0)
+            }
+        };
+        match (a < n, b < n) {
+            (true, true) => {
+                let (p, q) = (&circles[a], &circles[b]);
+                ((p.x - q.x).hypot(p.y - q.y) - p.r - q.r).max(0.0)
+            }
+            (true, false) => wall(b, &circles[a]),
+            (false, true) => wall(a, &circles[b]),
+            (false, false) => WIDTH,
+        }
+    };
+    // Minimax distances from the bottom wall (dense graph: the O(n^2) form of Dijkstra).
+    let mut best = vec![f64::INFINITY; n + 2];
+    let mut done = vec![false; n + 2];
+    best[n] = 0.0;
+    for _ in 0..n + 2 {
+        let Some(u) = (0..n + 2)
+            .filter(|&v| !done[v])
+            .min_by(|&a, &b| best[a].total_cmp(&best[b]))
+        else {
+            break;
+        };
+        done[u] = true;
+        if u == n + 1 {
+            break;
+        }
+        for v in 0..n + 2 {
+            if !done[v] {
+                best[v] = best[v].min(best[u].max(gap(u, v)));
+            }
+        }
+    }
+    best[n + 1]
+}
+
+/// The narrowest passage ([`narrowest_passage`]) of the environment named `name`
+/// (`dynamic/nCC-lL-tT.TT`, as [`environment`] names them), or `None` for another name.
+pub fn passage_of(name: &str) -> Option<f64> {
+    let rest = name.strip_prefix("dynamic/n")?;
+    let (count, rest) = rest.split_once("-l")?;
+    let (layout, _) = rest.split_once("-t")?;
+    let (count, layout) = (count.parse().ok()?, layout.parse().ok()?);
+    if !COUNTS.contains(&count) || layout >= LAYOUTS {
+        return None;
+    }
+    Some(narrowest_passage(&environment(count, layout, 1.0).circles))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn narrowest_passage_of_known_layouts() {
+        let c = |x, y, r| Circle { x, y, r };
+        // An empty corridor is its width.
+        assert_eq!(narrowest_passage(&[]), WIDTH);
+        // One obstacle in the middle: the wider side, 4 m.
+        assert!((narrowest_passage(&[c(10.0, 5.0, 1.0)]) - 4.0).abs() < 1e-12);
+        // A wall of three touching obstacles leaves 1 m and 2 m at the sides, 0 between.
+        let wall = [c(5.0, 2.0, 1.0), c(5.0, 4.0, 1.0), c(5.0, 6.0, 1.0)];
+        assert!((narrowest_passage(&wall) - 3.0).abs() < 1e-12);
+        // Closing the top side leaves the 1 m bottom gap.
+        let mut closed = wall.to_vec();
+        closed.push(c(5.0, 8.5, 1.5));
+        assert!((narrowest_passage(&closed) - 1.0).abs() < 1e-12);
+        // Two staggered barriers: the passage is the narrower barrier's widest gap.
+        let two = [
+            c(5.0, 1.0, 1.0),
+            c(5.0, 5.6, 3.0), // gap to the first: 0.6, to the top: 1.4
+            c(15.0, 9.0, 1.0),
+            c(15.0, 4.5, 3.0), // gap to the third: 0.5, to the bottom: 1.5
+        ];
+        assert!((narrowest_passage(&two) - 1.4).abs() < 1e-9);
+        // Named environments.
+        let e = environment(30, 8, 0.5);
+        assert_eq!(passage_of(&e.name), Some(narrowest_passage(&e.circles)));
+        assert_eq!(passage_of("dynamic/n31-l0-t1.00"), None);
+        assert_eq!(passage_of("barn/007"), None);
+    }
 
     #[test]
     fn layouts_are_seeded_and_clear_of_start_and_goal() {
