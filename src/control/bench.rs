@@ -146,6 +146,9 @@ pub struct BenchReport {
     pub fused: bool,
     /// Noise generator.
     pub noise_rng: NoiseRng,
+    /// Whether the noise was drawn inside the fused rollout (ARS on the AES kernels): its
+    /// time is then part of `parts.rollout_cost` and `parts.noise` is 0.
+    pub noise_in_rollout: bool,
     /// The CU bank's source (`None` for the other controllers).
     pub bank: Option<String>,
     /// How the CU candidates were drawn (`None` for the other controllers).
@@ -382,6 +385,17 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
         simd: level.name().to_string(),
         fused: level != SimdLevel::Reference && cost.lanes().is_some(),
         noise_rng: spec.noise_rng,
+        // The fast path: J, Gaussian noise (MPPI, CU-MPPI), a counter-based generator.
+        noise_in_rollout: level != SimdLevel::Reference
+            && cost.lanes().is_some()
+            && matches!(
+                spec.controller,
+                ControllerKind::Mppi | ControllerKind::CuMppi
+            )
+            && spec
+                .noise_rng
+                .counter()
+                .is_some_and(|g| crate::control::fast::noise_fused(g, level)),
         bank: cu.then(|| bank_name(&spec.bank)),
         draw: cu.then_some(spec.draw),
         // As the controller reported it (CU variants only).

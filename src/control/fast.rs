@@ -81,56 +81,90 @@ pub fn available(level: SimdLevel) -> bool {
 /// # Panics
 /// If AVX2 + FMA are not available (check [`available`]).
 // Off x86-64 the arguments are unused: the function only panics there.
-pub fn philox_normals_fast(seed: u64, block: u64, stream: u32, out: &mut [f32]) {
-    counter_normals_fast(CounterRng::Philox, seed, block, stream, out)
-}
-
-/// Fill `out` with the same unit normals as [`crate::sampler::noise::counter_normals`] with
-/// `gen` (same words; the transform uses FMA, so values agree to about 1e-6 relative): the
-/// AVX2 kernels, with VAES or AES-NI for ARS (the reference's AES rounds where the CPU has
-/// neither).
-///
-/// # Panics
-/// If AVX2 + FMA are not available (check [`available`]).
 #[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
-pub fn counter_normals_fast(gen: CounterRng, seed: u64, block: u64, stream: u32, out: &mut [f32]) {
+pub fn philox_normals_fast(seed: u64, block: u64, stream: u32, out: &mut [f32]) {
     assert!(
         available(SimdLevel::Avx2),
-        "counter_normals_fast needs AVX2 + FMA"
+        "philox_normals_fast needs AVX2 + FMA"
     );
     assert!(out.len() <= 4 * u32::MAX as usize);
     #[cfg(target_arch = "x86_64")]
-    match gen {
-        CounterRng::Philox => {
-            // SAFETY: AVX2 and FMA were detected above.
-            unsafe { avx2::philox_fill([seed as u32, (seed >> 32) as u32], block, stream, out) }
-        }
-        CounterRng::Ars => {
-            let key = crate::sampler::noise::ars_key(seed);
-            if std::arch::is_x86_feature_detected!("aes") {
-                if std::arch::is_x86_feature_detected!("vaes") {
-                    // SAFETY: AVX2, FMA, AES and VAES were detected.
-                    unsafe { avx2::ars_fill_vaes(key, block, stream, out) }
-                } else {
-                    // SAFETY: AVX2, FMA and AES were detected.
-                    unsafe { avx2::ars_fill_aesni(key, block, stream, out) }
-                }
-            } else {
-                crate::sampler::noise::counter_normals(
-                    gen,
-                    SimdLevel::Avx2,
-                    seed,
-                    block,
-                    stream,
-                    out,
-                )
-            }
-        }
+    // SAFETY: AVX2 and FMA were detected above.
+    unsafe {
+        avx2::philox_fill([seed as u32, (seed >> 32) as u32], block, stream, out)
     }
 }
 
-/// Run one batch of the fast path on `r`: unit Philox normals into its noise buffer (not
-/// scaled by the std), the fused rollout + J into its evaluations, and the lane-major
+/// Whether the fast path draws ARS with its own AES kernels on this CPU at `level` (AVX2, FMA
+/// and AES; else ARS comes from the reference [`crate::sampler::noise::ars_rows`]).
+pub fn ars_available(level: SimdLevel) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        available(level) && std::arch::is_x86_feature_detected!("aes")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = level;
+        false
+    }
+}
+
+/// Fill `out` (samples of `row` entries, sample-major) with the same unit normals as
+/// [`crate::sampler::noise::counter_normals`] with ARS, from the fused rollout's AES kernel
+/// (values agree to about 1e-6 relative: FMA).
+///
+/// # Panics
+/// If [`ars_available`] is false at the AVX2 level, or `out.len()` is not a multiple of `row`.
+#[cfg_attr(not(target_arch = "x86_64"), allow(unused_variables))]
+pub fn ars_normals_fast(seed: u64, block: u64, stream: u32, row: usize, out: &mut [f32]) {
+    assert!(
+        ars_available(SimdLevel::Avx2),
+        "ars_normals_fast needs AVX2, FMA and AES"
+    );
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: AVX2, FMA and AES were detected above.
+    unsafe {
+        avx2::ars_rows_fast(
+            crate::sampler::noise::ars_key(seed),
+            block,
+            stream,
+            row,
+            out,
+        )
+    }
+}
+
+/// The unit normals a fast batch used (`k` samples of `row` entries, sample-major, blocks of
+/// [`SAMPLE_BLOCK`]), drawn again from `gen` and the batch's `seed`: what [`replay_states`]
+/// needs when the fused rollout drew ARS per group and wrote no noise buffer.
+pub fn redraw_normals(gen: CounterRng, seed: u64, k: usize, row: usize) -> Vec<f32> {
+    let mut z = vec![0f32; k * row];
+    if row == 0 {
+        return z;
+    }
+    for (b, chunk) in z.chunks_mut(SAMPLE_BLOCK * row).enumerate() {
+        crate::sampler::noise::counter_normals(
+            gen,
+            SimdLevel::Scalar,
+            seed,
+            b as u64,
+            0,
+            row,
+            chunk,
+        );
+    }
+    z
+}
+
+/// Whether a fast batch with generator `gen` at `level` draws its noise inside the rollout
+/// (ARS with the AES kernels) and so leaves the noise buffer unwritten.
+pub fn noise_fused(gen: CounterRng, level: SimdLevel) -> bool {
+    gen == CounterRng::Ars && ars_available(level)
+}
+
+/// Run one batch of the fast path on `r`: unit normals into its noise buffer (not scaled by
+/// the std; left unwritten when ARS is drawn inside the rollout, see [`noise_fused`] and
+/// [`redraw_normals`]), the fused rollout + J into its evaluations, and the lane-major
 /// deviations the update reads into `dev`. Neither its controls nor its states are written:
 /// the step does not need them, and [`replay_states`] rebuilds the states from the noise when
 /// they are asked for (writing 5 x (T + 1) floats per sample from the hot loop cost about a
@@ -144,12 +178,15 @@ pub fn run(r: &mut Rollouts, p: &FastBatch<'_>, dev: &mut Vec<f32>) {
     r.run_lane_major(GROUP, dev, &|b, z, d, e| run_block(p, b, z, d, e));
 }
 
-/// One block: the unit normals into `z` (`n * T * dims`, sample-major), then the fused
-/// rollout + J of its `n` samples; writes `dev` (lane-major deviations used by the update,
+/// One block: the unit normals into `z` (`n * T * dims`, sample-major; with ARS on the AES
+/// kernels they are drawn per group inside the rollout instead, and `z` is not written), then
+/// the fused rollout + J of its `n` samples; writes `dev` (lane-major deviations used by the update,
 /// `ceil(n / 8) * T * dims * 8`) and `evals`. Returns the ns spent in the noise.
 ///
 /// # Panics
 /// If a buffer is too small.
+// On x86-64 the AVX2 block returns early; elsewhere the portable one always runs.
+#[cfg_attr(target_arch = "x86_64", allow(clippy::needless_return))]
 pub fn run_block(
     p: &FastBatch<'_>,
     block: usize,
@@ -174,24 +211,61 @@ pub fn run_block(
             p.seed,
             block as u64,
             0,
+            row,
             &mut z[..n * row],
         );
         let noise_ns = t0.elapsed().as_nanos() as u64;
         portable::rollout_block(p, zero, &z[..n * row], dev, evals);
         return noise_ns;
     }
-    counter_normals_fast(p.rng, p.seed, block as u64, 0, &mut z[..n * row]);
-    let noise_ns = t0.elapsed().as_nanos() as u64;
     #[cfg(target_arch = "x86_64")]
-    // SAFETY: as above.
-    unsafe {
-        with_lane_model!(
-            model_code(&p.model.vehicle),
-            short_trig(p.model),
-            avx2::rollout_block(p, zero, z, dev, evals)
-        )
+    {
+        let keys = noise_fused(p.rng, p.level).then(|| {
+            // SAFETY: AVX2 was detected (`available`).
+            unsafe { avx2::ArsKeys::new(crate::sampler::noise::ars_key(p.seed)) }
+        });
+        let normals = if let Some(keys) = &keys {
+            // ARS is drawn per group inside the rollout: no noise buffer, no transpose (its
+            // time is part of the rollout's).
+            avx2::Normals::Ars {
+                keys,
+                words: [block as u32, (block >> 32) as u32, 0],
+                vaes: std::arch::is_x86_feature_detected!("vaes"),
+            }
+        } else {
+            match p.rng {
+                CounterRng::Philox => {
+                    // SAFETY: AVX2 and FMA were detected (`available`); the sizes were checked.
+                    unsafe {
+                        let key = [p.seed as u32, (p.seed >> 32) as u32];
+                        avx2::philox_fill(key, block as u64, 0, &mut z[..n * row]);
+                    }
+                }
+                CounterRng::Ars => crate::sampler::noise::counter_normals(
+                    p.rng,
+                    SimdLevel::Avx2,
+                    p.seed,
+                    block as u64,
+                    0,
+                    row,
+                    &mut z[..n * row],
+                ),
+            }
+            avx2::Normals::Buffer(z)
+        };
+        let noise_ns = t0.elapsed().as_nanos() as u64;
+        // SAFETY: as above.
+        unsafe {
+            with_lane_model!(
+                model_code(&p.model.vehicle),
+                short_trig(p.model),
+                avx2::rollout_block(p, zero, &normals, dev, evals)
+            )
+        }
+        return noise_ns;
     }
-    noise_ns
+    #[cfg(not(target_arch = "x86_64"))]
+    unreachable!("the AVX2 kernels are only available on x86-64");
 }
 
 /// The states of the samples of a fast batch (what [`run`] leaves unwritten), rebuilt from
@@ -706,103 +780,156 @@ pub mod avx2 {
         }
     }
 
-    /// The 64 normals of two groups of eight ARS counters (`ctr`: counters `2p, 2p + 1` of
-    /// group 0 in vector `p`, of group 1 in `4 + p`; `[word 0, block lo, block hi, stream]`
-    /// each), counter-major as [`emit32`], into `out` (64 floats).
+    /// ARS's unit normals of group `g` (eight samples) of a block, lane-major into `zt`
+    /// (`zt[j]` = entry `j` of the eight samples), as [`crate::sampler::noise::ars_rows`]
+    /// lays them out: entry pair `p` from the four counters `4 (g ceil(row / 2) + p) + 0..4`
+    /// (`words`: block lo, block hi, stream), two per vector, four pairs' AES chains in
+    /// flight; each pair's vectors split into even and odd words give the Box-Muller inputs
+    /// in [`crate::sampler::noise::ARS_LANE`] order.
     ///
     /// # Safety
-    /// AVX2, FMA and AES; VAES when `V`; `out` holds 64 floats.
+    /// AVX2, FMA and AES; VAES when `V`; `zt` holds `row` vectors.
     #[inline(always)]
-    unsafe fn ars_emit64<const V: bool>(ctr: [I; 8], keys: &ArsKeys, out: *mut f32) {
-        let mut v: [I; 8] = std::array::from_fn(|p| _mm256_xor_si256(ctr[p], keys.0[0]));
-        for k in &keys.0[1..ARS_ROUNDS] {
+    unsafe fn ars_group_body<const V: bool>(
+        keys: &ArsKeys,
+        words: [u32; 3],
+        g: usize,
+        row: usize,
+        zt: &mut [F],
+    ) {
+        debug_assert!(zt.len() >= row);
+        let half = row.div_ceil(2);
+        let [b0, b1, st] = words.map(|w| w as i32);
+        let c0 = (4 * g * half) as i32;
+        let mut a = _mm256_setr_epi32(c0, b0, b1, st, c0 + 1, b0, b1, st);
+        let step = _mm256_setr_epi32(4, 0, 0, 0, 4, 0, 0, 0);
+        let two = _mm256_setr_epi32(2, 0, 0, 0, 2, 0, 0, 0);
+        let mut p = 0;
+        while p < half {
+            let m = 4.min(half - p);
+            // Counters 4 (g half + p + q) + (0, 1) in v[2 q], + (2, 3) in v[2 q + 1].
+            let mut v = [_mm256_setzero_si256(); 8];
+            for q in 0..4 {
+                v[2 * q] = _mm256_xor_si256(a, keys.0[0]);
+                v[2 * q + 1] = _mm256_xor_si256(_mm256_add_epi32(a, two), keys.0[0]);
+                a = _mm256_add_epi32(a, step);
+            }
+            for k in &keys.0[1..ARS_ROUNDS] {
+                for x in v.iter_mut() {
+                    // SAFETY: the caller's contract.
+                    *x = unsafe { aes_round::<V, false>(*x, *k) };
+                }
+            }
             for x in v.iter_mut() {
-                // SAFETY: the caller's contract.
-                *x = unsafe { aes_round::<V, false>(*x, *k) };
+                // SAFETY: as above.
+                *x = unsafe { aes_round::<V, true>(*x, keys.0[ARS_ROUNDS]) };
             }
-        }
-        for x in v.iter_mut() {
-            // SAFETY: as above.
-            *x = unsafe { aes_round::<V, true>(*x, keys.0[ARS_ROUNDS]) };
-        }
-        for q in 0..4 {
-            let (a, b) = (
-                _mm256_castsi256_ps(v[2 * q]),
-                _mm256_castsi256_ps(v[2 * q + 1]),
-            );
-            // Words 0 and 2 of each counter (radius and sign), then words 1 and 3 (angle):
-            // [c0 w0, c0 w2, c2 w0, c2 w2 | c1 w0, c1 w2, c3 w0, c3 w2] for vectors (c0 c1),
-            // (c2 c3).
-            let even = _mm256_castps_si256(_mm256_shuffle_ps::<0x88>(a, b));
-            let odd = _mm256_castps_si256(_mm256_shuffle_ps::<0xDD>(a, b));
-            // SAFETY: AVX2 + FMA (the caller's contract).
-            let (zc, zs) = unsafe { box_muller(even, odd) };
-            // [c0 z0..z3 | c1 z0..z3] and [c2 z0..z3 | c3 z0..z3].
-            // SAFETY: `out` holds 64 floats.
-            unsafe {
-                _mm256_storeu_ps(out.add(16 * q), _mm256_unpacklo_ps(zc, zs));
-                _mm256_storeu_ps(out.add(16 * q + 8), _mm256_unpackhi_ps(zc, zs));
+            for q in 0..m {
+                let (x, y) = (
+                    _mm256_castsi256_ps(v[2 * q]),
+                    _mm256_castsi256_ps(v[2 * q + 1]),
+                );
+                let even = _mm256_castps_si256(_mm256_shuffle_ps::<0x88>(x, y));
+                let odd = _mm256_castps_si256(_mm256_shuffle_ps::<0xDD>(x, y));
+                // SAFETY: AVX2 + FMA (the caller's contract).
+                let (zc, zs) = unsafe { box_muller(even, odd) };
+                let j = 2 * (p + q);
+                zt[j] = zc;
+                if j + 1 < row {
+                    zt[j + 1] = zs;
+                }
             }
+            // The unused counters of a last, partial chunk are never read again.
+            p += m;
         }
     }
 
-    /// The normals of [`crate::sampler::noise::counter_normals`] with ARS.
+    /// [`ars_group_body`] with VAES.
     ///
     /// # Safety
-    /// AVX2, FMA and AES; VAES when `V`.
-    #[inline(always)]
-    unsafe fn ars_fill_body<const V: bool>(
+    /// The CPU must have AVX2, FMA, AES and VAES; `zt` holds `row` vectors.
+    #[target_feature(enable = "avx2,fma,aes,vaes")]
+    pub unsafe fn ars_group_vaes(
+        keys: &ArsKeys,
+        words: [u32; 3],
+        g: usize,
+        row: usize,
+        zt: &mut [F],
+    ) {
+        // SAFETY: the features are enabled; the rest is the caller's contract.
+        unsafe { ars_group_body::<true>(keys, words, g, row, zt) }
+    }
+
+    /// [`ars_group_body`] with 128-bit AES-NI.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2, FMA and AES; `zt` holds `row` vectors.
+    #[target_feature(enable = "avx2,fma,aes")]
+    pub unsafe fn ars_group_aesni(
+        keys: &ArsKeys,
+        words: [u32; 3],
+        g: usize,
+        row: usize,
+        zt: &mut [F],
+    ) {
+        // SAFETY: the features are enabled; the rest is the caller's contract.
+        unsafe { ars_group_body::<false>(keys, words, g, row, zt) }
+    }
+
+    /// Where the fused rollout reads each group's unit normals from.
+    pub enum Normals<'a> {
+        /// A sample-major block (Philox, or ARS drawn by the reference), transposed per group.
+        Buffer(&'a [f32]),
+        /// Drawn per group from ARS ([`ars_group_vaes`] when `vaes`, else
+        /// [`ars_group_aesni`]); block lo, block hi and stream in `words`.
+        Ars {
+            /// The round keys.
+            keys: &'a ArsKeys,
+            /// Counter words 1-3.
+            words: [u32; 3],
+            /// Whether the CPU has VAES.
+            vaes: bool,
+        },
+    }
+
+    /// The ARS normals of `n` samples of `row` entries (a block), sample-major into `out`
+    /// (`n * row`), from the fused rollout's kernel: the same values as
+    /// [`crate::sampler::noise::ars_rows`] to about 1e-6 relative (FMA).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2, FMA and AES ([`super::ars_available`]).
+    #[target_feature(enable = "avx2,fma,aes")]
+    pub unsafe fn ars_rows_fast(
         key: [u32; 4],
         block: u64,
         stream: u32,
+        row: usize,
         out: &mut [f32],
     ) {
-        let (b0, b1) = (block as i32, (block >> 32) as i32);
-        // SAFETY: AVX2 (the caller's contract).
-        let keys = unsafe { ArsKeys::new(key) };
-        let s = stream as i32;
-        let base = _mm256_setr_epi32(0, b0, b1, s, 1, b0, b1, s);
-        let two = _mm256_setr_epi32(2, 0, 0, 0, 2, 0, 0, 0);
-        let mut next = base;
-        let mut counters = || {
-            std::array::from_fn(|_| {
-                let c = next;
-                next = _mm256_add_epi32(next, two);
-                c
-            })
-        };
-        let mut pairs = out.chunks_exact_mut(8 * GROUP);
-        for pair in &mut pairs {
-            // SAFETY: the caller's contract; the chunk holds 64 floats.
-            unsafe { ars_emit64::<V>(counters(), &keys, pair.as_mut_ptr()) };
+        assert!(row > 0 && out.len().is_multiple_of(row));
+        let n = out.len() / row;
+        let keys = ArsKeys::new(key);
+        let words = [block as u32, (block >> 32) as u32, stream];
+        let vaes = std::arch::is_x86_feature_detected!("vaes");
+        let mut zt = vec![set(0.0); row];
+        for g in 0..n.div_ceil(GROUP) {
+            // SAFETY: AVX2, FMA, AES (the contract) and VAES where detected; zt holds row.
+            unsafe {
+                if vaes {
+                    ars_group_vaes(&keys, words, g, row, &mut zt);
+                } else {
+                    ars_group_aesni(&keys, words, g, row, &mut zt);
+                }
+            }
+            for (j, z) in zt.iter().enumerate() {
+                let mut lanes = [0f32; GROUP];
+                // SAFETY: the array holds eight floats.
+                unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), *z) };
+                for (l, v) in lanes.iter().enumerate().take(GROUP.min(n - GROUP * g)) {
+                    out[(GROUP * g + l) * row + j] = *v;
+                }
+            }
         }
-        let rest = pairs.into_remainder();
-        if !rest.is_empty() {
-            let mut z = [0f32; 8 * GROUP];
-            // SAFETY: as above.
-            unsafe { ars_emit64::<V>(counters(), &keys, z.as_mut_ptr()) };
-            rest.copy_from_slice(&z[..rest.len()]);
-        }
-    }
-
-    /// [`ars_fill_body`] with VAES.
-    ///
-    /// # Safety
-    /// The CPU must have AVX2, FMA, AES and VAES.
-    #[target_feature(enable = "avx2,fma,aes,vaes")]
-    pub unsafe fn ars_fill_vaes(key: [u32; 4], block: u64, stream: u32, out: &mut [f32]) {
-        // SAFETY: the features are enabled.
-        unsafe { ars_fill_body::<true>(key, block, stream, out) }
-    }
-
-    /// [`ars_fill_body`] with 128-bit AES-NI.
-    ///
-    /// # Safety
-    /// The CPU must have AVX2, FMA and AES.
-    #[target_feature(enable = "avx2,fma,aes")]
-    pub unsafe fn ars_fill_aesni(key: [u32; 4], block: u64, stream: u32, out: &mut [f32]) {
-        // SAFETY: the features are enabled.
-        unsafe { ars_fill_body::<false>(key, block, stream, out) }
     }
 
     /// The normals of [`super::philox_normals_fast`].
@@ -1554,7 +1681,7 @@ pub mod avx2 {
     pub unsafe fn rollout_block<const M: u8, const S: bool>(
         p: &FastBatch<'_>,
         zero_first: bool,
-        z: &[f32],
+        normals: &Normals<'_>,
         dev: &mut [f32],
         evals: &mut [Eval],
     ) {
@@ -1575,8 +1702,22 @@ pub mod avx2 {
         while g * GROUP < n {
             let (lanes, zmask) = group_lanes(g, n, zero_first);
             let db = &mut dev[g * row * GROUP..(g + 1) * row * GROUP];
-            // SAFETY: z holds n * row floats and g * 8 + lanes <= n (checked by run_block).
-            unsafe { lane_major(&z[g * GROUP * row..], row, lanes, &mut zt) };
+            match normals {
+                // SAFETY: z holds n * row floats and g * 8 + lanes <= n (checked by
+                // run_block).
+                Normals::Buffer(z) => unsafe {
+                    lane_major(&z[g * GROUP * row..], row, lanes, &mut zt)
+                },
+                // SAFETY: `Normals::Ars` is only made where AVX2, FMA and AES (and VAES when
+                // `vaes`) were detected; zt holds row vectors.
+                Normals::Ars { keys, words, vaes } => unsafe {
+                    if *vaes {
+                        ars_group_vaes(keys, *words, g, row, &mut zt)
+                    } else {
+                        ars_group_aesni(keys, *words, g, row, &mut zt)
+                    }
+                },
+            }
             // SAFETY: uf and db hold row entries (checked by run_block).
             unsafe { group_terms::<M, S, true>(&d, &zt, zmask, db, &mut terms) };
             // Pass 2: the state recurrence and J.
@@ -1818,45 +1959,59 @@ mod tests {
 
     #[test]
     fn fast_normals_match_the_counter_streams() {
-        use crate::sampler::noise::counter_normals;
+        use crate::sampler::noise::{counter_normals, philox_normals};
         if !available(SimdLevel::Avx2) {
             return;
         }
-        for gen in [CounterRng::Philox, CounterRng::Ars] {
-            // Partial groups and pairs of groups (ARS draws 16 counters at a time).
-            for n in [0usize, 3, 32, 63, 64, 65, 100, 3840] {
-                let mut a = vec![0f32; n];
-                let mut b = vec![0f32; n];
-                counter_normals(gen, SimdLevel::Scalar, 42, 7, 1, &mut a);
-                counter_normals_fast(gen, 42, 7, 1, &mut b);
-                for (x, y) in a.iter().zip(&b) {
-                    assert!((x - y).abs() <= 2e-6 * x.abs().max(1.0), "{gen:?} {x} {y}");
-                }
+        for n in [0usize, 3, 32, 100, 3840] {
+            let mut a = vec![0f32; n];
+            let mut b = vec![0f32; n];
+            philox_normals(SimdLevel::Scalar, 42, 7, 1, &mut a);
+            philox_normals_fast(42, 7, 1, &mut b);
+            for (x, y) in a.iter().zip(&b) {
+                assert!((x - y).abs() <= 2e-6 * x.abs().max(1.0), "{x} {y}");
             }
-            let mut c = vec![0f32; 3840];
-            let mut d = vec![0f32; 3840];
-            counter_normals_fast(gen, 42, 7, 1, &mut c);
-            counter_normals_fast(gen, 42, 7, 1, &mut d);
-            assert_eq!(c, d);
+        }
+        let mut c = vec![0f32; 3840];
+        let mut d = vec![0f32; 3840];
+        philox_normals_fast(42, 7, 1, &mut c);
+        philox_normals_fast(42, 7, 1, &mut d);
+        assert_eq!(c, d);
+        if !ars_available(SimdLevel::Avx2) {
+            return;
+        }
+        // ARS: partial groups, odd rows, several chunks of four entry pairs.
+        for (n, row) in [(1usize, 1usize), (7, 15), (8, 16), (19, 30), (256, 21)] {
+            let mut a = vec![0f32; n * row];
+            let mut b = vec![0f32; n * row];
+            counter_normals(CounterRng::Ars, SimdLevel::Scalar, 42, 7, 1, row, &mut a);
+            ars_normals_fast(42, 7, 1, row, &mut b);
+            for (x, y) in a.iter().zip(&b) {
+                assert!(
+                    (x - y).abs() <= 2e-6 * x.abs().max(1.0),
+                    "ARS {n} x {row}: {x} {y}"
+                );
+            }
         }
         // The 128-bit AES-NI kernel gives what the VAES one gives.
-        if std::arch::is_x86_feature_detected!("aes") && std::arch::is_x86_feature_detected!("vaes")
-        {
-            let key = crate::sampler::noise::ars_key(42);
-            let mut c = vec![0f32; 1000];
-            let mut d = vec![0f32; 1000];
+        if std::arch::is_x86_feature_detected!("vaes") {
             // SAFETY: AVX2, FMA, AES and VAES were detected.
             unsafe {
-                avx2::ars_fill_vaes(key, 7, 1, &mut c);
-                avx2::ars_fill_aesni(key, 7, 1, &mut d);
+                let keys = avx2::ArsKeys::new(crate::sampler::noise::ars_key(42));
+                let mut c = vec![std::arch::x86_64::_mm256_setzero_ps(); 21];
+                let mut d = c.clone();
+                for g in [0, 5] {
+                    avx2::ars_group_vaes(&keys, [7, 0, 1], g, 21, &mut c);
+                    avx2::ars_group_aesni(&keys, [7, 0, 1], g, 21, &mut d);
+                    let bits = |v: &[avx2::F]| {
+                        v.iter()
+                            .flat_map(|x| std::mem::transmute::<avx2::F, [u32; 8]>(*x))
+                            .collect::<Vec<u32>>()
+                    };
+                    assert_eq!(bits(&c), bits(&d));
+                }
             }
-            assert_eq!(c, d);
         }
-        let mut e = vec![0f32; 100];
-        philox_normals_fast(42, 7, 1, &mut e);
-        let mut f = vec![0f32; 100];
-        counter_normals_fast(CounterRng::Philox, 42, 7, 1, &mut f);
-        assert_eq!(e, f);
     }
 
     /// Every lane model twice: with limits the short sine and cosine series covers (the
@@ -2032,9 +2187,7 @@ mod tests {
                         let mut states = TrajBuffer::new(n, t_n);
                         let mut evals = vec![Eval::default(); n];
                         run_block(&p, block, &mut z, &mut dev, &mut evals);
-                        // The block writes no states; they are replayed from its noise.
-                        replay_states(level, &m, x0, &uf, sigma, block == 0, &z, &mut states);
-                        // The reference.
+                        // The reference normals.
                         let mut zr = vec![0f32; n * row];
                         crate::sampler::noise::counter_normals(
                             rng,
@@ -2042,8 +2195,14 @@ mod tests {
                             11,
                             block as u64,
                             0,
+                            row,
                             &mut zr,
                         );
+                        // The block writes no states; they are replayed from its noise (drawn
+                        // again when ARS was drawn inside the rollout: the deviations below
+                        // check those normals).
+                        let zin = if noise_fused(rng, level) { &zr } else { &z };
+                        replay_states(level, &m, x0, &uf, sigma, block == 0, zin, &mut states);
                         let mut ctl = vec![0f32; n * row];
                         for i in 0..n {
                             for j in 0..row {

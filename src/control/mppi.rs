@@ -32,6 +32,17 @@ pub struct SolveInfo {
     pub noise_ns: u64,
 }
 
+/// What [`MppiCore::sample_states`] needs to replay the last fast batch's sample states: its
+/// start, noise std and SIMD level, and the generator and seed to draw its normals again
+/// when they were drawn inside the rollout (ARS) rather than into the noise buffer.
+#[derive(Debug, Clone, Copy)]
+struct FastBatchInfo {
+    x0: State,
+    sigma: [f32; 2],
+    level: crate::simd::SimdLevel,
+    redraw: Option<(crate::sampler::noise::CounterRng, u64)>,
+}
+
 /// The MPPI stage: sample around `u`, roll out, weight, update `u` in place.
 #[derive(Debug, Clone)]
 pub struct MppiCore {
@@ -74,7 +85,7 @@ pub struct MppiCore {
     costs32: Vec<f32>,
     /// Start state and noise std of the last batch when it ran on the fast path, which does
     /// not write the sample states ([`MppiCore::sample_states`] replays them on demand).
-    fast_batch: Option<(State, [f32; 2], crate::simd::SimdLevel)>,
+    fast_batch: Option<FastBatchInfo>,
     /// The replayed sample states of the last fast batch.
     replayed: OnceLock<TrajBuffer>,
 }
@@ -141,16 +152,20 @@ impl MppiCore {
     pub fn sample_states(&self) -> &TrajBuffer {
         match self.fast_batch {
             None => &self.rollouts.states,
-            Some((x0, sigma, level)) => self.replayed.get_or_init(|| {
+            Some(f) => self.replayed.get_or_init(|| {
                 let mut b = TrajBuffer::new(self.samples, self.steps());
+                // ARS drawn inside the rollout left no noise buffer: draw it again.
+                let redrawn = f.redraw.map(|(gen, seed)| {
+                    fast::redraw_normals(gen, seed, self.samples, self.steps() * self.dims)
+                });
                 fast::replay_states(
-                    level,
+                    f.level,
                     &self.model,
-                    x0,
+                    f.x0,
                     &self.uf,
-                    sigma,
+                    f.sigma,
                     self.zero_noise_sample,
-                    &self.rollouts.noise,
+                    redrawn.as_deref().unwrap_or(&self.rollouts.noise),
                     &mut b,
                 );
                 b
@@ -229,7 +244,12 @@ impl MppiCore {
                     level,
                 };
                 fast::run(&mut self.rollouts, &p, &mut self.dev);
-                self.fast_batch = Some((*x0, p.sigma, level));
+                self.fast_batch = Some(FastBatchInfo {
+                    x0: *x0,
+                    sigma: p.sigma,
+                    level,
+                    redraw: fast::noise_fused(rng, level).then_some((rng, s)),
+                });
                 let t1 = Instant::now();
                 let k = self.samples;
                 let evals = self.rollouts.evals();
@@ -290,9 +310,9 @@ impl MppiCore {
                         Some(gen) => {
                             // Block b's normals (stream 0), and for log-normal noise the
                             // multipliers' normals (stream 1) parked in `ctl` until combined.
-                            counter_normals(gen, level, s, b as u64, 0, eps);
+                            counter_normals(gen, level, s, b as u64, 0, row, eps);
                             if two {
-                                counter_normals(gen, level, s, b as u64, 1, ctl);
+                                counter_normals(gen, level, s, b as u64, 1, row, ctl);
                             }
                             for (i, (e, c)) in
                                 eps.chunks_mut(row).zip(ctl.chunks_mut(row)).enumerate()

@@ -338,65 +338,23 @@ pub fn box_muller(a: u32, b: u32) -> (f32, f32) {
 /// Counters per lane group of [`philox_normals`] (each gives four normals).
 const PHILOX_GROUP: usize = crate::simd::LANES;
 
-/// The words of one lane group's counters (`[first + l, b0, b1, stream]`, l < 16).
 #[inline(always)]
 #[allow(clippy::needless_range_loop)] // lane loops index several arrays in lock-step
-fn group_words(
-    gen: &CounterKeys,
-    first: u32,
-    b0: u32,
-    b1: u32,
-    stream: u32,
-) -> [[u32; PHILOX_GROUP]; 4] {
-    let mut w = [[0u32; PHILOX_GROUP]; 4];
-    match gen {
-        CounterKeys::Philox(key) => {
-            for l in 0..PHILOX_GROUP {
-                let r = philox4x32([first + l as u32, b0, b1, stream], *key);
-                for q in 0..4 {
-                    w[q][l] = r[q];
-                }
-            }
-        }
-        CounterKeys::Ars(keys) => {
-            for h in 0..PHILOX_GROUP / 8 {
-                let ctrs = std::array::from_fn(|l| [first + (8 * h + l) as u32, b0, b1, stream]);
-                let r = ars8(&ctrs, keys);
-                for l in 0..8 {
-                    for q in 0..4 {
-                        w[q][8 * h + l] = r[l][q];
-                    }
-                }
-            }
-        }
-    }
-    w
-}
-
-/// The words of one counter.
-fn counter_words(gen: &CounterKeys, ctr: [u32; 4]) -> [u32; 4] {
-    match gen {
-        CounterKeys::Philox(key) => philox4x32(ctr, *key),
-        CounterKeys::Ars(keys) => ars8(&[ctr; 8], keys)[0],
-    }
-}
-
-/// A counter-based generator with its key (ARS's round keys expanded).
-#[derive(Debug, Clone)]
-enum CounterKeys {
-    Philox([u32; 2]),
-    Ars(Vec<[u32; 4]>),
-}
-
-#[inline(always)]
-#[allow(clippy::needless_range_loop)] // lane loops index several arrays in lock-step
-fn counter_normals_body(gen: &CounterKeys, block: u64, stream: u32, out: &mut [f32]) {
+fn philox_normals_body(key: [u32; 2], block: u64, stream: u32, out: &mut [f32]) {
     let (b0, b1) = (block as u32, (block >> 32) as u32);
     let per_group = 4 * PHILOX_GROUP;
     let mut chunks = out.chunks_exact_mut(per_group);
     let mut g = 0u32;
     for chunk in &mut chunks {
-        let w = group_words(gen, g * PHILOX_GROUP as u32, b0, b1, stream);
+        let mut w = [[0u32; PHILOX_GROUP]; 4];
+        for l in 0..PHILOX_GROUP {
+            let ctr = [g * PHILOX_GROUP as u32 + l as u32, b0, b1, stream];
+            let r = philox4x32(ctr, key);
+            w[0][l] = r[0];
+            w[1][l] = r[1];
+            w[2][l] = r[2];
+            w[3][l] = r[3];
+        }
         let mut z = [[0f32; PHILOX_GROUP]; 4];
         for l in 0..PHILOX_GROUP {
             let (z0, z1) = box_muller(w[0][l], w[1][l]);
@@ -417,7 +375,7 @@ fn counter_normals_body(gen: &CounterKeys, block: u64, stream: u32, out: &mut [f
     let rest = chunks.into_remainder();
     let base = g * PHILOX_GROUP as u32;
     for (i, quad) in rest.chunks_mut(4).enumerate() {
-        let r = counter_words(gen, [base + i as u32, b0, b1, stream]);
+        let r = philox4x32([base + i as u32, b0, b1, stream], key);
         let (z0, z1) = box_muller(r[0], r[1]);
         let (z2, z3) = box_muller(r[2], r[3]);
         for (o, z) in quad.iter_mut().zip([z0, z1, z2, z3]) {
@@ -427,7 +385,7 @@ fn counter_normals_body(gen: &CounterKeys, block: u64, stream: u32, out: &mut [f
 }
 
 crate::simd_dispatch!(
-    fn counter_dispatch(gen: &CounterKeys, block: u64, stream: u32, out: &mut [f32]) => counter_normals_body
+    fn philox_dispatch(key: [u32; 2], block: u64, stream: u32, out: &mut [f32]) => philox_normals_body
 );
 
 /// Fill `out` with standard normals: entry `i` is a pure function of `(seed, block, stream,
@@ -446,31 +404,97 @@ pub fn philox_normals(
         out.len() <= 4 * u32::MAX as usize,
         "philox_normals: block too large"
     );
-    counter_normals(CounterRng::Philox, level, seed, block, stream, out);
+    philox_dispatch(
+        level,
+        [seed as u32, (seed >> 32) as u32],
+        block,
+        stream,
+        out,
+    );
 }
 
-/// Fill `out` with standard normals from the counter-based generator `gen`: entry `i` is a
-/// pure function of `(gen, seed, block, stream, i)` (counter `[i / 4, block, stream]`, the
-/// key from `seed`; counter `c`'s words `w0 w1` give entries `4c, 4c + 1` by [`box_muller`],
-/// `w2 w3` entries `4c + 2, 4c + 3`), the same on every SIMD level and for any split of the
-/// work. [`philox_normals`] is this with Philox.
+/// Where ARS's lane-major stream puts lane `l` of an 8-sample group: (counter offset, word
+/// pair) of the four counters of one entry pair. It is the order in which two AVX2 vectors of
+/// two counters each, split into their even and odd words, hold the pairs (see
+/// [`ars_rows`]).
+pub const ARS_LANE: [(usize, usize); 8] = [
+    (0, 0),
+    (0, 1),
+    (2, 0),
+    (2, 1),
+    (1, 0),
+    (1, 1),
+    (3, 0),
+    (3, 1),
+];
+
+/// ARS normals of one block of samples with `row` entries each, sample-major in `out`
+/// (`out.len() / row` samples): sample `i`'s entries `2 p` and `2 p + 1` come from the group
+/// `g = i / 8` and entry pair `p`, whose four counters are `[4 (g ceil(row / 2) + p) + c,
+/// block lo, block hi, stream]`, `c < 4`; lane `i % 8` takes the word pair [`ARS_LANE`] names
+/// and [`box_muller`] gives its cosine normal to entry `2 p` and its sine normal to `2 p + 1`.
+/// So eight samples' normals of an entry come from one pass of the AES rounds over four
+/// counters, in the lanes the fast path's rollout wants them, with no transpose.
+///
+/// # Panics
+/// If `row` is 0, `out.len()` is not a multiple of it, or the block is too large.
+pub fn ars_rows(keys: &[[u32; 4]], block: u64, stream: u32, row: usize, out: &mut [f32]) {
+    assert!(
+        row > 0 && out.len().is_multiple_of(row),
+        "ars_rows: bad row"
+    );
+    let n = out.len() / row;
+    let half = row.div_ceil(2);
+    assert!(
+        n.div_ceil(8) * half * 4 <= u32::MAX as usize,
+        "ars_rows: block too large"
+    );
+    let (b0, b1) = (block as u32, (block >> 32) as u32);
+    for g in 0..n.div_ceil(8) {
+        let lanes = 8.min(n - 8 * g);
+        // Two entry pairs (eight counters) per pass of the AES rounds.
+        for p0 in (0..half).step_by(2) {
+            let ctrs = std::array::from_fn(|q| {
+                [(4 * (g * half + p0 + q / 4) + q % 4) as u32, b0, b1, stream]
+            });
+            let w = ars8(&ctrs, keys);
+            for h in 0..2.min(half - p0) {
+                let j = 2 * (p0 + h);
+                for (l, &(c, pair)) in ARS_LANE.iter().enumerate().take(lanes) {
+                    let wc = w[4 * h + c];
+                    let (zc, zs) = box_muller(wc[2 * pair], wc[2 * pair + 1]);
+                    let o = &mut out[(8 * g + l) * row..(8 * g + l + 1) * row];
+                    o[j] = zc;
+                    if j + 1 < row {
+                        o[j + 1] = zs;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Fill `out` (samples of `row` entries, sample-major) with standard normals from the
+/// counter-based generator `gen`: Philox's stream is [`philox_normals`] (entry `i` from
+/// counter `i / 4`, whatever `row` is); ARS's is [`ars_rows`] (laid out for eight-sample
+/// groups). Either is a pure function of `(gen, seed, block, stream, row)` and the entry's
+/// place, the same on every SIMD level and thread count.
 pub fn counter_normals(
     gen: CounterRng,
     level: crate::simd::SimdLevel,
     seed: u64,
     block: u64,
     stream: u32,
+    row: usize,
     out: &mut [f32],
 ) {
-    assert!(
-        out.len() <= 4 * u32::MAX as usize,
-        "counter_normals: block too large"
-    );
-    let keys = match gen {
-        CounterRng::Philox => CounterKeys::Philox([seed as u32, (seed >> 32) as u32]),
-        CounterRng::Ars => CounterKeys::Ars(ars_round_keys(ars_key(seed), ARS_ROUNDS)),
-    };
-    counter_dispatch(level, &keys, block, stream, out);
+    match gen {
+        CounterRng::Philox => philox_normals(level, seed, block, stream, out),
+        CounterRng::Ars => {
+            let keys = ars_round_keys(ars_key(seed), ARS_ROUNDS);
+            ars_rows(&keys, block, stream, row, out)
+        }
+    }
 }
 
 /// Which log-normal parameterisation log-MPPI noise uses.
@@ -673,12 +697,6 @@ mod tests {
         assert!(ln_f32(1.0).abs() < 1e-7);
     }
 
-    fn normals(level: SimdLevel, seed: u64, block: u64, stream: u32, n: usize) -> Vec<f32> {
-        let mut v = vec![0.0; n];
-        philox_normals(level, seed, block, stream, &mut v);
-        v
-    }
-
     fn gen_normals(
         gen: CounterRng,
         level: SimdLevel,
@@ -687,8 +705,9 @@ mod tests {
         stream: u32,
         n: usize,
     ) -> Vec<f32> {
+        // Samples of 16 entries (`n` is a multiple of 16).
         let mut v = vec![0.0; n];
-        counter_normals(gen, level, seed, block, stream, &mut v);
+        counter_normals(gen, level, seed, block, stream, 16, &mut v);
         v
     }
 
@@ -778,25 +797,50 @@ mod tests {
         for gen in GENS {
             agree_on_every_level(gen);
         }
-        // philox_normals is counter_normals with Philox.
-        assert_eq!(
-            normals(SimdLevel::Scalar, 3, 1, 0, 99),
-            gen_normals(CounterRng::Philox, SimdLevel::Scalar, 3, 1, 0, 99)
-        );
     }
 
     fn agree_on_every_level(gen: CounterRng) {
         let normals =
             |level, seed, block, stream, n| gen_normals(gen, level, seed, block, stream, n);
-        let n = 1000; // not a multiple of the 64-sample group
+        // 63 samples of 16: not a multiple of Philox's 64-normal group or ARS's 8 samples.
+        let n = 1008;
         let reference = normals(SimdLevel::Scalar, 11, 5, 0, n);
         for level in SimdLevel::ALL {
             assert_eq!(normals(level, 11, 5, 0, n), reference, "{gen:?} {level:?}");
         }
-        // A prefix is the same samples (entry i depends on i only).
+        // A prefix of samples is the same samples (an entry depends on its place only).
         assert_eq!(
-            normals(SimdLevel::current(), 11, 5, 0, 77)[..],
-            reference[..77]
+            normals(SimdLevel::current(), 11, 5, 0, 80)[..],
+            reference[..80]
         );
+    }
+
+    #[test]
+    fn ars_rows_follow_their_layout() {
+        // Entries 2p, 2p + 1 of sample i are the Box-Muller pair ARS_LANE names of the four
+        // counters of group i / 8 and pair p; an odd row drops the last sine.
+        let keys = ars_round_keys(ars_key(5), ARS_ROUNDS);
+        for row in [1usize, 2, 7, 16] {
+            let n = 19;
+            let mut out = vec![0f32; n * row];
+            ars_rows(&keys, 3, 2, row, &mut out);
+            let half = row.div_ceil(2);
+            for i in 0..n {
+                for j in 0..row {
+                    let (g, p) = (i / 8, j / 2);
+                    let (c, pair) = ARS_LANE[i % 8];
+                    let w = ars4x32([(4 * (g * half + p) + c) as u32, 3, 0, 2], ars_key(5));
+                    let (zc, zs) = box_muller(w[2 * pair], w[2 * pair + 1]);
+                    let want = if j % 2 == 0 { zc } else { zs };
+                    assert_eq!(out[i * row + j], want, "row {row} sample {i} entry {j}");
+                }
+            }
+        }
+        // Philox ignores the row.
+        let mut a = vec![0f32; 60];
+        let mut b = vec![0f32; 60];
+        counter_normals(CounterRng::Philox, SimdLevel::Scalar, 1, 2, 0, 6, &mut a);
+        philox_normals(SimdLevel::Scalar, 1, 2, 0, &mut b);
+        assert_eq!(a, b);
     }
 }
