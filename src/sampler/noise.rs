@@ -438,17 +438,32 @@ pub const ARS_LANE: [(usize, usize); 8] = [
 ///
 /// # Panics
 /// If `row` is 0, `out.len()` is not a multiple of it, or the block is too large.
-pub fn ars_rows(keys: &[[u32; 4]], block: u64, stream: u32, row: usize, out: &mut [f32]) {
+pub fn ars_rows(
+    level: crate::simd::SimdLevel,
+    keys: &[[u32; 4]],
+    block: u64,
+    stream: u32,
+    row: usize,
+    out: &mut [f32],
+) {
     assert!(
         row > 0 && out.len().is_multiple_of(row),
         "ars_rows: bad row"
     );
     let n = out.len() / row;
-    let half = row.div_ceil(2);
     assert!(
-        n.div_ceil(8) * half * 4 <= u32::MAX as usize,
+        n.div_ceil(8) * row.div_ceil(2) * 4 <= u32::MAX as usize,
         "ars_rows: block too large"
     );
+    assert!(keys.len() >= 2, "ARS has at least one round");
+    ars_rows_dispatch(level, keys, block, stream, row, out);
+}
+
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // lane loops index several arrays in lock-step
+fn ars_rows_body(keys: &[[u32; 4]], block: u64, stream: u32, row: usize, out: &mut [f32]) {
+    let n = out.len() / row;
+    let half = row.div_ceil(2);
     let (b0, b1) = (block as u32, (block >> 32) as u32);
     for g in 0..n.div_ceil(8) {
         let lanes = 8.min(n - 8 * g);
@@ -459,20 +474,39 @@ pub fn ars_rows(keys: &[[u32; 4]], block: u64, stream: u32, row: usize, out: &mu
             });
             let w = ars8(&ctrs, keys);
             for h in 0..2.min(half - p0) {
+                let (mut a, mut b) = ([0u32; 8], [0u32; 8]);
+                for l in 0..8 {
+                    let (c, pair) = ARS_LANE[l];
+                    a[l] = w[4 * h + c][2 * pair];
+                    b[l] = w[4 * h + c][2 * pair + 1];
+                }
+                // A lane loop, vectorised at each SIMD level (the same f32 operations).
+                let (mut zc, mut zs) = ([0f32; 8], [0f32; 8]);
+                for l in 0..8 {
+                    (zc[l], zs[l]) = box_muller(a[l], b[l]);
+                }
                 let j = 2 * (p0 + h);
-                for (l, &(c, pair)) in ARS_LANE.iter().enumerate().take(lanes) {
-                    let wc = w[4 * h + c];
-                    let (zc, zs) = box_muller(wc[2 * pair], wc[2 * pair + 1]);
+                for l in 0..lanes {
                     let o = &mut out[(8 * g + l) * row..(8 * g + l + 1) * row];
-                    o[j] = zc;
+                    o[j] = zc[l];
                     if j + 1 < row {
-                        o[j + 1] = zs;
+                        o[j + 1] = zs[l];
                     }
                 }
             }
         }
     }
 }
+
+crate::simd_dispatch!(
+    fn ars_rows_dispatch(
+        keys: &[[u32; 4]],
+        block: u64,
+        stream: u32,
+        row: usize,
+        out: &mut [f32],
+    ) => ars_rows_body
+);
 
 /// Fill `out` (samples of `row` entries, sample-major) with standard normals from the
 /// counter-based generator `gen`: Philox's stream is [`philox_normals`] (entry `i` from
@@ -492,7 +526,7 @@ pub fn counter_normals(
         CounterRng::Philox => philox_normals(level, seed, block, stream, out),
         CounterRng::Ars => {
             let keys = ars_round_keys(ars_key(seed), ARS_ROUNDS);
-            ars_rows(&keys, block, stream, row, out)
+            ars_rows(level, &keys, block, stream, row, out)
         }
     }
 }
@@ -823,7 +857,7 @@ mod tests {
         for row in [1usize, 2, 7, 16] {
             let n = 19;
             let mut out = vec![0f32; n * row];
-            ars_rows(&keys, 3, 2, row, &mut out);
+            ars_rows(SimdLevel::Scalar, &keys, 3, 2, row, &mut out);
             let half = row.div_ceil(2);
             for i in 0..n {
                 for j in 0..row {
