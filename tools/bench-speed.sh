@@ -20,6 +20,7 @@ import json, sys
 r = json.load(sys.stdin)
 p = r["parts"]
 fused = " fused" if r["fused"] else ""
+fused += ", noise in rollout" if r.get("noise_in_rollout") else ""
 print("%-44s median %.3f ms  p99 %.3f ms  %.2f ns/sample-step (noise %.2f, rollout+cost %.2f, "
       "update %.2f, select %.2f)  simd %s%s, %s, %d thr, %d rollouts, bank %s" % (
           sys.argv[1], r["median_ms"], r["p99_ms"], r["ns_per_sample_step"], p["noise"],
