@@ -157,9 +157,10 @@ pub fn redraw_normals(gen: CounterRng, seed: u64, k: usize, row: usize) -> Vec<f
 }
 
 /// Whether a fast batch with generator `gen` at `level` draws its noise inside the rollout
-/// (ARS with the AES kernels) and so leaves the noise buffer unwritten.
+/// (ARS, with the AES kernels or on the portable path) and so leaves the noise buffer
+/// unwritten.
 pub fn noise_fused(gen: CounterRng, level: SimdLevel) -> bool {
-    gen == CounterRng::Ars && ars_available(level)
+    gen == CounterRng::Ars && runs(level) && (ars_available(level) || !available(level))
 }
 
 /// Run one batch of the fast path on `r`: unit normals into its noise buffer (not scaled by
@@ -205,17 +206,28 @@ pub fn run_block(
     let zero = p.zero_first && block == 0;
     let t0 = std::time::Instant::now();
     if !available(p.level) {
-        crate::sampler::noise::counter_normals(
-            p.rng,
-            SimdLevel::Scalar,
-            p.seed,
-            block as u64,
-            0,
-            row,
-            &mut z[..n * row],
-        );
+        let keys;
+        let normals = if p.rng == CounterRng::Ars {
+            // ARS drawn per group in the rollout's lane layout (no sample-major buffer).
+            keys = crate::sampler::noise::ars_round_keys(
+                crate::sampler::noise::ars_key(p.seed),
+                crate::sampler::noise::ARS_ROUNDS,
+            );
+            portable::Normals::Ars(&keys, block as u64)
+        } else {
+            crate::sampler::noise::counter_normals(
+                p.rng,
+                SimdLevel::Scalar,
+                p.seed,
+                block as u64,
+                0,
+                row,
+                &mut z[..n * row],
+            );
+            portable::Normals::Buffer(&z[..n * row])
+        };
         let noise_ns = t0.elapsed().as_nanos() as u64;
-        portable::rollout_block(p, zero, &z[..n * row], dev, evals);
+        portable::rollout_block(p, zero, normals, dev, evals);
         return noise_ns;
     }
     #[cfg(target_arch = "x86_64")]

@@ -460,39 +460,54 @@ pub fn ars_rows(
 }
 
 #[inline(always)]
-#[allow(clippy::needless_range_loop)] // lane loops index several arrays in lock-step
 fn ars_rows_body(keys: &[[u32; 4]], block: u64, stream: u32, row: usize, out: &mut [f32]) {
     let n = out.len() / row;
+    let mut zl = vec![[0f32; 8]; row];
+    for g in 0..n.div_ceil(8) {
+        ars_group_lanes(keys, block, stream, g, row, &mut zl);
+        for (l, o) in out[8 * g * row..].chunks_exact_mut(row).take(8).enumerate() {
+            for (v, z) in o.iter_mut().zip(&zl) {
+                *v = z[l];
+            }
+        }
+    }
+}
+
+/// The [`ars_rows`] normals of group `g` (samples `8 g .. 8 g + 8`) lane-major: `out[j][l]` is
+/// entry `j` of sample `8 g + l` (`out` holds `row` arrays).
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // lane loops index several arrays in lock-step
+pub fn ars_group_lanes(
+    keys: &[[u32; 4]],
+    block: u64,
+    stream: u32,
+    g: usize,
+    row: usize,
+    out: &mut [[f32; 8]],
+) {
     let half = row.div_ceil(2);
     let (b0, b1) = (block as u32, (block >> 32) as u32);
-    for g in 0..n.div_ceil(8) {
-        let lanes = 8.min(n - 8 * g);
-        // Two entry pairs (eight counters) per pass of the AES rounds.
-        for p0 in (0..half).step_by(2) {
-            let ctrs = std::array::from_fn(|q| {
-                [(4 * (g * half + p0 + q / 4) + q % 4) as u32, b0, b1, stream]
-            });
-            let w = ars8(&ctrs, keys);
-            for h in 0..2.min(half - p0) {
-                let (mut a, mut b) = ([0u32; 8], [0u32; 8]);
-                for l in 0..8 {
-                    let (c, pair) = ARS_LANE[l];
-                    a[l] = w[4 * h + c][2 * pair];
-                    b[l] = w[4 * h + c][2 * pair + 1];
-                }
-                // A lane loop, vectorised at each SIMD level (the same f32 operations).
-                let (mut zc, mut zs) = ([0f32; 8], [0f32; 8]);
-                for l in 0..8 {
-                    (zc[l], zs[l]) = box_muller(a[l], b[l]);
-                }
-                let j = 2 * (p0 + h);
-                for l in 0..lanes {
-                    let o = &mut out[(8 * g + l) * row..(8 * g + l + 1) * row];
-                    o[j] = zc[l];
-                    if j + 1 < row {
-                        o[j + 1] = zs[l];
-                    }
-                }
+    // Two entry pairs (eight counters) per pass of the AES rounds.
+    for p0 in (0..half).step_by(2) {
+        let ctrs =
+            std::array::from_fn(|q| [(4 * (g * half + p0 + q / 4) + q % 4) as u32, b0, b1, stream]);
+        let w = ars8(&ctrs, keys);
+        for h in 0..2.min(half - p0) {
+            let (mut a, mut b) = ([0u32; 8], [0u32; 8]);
+            for l in 0..8 {
+                let (c, pair) = ARS_LANE[l];
+                a[l] = w[4 * h + c][2 * pair];
+                b[l] = w[4 * h + c][2 * pair + 1];
+            }
+            // A lane loop, vectorised at each SIMD level (the same f32 operations).
+            let (mut zc, mut zs) = ([0f32; 8], [0f32; 8]);
+            for l in 0..8 {
+                (zc[l], zs[l]) = box_muller(a[l], b[l]);
+            }
+            let j = 2 * (p0 + h);
+            out[j] = zc;
+            if j + 1 < row {
+                out[j + 1] = zs;
             }
         }
     }

@@ -22,6 +22,14 @@ use crate::simd::{
 
 /// Lanes per group of the portable kernels (see the module's comment).
 const L: usize = GROUP;
+
+/// A group's unit normals for [`Drive::terms`]: sample-major rows of the batch, or the
+/// group's own lane arrays (`row` of them).
+#[derive(Clone, Copy)]
+enum Source<'a> {
+    Rows(&'a [f32]),
+    Lanes(&'a [[f32; L]]),
+}
 type Lanes = [f32; L];
 
 /// sin and cos of the rollout's angles: [`sincos_short`] when `S` (see [`short_trig`]), else
@@ -112,7 +120,7 @@ impl<'u> Drive<'u> {
     #[inline(always)]
     fn terms<const M: u8, const S: bool>(
         &self,
-        z: &[f32],
+        z: Source<'_>,
         first: usize,
         lanes: usize,
         zero: bool,
@@ -137,10 +145,16 @@ impl<'u> Drive<'u> {
             for (d, ud) in u.iter_mut().enumerate().take(dims) {
                 let j = t * dims + d;
                 let ufj = self.uf[j];
-                let mut zl = [0.0f32; L];
-                for (v, &b) in zl.iter_mut().zip(&base) {
-                    *v = z[b + j];
-                }
+                let zl = match z {
+                    Source::Rows(z) => {
+                        let mut zl = [0.0f32; L];
+                        for (v, &b) in zl.iter_mut().zip(&base) {
+                            *v = z[b + j];
+                        }
+                        zl
+                    }
+                    Source::Lanes(v) => v[j],
+                };
                 let mut e = [0.0f32; L];
                 for l in 0..L {
                     e[l] = self.c.sigma[d] * zl[l] * mask[l];
@@ -174,22 +188,31 @@ impl<'u> Drive<'u> {
 pub fn rollout_block(
     p: &FastBatch<'_>,
     zero_first: bool,
-    z: &[f32],
+    z: Normals<'_>,
     dev: &mut [f32],
     evals: &mut [Eval],
 ) {
     with_lane_model!(
         model_code(&p.model.vehicle),
         short_trig(p.model),
-        rollout_model(p, zero_first, z, dev, evals)
+        rollout_model(p, zero_first, &z, dev, evals)
     )
+}
+
+/// Where the portable rollout reads its unit normals from.
+pub enum Normals<'a> {
+    /// A sample-major block (`n * row`).
+    Buffer(&'a [f32]),
+    /// ARS drawn per group in the rollout's lane layout
+    /// ([`crate::sampler::noise::ars_group_lanes`]): the round keys and the block index.
+    Ars(&'a [[u32; 4]], u64),
 }
 
 /// [`rollout_block`] for lane model `M`, short series when `S`.
 fn rollout_model<const M: u8, const S: bool>(
     p: &FastBatch<'_>,
     zero_first: bool,
-    z: &[f32],
+    z: &Normals<'_>,
     dev: &mut [f32],
     evals: &mut [Eval],
 ) {
@@ -199,11 +222,20 @@ fn rollout_model<const M: u8, const S: bool>(
     let d = Drive::new(p.model, p.x0, p.uf, p.sigma, p.clipped);
     let start = cost.start();
     let mut terms = vec![[[0.0f32; L]; 4]; t_n];
+    let row = t_n * p.model.dims();
+    let mut zl = vec![[0.0f32; L]; row];
     let mut g = 0;
     while g < n {
         let lanes = L.min(n - g);
+        let src = match *z {
+            Normals::Buffer(z) => Source::Rows(z),
+            Normals::Ars(keys, block) => {
+                crate::sampler::noise::ars_group_lanes(keys, block, 0, g / L, row, &mut zl);
+                Source::Lanes(&zl)
+            }
+        };
         d.terms::<M, S>(
-            z,
+            src,
             g,
             lanes,
             zero_first && g == 0,
@@ -263,7 +295,14 @@ fn replay_model<const M: u8, const S: bool>(
     let mut g = 0;
     while g < n {
         let lanes = L.min(n - g);
-        d.terms::<M, S>(z, g, lanes, zero_first && g == 0, None, &mut terms);
+        d.terms::<M, S>(
+            Source::Rows(z),
+            g,
+            lanes,
+            zero_first && g == 0,
+            None,
+            &mut terms,
+        );
         let mut st = d.c.x0.map(|v| [v; L]);
         let put = |st: &[Lanes; 5], t: usize, states: &mut [f32]| {
             for (l, i) in (g..g + lanes).enumerate() {
