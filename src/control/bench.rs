@@ -308,6 +308,7 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
     let mut rollouts = 0;
     let mut placed = 0;
     let mut packed = false;
+    let mut noise_in_rollout = false;
     let mut cpu0 = None;
     for i in 0..spec.warmup + spec.iters {
         if i == spec.warmup {
@@ -326,6 +327,7 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
             rollouts = d.rollouts;
             placed = d.placed;
             packed = d.packed;
+            noise_in_rollout = d.timing.noise_in_rollout;
             let per = 1.0 / (d.rollouts.max(1) * spec.steps) as f64;
             let tm = &d.timing;
             let noise = tm.noise_ns as f64;
@@ -385,17 +387,8 @@ pub fn run(spec: &BenchSpec) -> Result<BenchReport> {
         simd: level.name().to_string(),
         fused: level != SimdLevel::Reference && cost.lanes().is_some(),
         noise_rng: spec.noise_rng,
-        // The fast path: J, Gaussian noise (MPPI, CU-MPPI), a counter-based generator.
-        noise_in_rollout: level != SimdLevel::Reference
-            && cost.lanes().is_some()
-            && matches!(
-                spec.controller,
-                ControllerKind::Mppi | ControllerKind::CuMppi
-            )
-            && spec
-                .noise_rng
-                .counter()
-                .is_some_and(|g| crate::control::fast::noise_fused(g, level)),
+        // As the controller reported it.
+        noise_in_rollout,
         bank: cu.then(|| bank_name(&spec.bank)),
         draw: cu.then_some(spec.draw),
         // As the controller reported it (CU variants only).

@@ -207,7 +207,7 @@ pub fn run_block(
     let t0 = std::time::Instant::now();
     if !available(p.level) {
         let keys;
-        let normals = if p.rng == CounterRng::Ars {
+        let normals = if noise_fused(p.rng, p.level) {
             // ARS drawn per group in the rollout's lane layout (no sample-major buffer).
             keys = crate::sampler::noise::ars_round_keys(
                 crate::sampler::noise::ars_key(p.seed),
@@ -888,6 +888,29 @@ pub mod avx2 {
         unsafe { ars_group_body::<false>(keys, words, g, row, zt) }
     }
 
+    /// [`ars_group_vaes`] when `vaes`, else [`ars_group_aesni`].
+    ///
+    /// # Safety
+    /// The CPU must have AVX2, FMA and AES, and VAES when `vaes`; `zt` holds `row` vectors.
+    #[inline]
+    unsafe fn ars_group(
+        keys: &ArsKeys,
+        words: [u32; 3],
+        g: usize,
+        row: usize,
+        zt: &mut [F],
+        vaes: bool,
+    ) {
+        // SAFETY: the caller's contract.
+        unsafe {
+            if vaes {
+                ars_group_vaes(keys, words, g, row, zt)
+            } else {
+                ars_group_aesni(keys, words, g, row, zt)
+            }
+        }
+    }
+
     /// Where the fused rollout reads each group's unit normals from.
     pub enum Normals<'a> {
         /// A sample-major block (Philox, or ARS drawn by the reference), transposed per group.
@@ -926,13 +949,7 @@ pub mod avx2 {
         let mut zt = vec![set(0.0); row];
         for g in 0..n.div_ceil(GROUP) {
             // SAFETY: AVX2, FMA, AES (the contract) and VAES where detected; zt holds row.
-            unsafe {
-                if vaes {
-                    ars_group_vaes(&keys, words, g, row, &mut zt);
-                } else {
-                    ars_group_aesni(&keys, words, g, row, &mut zt);
-                }
-            }
+            unsafe { ars_group(&keys, words, g, row, &mut zt, vaes) };
             for (j, z) in zt.iter().enumerate() {
                 let mut lanes = [0f32; GROUP];
                 // SAFETY: the array holds eight floats.
@@ -1723,11 +1740,7 @@ pub mod avx2 {
                 // SAFETY: `Normals::Ars` is only made where AVX2, FMA and AES (and VAES when
                 // `vaes`) were detected; zt holds row vectors.
                 Normals::Ars { keys, words, vaes } => unsafe {
-                    if *vaes {
-                        ars_group_vaes(keys, *words, g, row, &mut zt)
-                    } else {
-                        ars_group_aesni(keys, *words, g, row, &mut zt)
-                    }
+                    ars_group(keys, *words, g, row, &mut zt, *vaes)
                 },
             }
             // SAFETY: uf and db hold row entries (checked by run_block).
@@ -2234,16 +2247,7 @@ mod tests {
                         for (a, b) in states.data_mut().iter().zip(rs.data_mut().iter()) {
                             assert!((a - b).abs() <= 1e-4, "{} {a} {b}", v.name());
                         }
-                        for (i, (a, b)) in evals.iter().zip(&re).enumerate() {
-                            assert_eq!(a.collided, b.collided, "{} {i}", v.name());
-                            assert!(
-                                (a.cost - b.cost).abs() <= 1e-4 * b.cost.abs().max(1.0),
-                                "{} {i}: {} vs {}",
-                                v.name(),
-                                a.cost,
-                                b.cost
-                            );
-                        }
+                        crate::control::tests::assert_evals_close(&evals, &re, 1e-4, v.name());
                         for i in 0..n {
                             for j in 0..row {
                                 let dv = dev[((i / GROUP) * row + j) * GROUP + i % GROUP];

@@ -173,6 +173,9 @@ pub struct StageTiming {
     pub rollout_ns: u64,
     /// The noise (and clamped controls) part of `rollout_ns`, summed over sample blocks.
     pub noise_ns: u64,
+    /// The noise was drawn inside the fused rollout (ARS on the fast path): its time is in
+    /// `rollout_ns`, and `noise_ns` is about 0.
+    pub noise_in_rollout: bool,
     /// Weights and the control update (all iterations).
     pub update_ns: u64,
     /// The whole tick.

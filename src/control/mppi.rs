@@ -30,6 +30,8 @@ pub struct SolveInfo {
     pub update_ns: u64,
     /// The noise part of `rollout_ns` (summed over sample blocks), ns.
     pub noise_ns: u64,
+    /// The last batch drew its noise inside the fused rollout ([`fast::noise_fused`]).
+    pub noise_in_rollout: bool,
 }
 
 /// What [`MppiCore::sample_states`] needs to replay the last fast batch's sample states: its
@@ -185,6 +187,7 @@ impl MppiCore {
             rollout_ns: 0,
             update_ns: 0,
             noise_ns: 0,
+            noise_in_rollout: false,
         };
         self.rollouts.resize(self.samples, t_n, dims);
         self.fast_batch = None;
@@ -244,12 +247,14 @@ impl MppiCore {
                     level,
                 };
                 fast::run(&mut self.rollouts, &p, &mut self.dev);
+                let in_rollout = fast::noise_fused(rng, level);
                 self.fast_batch = Some(FastBatchInfo {
                     x0: *x0,
                     sigma: p.sigma,
                     level,
-                    redraw: fast::noise_fused(rng, level).then_some((rng, s)),
+                    redraw: in_rollout.then_some((rng, s)),
                 });
+                info.noise_in_rollout = in_rollout;
                 let t1 = Instant::now();
                 let k = self.samples;
                 let evals = self.rollouts.evals();
@@ -418,6 +423,7 @@ impl MppiCore {
         diag.timing.rollout_ns = info.rollout_ns;
         diag.timing.update_ns = info.update_ns;
         diag.timing.noise_ns = info.noise_ns;
+        diag.timing.noise_in_rollout = info.noise_in_rollout;
     }
 
     /// The command for the current solution: its first control, or the configured

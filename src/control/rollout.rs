@@ -1197,16 +1197,8 @@ mod tests {
                     for (a, b) in states.data_mut().iter().zip(ref_states.data_mut().iter()) {
                         assert!((a - b).abs() <= 1e-6 * b.abs().max(1.0), "{level:?}");
                     }
-                    for (i, (a, b)) in evals.iter().zip(&ref_evals).enumerate() {
-                        assert_eq!(a.collided, b.collided, "{level:?} {} {i}", v.name());
-                        assert!(
-                            (a.cost - b.cost).abs() <= 1e-6 * b.cost.abs().max(1.0),
-                            "{level:?} {} {i}: {} vs {}",
-                            v.name(),
-                            a.cost,
-                            b.cost
-                        );
-                    }
+                    let what = format!("{level:?} {}", v.name());
+                    crate::control::tests::assert_evals_close(&evals, &ref_evals, 1e-6, &what);
                     // Bit-identical in fact (no FMA contraction, same operation order):
                     // the committed results do not depend on the level.
                     assert_eq!(evals, ref_evals, "{level:?} {}", v.name());

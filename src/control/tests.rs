@@ -600,7 +600,7 @@ fn check_packed(
 }
 
 /// The same collision flags and costs within `rel` relative (absolute below 1).
-fn assert_evals_close(got: &[Eval], want: &[Eval], rel: f32, what: &str) {
+pub(crate) fn assert_evals_close(got: &[Eval], want: &[Eval], rel: f32, what: &str) {
     assert_eq!(got.len(), want.len(), "{what}");
     for (i, (a, b)) in got.iter().zip(want).enumerate() {
         assert_eq!(a.collided, b.collided, "{what} {i}");
