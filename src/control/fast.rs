@@ -677,25 +677,111 @@ pub mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub fn box_muller(a: I, b: I) -> (F, F) {
-        let u1 = _mm256_mul_ps(
-            _mm256_add_ps(_mm256_cvtepi32_ps(_mm256_srli_epi32(a, 1)), set(0.5)),
-            set(1.0 / 2_147_483_648.0),
-        );
-        let r = _mm256_sqrt_ps(_mm256_mul_ps(set(-2.0), ln(u1)));
-        let phi = _mm256_mul_ps(
-            _mm256_sub_ps(
-                _mm256_mul_ps(
-                    _mm256_cvtepi32_ps(_mm256_srli_epi32(b, 8)),
-                    set(1.0 / 16_777_216.0),
-                ),
-                set(0.5),
-            ),
-            set(std::f32::consts::PI),
-        );
-        let (s, c) = sincos(phi);
-        let sign = _mm256_slli_epi32(_mm256_and_si256(a, _mm256_set1_epi32(1)), 31);
-        let c = _mm256_xor_ps(c, _mm256_castsi256_ps(sign));
-        (_mm256_mul_ps(r, c), _mm256_mul_ps(r, s))
+        // SAFETY: AVX2 + FMA are enabled here.
+        let ([c], [s]) = unsafe { box_muller_n([a], [b]) };
+        (c, s)
+    }
+
+    /// [`box_muller`] of `N` independent vector pairs at once: the same operations, written
+    /// lane by lane over the `N` pairs so that their long dependency chains (the logarithm's
+    /// polynomial, the square root, the sine and cosine series) interleave in the
+    /// instruction stream instead of waiting on one another. One pair alone is latency-bound
+    /// (about 90 cycles from word to normal); four in flight keep the FMA pipes busy.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA ([`super::available`]).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // one stage over all N pairs at a time, by design
+    unsafe fn box_muller_n<const N: usize>(a: [I; N], b: [I; N]) -> ([F; N], [F; N]) {
+        use crate::sampler::noise::LN_POLY;
+        use crate::simd::{COS_FULL, LN2_HI, LN2_LO, SIN_FULL};
+        // SAFETY: AVX2 + FMA (the caller's contract) for every intrinsic below.
+        unsafe {
+            let zero = _mm256_setzero_ps();
+            let (mut m, mut ef, mut z) = ([zero; N], [zero; N], [zero; N]);
+            for q in 0..N {
+                // (c + 0.5) 2^-31 as one FMA: scaling by a power of two is exact, so this
+                // rounds exactly as the add did.
+                let u1 = _mm256_fmadd_ps(
+                    _mm256_cvtepi32_ps(_mm256_srli_epi32(a[q], 1)),
+                    _mm256_set1_ps(1.0 / 2_147_483_648.0),
+                    _mm256_set1_ps(0.5 / 2_147_483_648.0),
+                );
+                // ln(u1) as in `ln`: exponent and mantissa (u1 > 0, so its sign bit is
+                // clear and needs no mask).
+                let bits = _mm256_castps_si256(u1);
+                let e = _mm256_sub_epi32(_mm256_srli_epi32(bits, 23), _mm256_set1_epi32(126));
+                let m0 = _mm256_castsi256_ps(_mm256_or_si256(
+                    _mm256_and_si256(bits, _mm256_set1_epi32(0x007f_ffff)),
+                    _mm256_set1_epi32(0x3f00_0000),
+                ));
+                let small = _mm256_cmp_ps::<_CMP_LT_OQ>(
+                    m0,
+                    _mm256_set1_ps(std::f32::consts::FRAC_1_SQRT_2),
+                );
+                ef[q] = _mm256_cvtepi32_ps(_mm256_add_epi32(e, _mm256_castps_si256(small)));
+                m[q] = _mm256_sub_ps(
+                    _mm256_add_ps(m0, _mm256_and_ps(small, m0)),
+                    _mm256_set1_ps(1.0),
+                );
+                z[q] = _mm256_mul_ps(m[q], m[q]);
+            }
+            let (&last, rest) = LN_POLY
+                .split_last()
+                .expect("a polynomial has a coefficient");
+            let mut poly = [_mm256_set1_ps(last); N];
+            for &k in rest.iter().rev() {
+                for q in 0..N {
+                    poly[q] = _mm256_fmadd_ps(poly[q], m[q], _mm256_set1_ps(k));
+                }
+            }
+            let (mut r, mut phi, mut x2) = ([zero; N], [zero; N], [zero; N]);
+            for q in 0..N {
+                let y = _mm256_mul_ps(_mm256_mul_ps(poly[q], m[q]), z[q]);
+                let y = _mm256_fmadd_ps(_mm256_set1_ps(LN2_LO), ef[q], y);
+                let y = _mm256_fmadd_ps(_mm256_set1_ps(-0.5), z[q], y);
+                let lnu = _mm256_fmadd_ps(_mm256_set1_ps(LN2_HI), ef[q], _mm256_add_ps(m[q], y));
+                r[q] = _mm256_sqrt_ps(_mm256_mul_ps(_mm256_set1_ps(-2.0), lnu));
+                // c 2^-24 - 0.5 is exact (c < 2^24), so one FMA gives the same value.
+                phi[q] = _mm256_mul_ps(
+                    _mm256_fmadd_ps(
+                        _mm256_cvtepi32_ps(_mm256_srli_epi32(b[q], 8)),
+                        _mm256_set1_ps(1.0 / 16_777_216.0),
+                        _mm256_set1_ps(-0.5),
+                    ),
+                    _mm256_set1_ps(std::f32::consts::PI),
+                );
+                x2[q] = _mm256_mul_ps(phi[q], phi[q]);
+            }
+            // sin and cos as in `sincos`.
+            let (&sl, sr) = SIN_FULL
+                .split_last()
+                .expect("a polynomial has a coefficient");
+            let (&cl, cr) = COS_FULL
+                .split_last()
+                .expect("a polynomial has a coefficient");
+            let (mut ps, mut pc) = ([_mm256_set1_ps(sl); N], [_mm256_set1_ps(cl); N]);
+            for i in 0..cr.len() {
+                for q in 0..N {
+                    if i < sr.len() {
+                        let k = sr[sr.len() - 1 - i];
+                        ps[q] = _mm256_fmadd_ps(ps[q], x2[q], _mm256_set1_ps(k));
+                    }
+                    let k = cr[cr.len() - 1 - i];
+                    pc[q] = _mm256_fmadd_ps(pc[q], x2[q], _mm256_set1_ps(k));
+                }
+            }
+            let (mut zc, mut zs) = ([zero; N], [zero; N]);
+            for q in 0..N {
+                let c = _mm256_fmadd_ps(pc[q], x2[q], _mm256_set1_ps(1.0));
+                // The lowest bit of a, shifted to the sign.
+                let sign = _mm256_slli_epi32(a[q], 31);
+                zc[q] = _mm256_mul_ps(r[q], _mm256_xor_ps(c, _mm256_castsi256_ps(sign)));
+                let s = _mm256_fmadd_ps(_mm256_mul_ps(ps[q], x2[q]), phi[q], phi[q]);
+                zs[q] = _mm256_mul_ps(r[q], s);
+            }
+            (zc, zs)
+        }
     }
 
     /// Word 0 of group `g`'s eight Philox counters (`lane` holds 0..8).
@@ -836,19 +922,24 @@ pub mod avx2 {
                 // SAFETY: as above.
                 *x = unsafe { aes_round::<V, true>(*x, keys.0[ARS_ROUNDS]) };
             }
-            for q in 0..m {
+            // All four pairs go through Box-Muller together (a last, partial chunk's extra
+            // pairs are computed and dropped), so their chains overlap.
+            let (mut even, mut odd) = ([_mm256_setzero_si256(); 4], [_mm256_setzero_si256(); 4]);
+            for q in 0..4 {
                 let (x, y) = (
                     _mm256_castsi256_ps(v[2 * q]),
                     _mm256_castsi256_ps(v[2 * q + 1]),
                 );
-                let even = _mm256_castps_si256(_mm256_shuffle_ps::<0x88>(x, y));
-                let odd = _mm256_castps_si256(_mm256_shuffle_ps::<0xDD>(x, y));
-                // SAFETY: AVX2 + FMA (the caller's contract).
-                let (zc, zs) = unsafe { box_muller(even, odd) };
+                even[q] = _mm256_castps_si256(_mm256_shuffle_ps::<0x88>(x, y));
+                odd[q] = _mm256_castps_si256(_mm256_shuffle_ps::<0xDD>(x, y));
+            }
+            // SAFETY: AVX2 + FMA (the caller's contract).
+            let (zc, zs) = unsafe { box_muller_n(even, odd) };
+            for q in 0..m {
                 let j = 2 * (p + q);
-                zt[j] = zc;
+                zt[j] = zc[q];
                 if j + 1 < row {
-                    zt[j + 1] = zs;
+                    zt[j + 1] = zs[q];
                 }
             }
             // The unused counters of a last, partial chunk are never read again.
@@ -1094,15 +1185,29 @@ pub mod avx2 {
         inv_res: F,
         off_x: F,
         off_y: F,
-        width: I,
-        height: I,
-        outside: F,
+        /// The padded map's row length (`width + 2`).
+        pad_width: I,
+        /// The clamp bounds of the shifted coordinates (`width + 1`, `height + 1`).
+        x_top: F,
+        y_top: F,
     }
 
-    /// Score one state of eight lanes, as [`crate::cost::PathCost::lanes_state`].
+    /// Score one state of eight lanes, as [`crate::cost::PathCost::lanes_state`]:
+    /// [`state_terms`], then [`accumulate`].
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     fn score(k: &Consts, cells: &[f32], acc: &mut Acc, later: F, x: F, y: F, c: F, s: F) {
+        let terms = state_terms(k, cells, x, y, c, s);
+        accumulate(k, acc, later, &terms);
+    }
+
+    /// The parts of J at one state of eight lanes that depend on that state alone: the goal
+    /// cost `g`, the reached mask and the obstacle cost (the costmap gather). No state waits
+    /// on another's, so a pass of these over a whole trajectory overlaps freely; only
+    /// [`accumulate`] runs in step order.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn state_terms(k: &Consts, cells: &[f32], x: F, y: F, c: F, s: F) -> [F; 3] {
         let dx = _mm256_sub_ps(x, k.gx);
         let dy = _mm256_sub_ps(y, k.gy);
         let dc = _mm256_sub_ps(c, k.gc);
@@ -1124,34 +1229,25 @@ pub mod avx2 {
             _mm256_cmp_ps::<_CMP_LE_OQ>(d2, k.tol2),
             _mm256_cmp_ps::<_CMP_GE_OQ>(cos_err, k.cos_tol),
         );
-        // Cell index exactly as Costmap::index_of (unfused multiply, then add).
-        let ix = _mm256_sub_epi32(
-            _mm256_cvttps_epi32(_mm256_add_ps(_mm256_mul_ps(x, k.inv_res), k.off_x)),
-            _mm256_set1_epi32(1),
-        );
-        let iy = _mm256_sub_epi32(
-            _mm256_cvttps_epi32(_mm256_add_ps(_mm256_mul_ps(y, k.inv_res), k.off_y)),
-            _mm256_set1_epi32(1),
-        );
-        let m1 = _mm256_set1_epi32(-1);
-        let inside = _mm256_and_si256(
-            _mm256_and_si256(_mm256_cmpgt_epi32(ix, m1), _mm256_cmpgt_epi32(k.width, ix)),
-            _mm256_and_si256(_mm256_cmpgt_epi32(iy, m1), _mm256_cmpgt_epi32(k.height, iy)),
-        );
-        let idx = _mm256_and_si256(
-            _mm256_add_epi32(_mm256_mullo_epi32(iy, k.width), ix),
-            inside,
-        );
-        // SAFETY: masked lanes are in the map (idx < width * height = cells.len()); the
-        // others are not loaded and keep the outside cost.
-        let obs = unsafe {
-            _mm256_mask_i32gather_ps::<4>(
-                k.outside,
-                cells.as_ptr(),
-                idx,
-                _mm256_castsi256_ps(inside),
-            )
-        };
+        // The cell of Costmap::index_of (unfused multiply, then add), read from the padded
+        // map (Costmap::padded_cells): clamping to its border needs no bounds mask.
+        let fx = _mm256_add_ps(_mm256_mul_ps(x, k.inv_res), k.off_x);
+        let fy = _mm256_add_ps(_mm256_mul_ps(y, k.inv_res), k.off_y);
+        let px = _mm256_cvttps_epi32(_mm256_min_ps(_mm256_max_ps(fx, set(0.0)), k.x_top));
+        let py = _mm256_cvttps_epi32(_mm256_min_ps(_mm256_max_ps(fy, set(0.0)), k.y_top));
+        let idx = _mm256_add_epi32(_mm256_mullo_epi32(py, k.pad_width), px);
+        // SAFETY: px <= width + 1 and py <= height + 1, so idx < (width + 2) (height + 2) =
+        // cells.len() (the padded map, see `consts`).
+        let obs = unsafe { _mm256_i32gather_ps::<4>(cells.as_ptr(), idx) };
+        [g, reached, obs]
+    }
+
+    /// Fold one state's [`state_terms`] into the running J of eight lanes (`later`: the
+    /// steps after this state).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn accumulate(k: &Consts, acc: &mut Acc, later: F, terms: &[F; 3]) {
+        let [g, reached, obs] = *terms;
         let a = acc.active;
         let jn = _mm256_add_ps(
             acc.j,
@@ -1180,7 +1276,8 @@ pub mod avx2 {
         let pc = cost.consts();
         let cm = cost.costmap();
         let (inv_res, off_x, off_y, width, height) = cm.index_consts();
-        let cells = cm.cells();
+        // The gather's i32 indices reach (width + 2) (height + 2) - 1.
+        debug_assert!(cm.padded_cells().len() <= i32::MAX as usize);
         Consts {
             gx: set(pc.goal[0]),
             gy: set(pc.goal[1]),
@@ -1198,10 +1295,9 @@ pub mod avx2 {
             inv_res: set(inv_res),
             off_x: set(off_x),
             off_y: set(off_y),
-            // An empty map: every lane is outside.
-            width: _mm256_set1_epi32(if cells.is_empty() { 0 } else { width as i32 }),
-            height: _mm256_set1_epi32(if cells.is_empty() { 0 } else { height as i32 }),
-            outside: set(cm.outside_cost()),
+            pad_width: _mm256_set1_epi32(width as i32 + 2),
+            x_top: set(width as f32 + 1.0),
+            y_top: set(height as f32 + 1.0),
         }
     }
 
@@ -1431,7 +1527,7 @@ pub mod avx2 {
         evals: &mut [Eval],
     ) {
         let k = consts(cost);
-        let cells = cost.costmap().cells();
+        let cells = cost.costmap().padded_cells();
         let start = cost.consts().start;
         let w = steps + 1;
         let (ps, pc) = pose[2].sin_cos();
@@ -1722,11 +1818,13 @@ pub mod avx2 {
         let d = Drive::new(p.model, p.x0, p.uf, p.sigma, p.clipped);
         let k = consts(p.cost);
         let start = p.cost.consts().start;
-        let cells = p.cost.costmap().cells();
+        let cells = p.cost.costmap().padded_cells();
         // The state-independent terms of each step of the current group (see `step_terms`),
         // and its unit normals lane-major.
         let mut terms = vec![[set(0.0); 4]; t_n];
         let mut zt = vec![set(0.0); row];
+        // The [`state_terms`] of the group's states 0..=T.
+        let mut parts = vec![[set(0.0); 3]; t_n + 1];
         let mut g = 0;
         while g * GROUP < n {
             let (lanes, zmask) = group_lanes(g, n, zero_first);
@@ -1745,18 +1843,22 @@ pub mod avx2 {
             }
             // SAFETY: uf and db hold row entries (checked by run_block).
             unsafe { group_terms::<M, S, true>(&d, &zt, zmask, db, &mut terms) };
-            // Pass 2: the state recurrence and J.
+            // Pass 2: the state recurrence (its only chain is the heading's rotation) and
+            // each scored state's own terms, which do not wait on one another; then J in
+            // step order. State i has t_n - i steps after it.
             let mut st = d.x0;
-            let mut acc = fresh();
             if start == 0 {
-                score(&k, cells, &mut acc, set(t_n as f32), st.0, st.1, st.3, st.4);
+                parts[0] = state_terms(&k, cells, st.0, st.1, st.3, st.4);
             }
-            for (t, tm) in terms.iter().enumerate() {
+            for (t, (tm, pt)) in terms.iter().zip(&mut parts[1..]).enumerate() {
                 st = advance::<M>(tm, st);
                 if t + 1 >= start {
-                    let later = set((t_n - (t + 1)) as f32);
-                    score(&k, cells, &mut acc, later, st.0, st.1, st.3, st.4);
+                    *pt = state_terms(&k, cells, st.0, st.1, st.3, st.4);
                 }
+            }
+            let mut acc = fresh();
+            for (i, pt) in parts.iter().enumerate().skip(start) {
+                accumulate(&k, &mut acc, set((t_n - i) as f32), pt);
             }
             finish(&k, &acc, lanes, &mut evals[g * GROUP..]);
             g += 1;

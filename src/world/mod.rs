@@ -296,6 +296,21 @@ impl InflationParams {
     }
 }
 
+/// `cost` (`width x height`, row-major) inside a one-cell border of `outside`.
+fn pad_cells(cost: &[f32], width: usize, height: usize, outside: f32) -> Vec<f32> {
+    let pw = width + 2;
+    let mut padded = vec![outside; pw * (height + 2)];
+    if width > 0 {
+        for (row, out) in cost
+            .chunks_exact(width)
+            .zip(padded.chunks_exact_mut(pw).skip(1))
+        {
+            out[1..=width].copy_from_slice(row);
+        }
+    }
+    padded
+}
+
 /// A local costmap: per-cell cost in `[0, 1]` (1 = collision), O(1) lookups in f32.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Costmap {
@@ -312,6 +327,8 @@ pub struct Costmap {
     outside: f32,
     outside_policy: OutsidePolicy,
     cost: Vec<f32>,
+    /// `cost` inside a one-cell border of the outside cost, see [`Costmap::padded_cells`].
+    padded: Vec<f32>,
     /// Signed distance per cell (m), kept for inspection and plotting.
     sdf: Vec<f32>,
 }
@@ -406,7 +423,9 @@ impl Costmap {
         height: usize,
         inflation: &InflationParams,
     ) -> Self {
-        let cost = sdf.iter().map(|&d| inflation.cost(d as f64)).collect();
+        let cost: Vec<f32> = sdf.iter().map(|&d| inflation.cost(d as f64)).collect();
+        let outside = inflation.outside_cost as f32;
+        let padded = pad_cells(&cost, width, height, outside);
         Self {
             origin_x: origin_x as f32,
             origin_y: origin_y as f32,
@@ -416,9 +435,10 @@ impl Costmap {
             height,
             off_x: (1.0 - origin_x / resolution) as f32,
             off_y: (1.0 - origin_y / resolution) as f32,
-            outside: inflation.outside_cost as f32,
+            outside,
             outside_policy: inflation.outside_policy(),
             cost,
+            padded,
             sdf,
         }
     }
@@ -448,6 +468,7 @@ impl Costmap {
         policy.validate()?;
         self.outside = policy.cost();
         self.outside_policy = policy;
+        self.padded = pad_cells(&self.cost, self.width, self.height, self.outside);
         Ok(self)
     }
 
@@ -524,6 +545,16 @@ impl Costmap {
     /// The cell costs, row-major (`iy * width + ix`, the index [`Costmap::index_of`] gives).
     pub fn cells(&self) -> &[f32] {
         &self.cost
+    }
+
+    /// The cell costs inside a one-cell border of the outside cost: `(width + 2) x (height +
+    /// 2)` row-major, cell `(ix, iy)` at `(iy + 1) (width + 2) + ix + 1`. A SIMD kernel reads
+    /// it without a bounds mask: with `fx = x * inv_res + off_x` (from
+    /// [`Costmap::index_consts`], unfused), `px = trunc(min(max(fx, 0), width + 1))` is
+    /// `ix + 1` on the map and a border column off it (NaN goes to 0), and likewise `py`; so
+    /// `padded[py (width + 2) + px]` is exactly [`Costmap::cost_at`].
+    pub fn padded_cells(&self) -> &[f32] {
+        &self.padded
     }
 
     /// The cost off-map lookups return.
@@ -714,6 +745,73 @@ mod tests {
             inside > 10_000 && checked - inside > 10_000,
             "{inside} of {checked}"
         );
+    }
+
+    /// The padded map's clamped lookup (the AVX2 kernels' formula, `padded_cells`' doc)
+    /// gives exactly `cost_at` on and off the map, NaN, infinities and huge values included,
+    /// and `with_outside` rebuilds the border.
+    #[test]
+    fn padded_cells_lookup_matches_cost_at() {
+        let circles = [
+            Circle {
+                x: 0.3,
+                y: 1.1,
+                r: 0.2,
+            },
+            Circle {
+                x: -0.6,
+                y: 0.7,
+                r: 0.15,
+            },
+        ];
+        let base = Costmap::from_circles(
+            &circles,
+            -1.25,
+            0.5,
+            0.05,
+            37,
+            23,
+            &InflationParams::default(),
+        )
+        .unwrap();
+        let free = base.clone().with_outside(OutsidePolicy::Free).unwrap();
+        let special = [
+            f32::NAN,
+            f32::INFINITY,
+            f32::NEG_INFINITY,
+            f32::MAX,
+            f32::MIN,
+            3e9,
+            -3e9,
+            -1.25,
+            -1.25 - 1e-6,
+            0.5,
+            0.6,
+            1.6,
+        ];
+        let grid: Vec<f32> = (0..530).map(|i| -3.0 + 0.0123 * i as f32).collect();
+        for cm in [&base, &free] {
+            let (inv, ox, oy, w, h) = cm.index_consts();
+            let padded = cm.padded_cells();
+            assert_eq!(padded.len(), (w as usize + 2) * (h as usize + 2));
+            let clamp = |v: f32, top: f32| {
+                // max_ps(v, 0) answers 0 for NaN; min_ps keeps a number.
+                let v = if v > 0.0 { v } else { 0.0 };
+                (if v < top { v } else { top }) as usize
+            };
+            let mut obstacle = 0;
+            for &x in special.iter().chain(&grid) {
+                for &y in special.iter().chain(&grid) {
+                    let px = clamp(x * inv + ox, w as f32 + 1.0);
+                    let py = clamp(y * inv + oy, h as f32 + 1.0);
+                    let c = padded[py * (w as usize + 2) + px];
+                    assert_eq!(c.to_bits(), cm.cost_at(x, y).to_bits(), "({x}, {y})");
+                    obstacle += usize::from(c > 0.0 && c < 1.0);
+                }
+            }
+            assert!(obstacle > 100, "{obstacle} inflated cells seen");
+        }
+        assert_ne!(base.outside_cost(), free.outside_cost());
     }
 
     #[test]
