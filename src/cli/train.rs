@@ -4,7 +4,7 @@
 use cuniform::config;
 use cuniform::error::{Error, Result};
 use cuniform::levelset::LevelSets;
-use cuniform::neural::{self, Assignment, Engine, Norm, TrainConfig};
+use cuniform::neural::{self, Assignment, Engine, Norm, Sources, TrainConfig};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
@@ -77,6 +77,11 @@ pub struct TrainArgs {
     /// (replacing `--pad-to`), larger ones use a fresh seeded subset each epoch (default: off).
     #[arg(long)]
     pub level_states: Option<usize>,
+    /// What each transition trains from: `centres` (default: cell centres with jittered
+    /// copies), `exact-cells` (the exact states of `[levelset] propagation = "states"` sets,
+    /// balanced per cell) or `exact-states` (each exact state once).
+    #[arg(long, value_parser = parse_sources)]
+    pub sources: Option<Sources>,
     /// Network implementation: `burn` (default; reproduces the shipped models bit for bit) or
     /// `fused` (plain-Rust fused forward/backward and Adam: the same network and model format,
     /// several times faster per batch, deterministic but not bit-identical to burn).
@@ -174,6 +179,9 @@ impl TrainArgs {
         if let Some(e) = self.engine {
             cfg.engine = e;
         }
+        if let Some(v) = self.sources {
+            cfg.sources = v;
+        }
         if self.max_batches.is_some() {
             cfg.max_batches = self.max_batches;
         }
@@ -209,6 +217,17 @@ fn parse_engine(s: &str) -> std::result::Result<Engine, String> {
         "burn" => Ok(Engine::Burn),
         "fused" => Ok(Engine::Fused),
         other => Err(format!("unknown engine `{other}` (expected burn or fused)")),
+    }
+}
+
+fn parse_sources(s: &str) -> std::result::Result<Sources, String> {
+    match s {
+        "centres" => Ok(Sources::Centres),
+        "exact-cells" => Ok(Sources::ExactCells),
+        "exact-states" => Ok(Sources::ExactStates),
+        other => Err(format!(
+            "unknown sources `{other}` (expected centres, exact-cells or exact-states)"
+        )),
     }
 }
 

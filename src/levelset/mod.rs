@@ -49,42 +49,32 @@ impl LevelSets {
 
     /// Compute the level sets of `system` on another grid (the metrics' analysis grid).
     pub fn compute_on(system: &System, grid: &Grid, show: bool) -> Result<Self> {
-        crate::limits::check_levelset_job(system, grid)?;
-        let origin: State = [0.0; 3];
-        let mut levels = vec![vec![grid.key(&origin)]];
-        let mut visited: FxHashSet<CellKey> = levels[0].iter().copied().collect();
-        // The exact states of the last level (`states` propagation only), sorted by cell.
-        let mut states = vec![(grid.key(&origin), origin)];
-        let bar = progress::bar(system.steps as u64, "level sets", show);
-        for t in 1..=system.steps {
-            let mut next = match system.propagation {
-                Propagation::Cells => propagate(system, grid, &levels[t - 1])?,
-                Propagation::States => {
-                    states = propagate_states(system, grid, &states)?;
-                    if system.mode == LevelSetMode::Disjoint {
-                        states.retain(|(k, _)| !visited.contains(k));
-                    }
-                    let mut keys: Vec<CellKey> = states.iter().map(|&(k, _)| k).collect();
-                    keys.dedup();
-                    keys
-                }
-            };
-            if system.mode == LevelSetMode::Disjoint {
-                next.retain(|k| !visited.contains(k));
-                visited.extend(next.iter().copied());
-            }
-            if next.is_empty() {
-                return Err(Error::Input(format!(
-                    "level set L_{t} is empty: every reachable cell was reached earlier"
-                )));
-            }
-            levels.push(next);
-            bar.inc(1);
-        }
-        bar.finish_and_clear();
+        let (levels, _) = build(system, grid, show, false)?;
         let mut system = system.clone();
         system.grid = grid.clone();
         Ok(Self { system, levels })
+    }
+
+    /// The exact continuous states of every level of `states`-propagated sets (at most
+    /// `3^dims` per cell, sorted by cell, from the exact origin): what real trajectories of
+    /// the level-set actions reach, for training on them instead of on cell centres
+    /// (`TrainConfig::exact_sources`). They are recomputed (the sets store cells only), and
+    /// an error names a `cells`-mode system or sets that are not what their system gives.
+    pub fn exact_states(&self) -> Result<Vec<Vec<State>>> {
+        if self.system.propagation != Propagation::States {
+            return Err(Error::Input(
+                "exact level-set states exist only with [levelset] propagation = \"states\"".into(),
+            ));
+        }
+        let (levels, states) = build(&self.system, &self.system.grid, false, true)?;
+        if levels != self.levels {
+            return Err(Error::Input(
+                "the level sets are not those their system computes, so their exact states \
+                 cannot be recovered"
+                    .into(),
+            ));
+        }
+        Ok(states)
     }
 
     /// Number of steps T (there are T + 1 levels).
@@ -205,6 +195,57 @@ fn state_order(a: &(CellKey, u8, State), b: &(CellKey, u8, State)) -> std::cmp::
         .then_with(|| a.2[0].total_cmp(&b.2[0]))
         .then_with(|| a.2[1].total_cmp(&b.2[1]))
         .then_with(|| a.2[2].total_cmp(&b.2[2]))
+}
+
+/// Each level's cell keys (L_0..L_T).
+type Levels = Vec<Vec<CellKey>>;
+
+/// L_0..L_T of `system` on `grid` and, when `keep` (`states` propagation only), each
+/// level's exact states.
+fn build(
+    system: &System,
+    grid: &Grid,
+    show: bool,
+    keep: bool,
+) -> Result<(Levels, Vec<Vec<State>>)> {
+    crate::limits::check_levelset_job(system, grid)?;
+    let origin: State = [0.0; 3];
+    let mut levels = vec![vec![grid.key(&origin)]];
+    let mut visited: FxHashSet<CellKey> = levels[0].iter().copied().collect();
+    // The exact states of the last level (`states` propagation only), sorted by cell.
+    let mut states = vec![(grid.key(&origin), origin)];
+    let mut exact: Vec<Vec<State>> = if keep { vec![vec![origin]] } else { Vec::new() };
+    let bar = progress::bar(system.steps as u64, "level sets", show);
+    for t in 1..=system.steps {
+        let mut next = match system.propagation {
+            Propagation::Cells => propagate(system, grid, &levels[t - 1])?,
+            Propagation::States => {
+                states = propagate_states(system, grid, &states)?;
+                if system.mode == LevelSetMode::Disjoint {
+                    states.retain(|(k, _)| !visited.contains(k));
+                }
+                if keep {
+                    exact.push(states.iter().map(|&(_, st)| st).collect());
+                }
+                let mut keys: Vec<CellKey> = states.iter().map(|&(k, _)| k).collect();
+                keys.dedup();
+                keys
+            }
+        };
+        if system.mode == LevelSetMode::Disjoint {
+            next.retain(|k| !visited.contains(k));
+            visited.extend(next.iter().copied());
+        }
+        if next.is_empty() {
+            return Err(Error::Input(format!(
+                "level set L_{t} is empty: every reachable cell was reached earlier"
+            )));
+        }
+        levels.push(next);
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    Ok((levels, exact))
 }
 
 /// One `states` step: every state of `frontier` under every action, keyed by its cell, with one
@@ -383,6 +424,35 @@ mod tests {
         want.sort_unstable();
         want.dedup();
         assert_eq!(ls.levels[1], want);
+    }
+
+    /// `exact_states` gives, per level, states that lie in that level's cells and cover every
+    /// one of them, at most one per sub-cell third, L_0 the origin alone; a `cells` system or
+    /// sets edited away from their system are refused.
+    #[test]
+    fn exact_states_cover_each_level_and_are_checked() {
+        let ls = states_of("ks-coarse", 5);
+        let grid = &ls.system.grid;
+        let ex = ls.exact_states().unwrap();
+        assert_eq!(ex.len(), ls.levels.len());
+        assert_eq!(ex[0], vec![[0.0; 3]]);
+        for (t, (states, cells)) in ex.iter().zip(&ls.levels).enumerate() {
+            let mut keys: Vec<CellKey> = states.iter().map(|s| grid.key(s)).collect();
+            let mut thirds = FxHashSet::default();
+            for (s, k) in states.iter().zip(&keys) {
+                assert!(thirds.insert((*k, subcell_third(grid, *k, s))), "level {t}");
+            }
+            keys.dedup();
+            assert_eq!(&keys, cells, "level {t}: the states' cells are the level's");
+            assert!(states.len() >= cells.len() && states.len() <= 27 * cells.len());
+        }
+        assert!(ex[4].len() > ls.levels[4].len(), "several states per cell");
+        let mut edited = ls.clone();
+        edited.levels[3].pop();
+        assert!(edited.exact_states().is_err());
+        let cells =
+            LevelSets::compute(&resolve("ks-coarse").unwrap().with_steps(2), false).unwrap();
+        assert!(cells.exact_states().is_err());
     }
 
     #[test]

@@ -97,6 +97,23 @@ impl PolicyActions {
     }
 }
 
+/// The source states a transition L_k -> L_{k+1} trains from ([`TrainConfig::sources`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Sources {
+    /// The cell centres of L_k, padded with seeded sub-cell jitter (the paper's and the
+    /// release's representatives).
+    #[default]
+    Centres,
+    /// L_k's exact states, every cell contributing as many sources as its most crowded one
+    /// (cycling through its own states), so each cell weighs the same, as a C-Uniform state
+    /// distribution over L_k's cells; padded by exact repetition.
+    ExactCells,
+    /// L_k's exact states, each once (at most one per sub-cell third, so crowded cells weigh
+    /// more: uniform over the occupied sub-cells); padded by exact repetition.
+    ExactStates,
+}
+
 /// Training hyper-parameters and options (paper values by default; see the module docs for the
 /// options that differ from the reference and [`TrainConfig::faithful`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -178,6 +195,13 @@ pub struct TrainConfig {
     /// A missing field in a model file reads as `None`.
     #[serde(default)]
     pub level_states: Option<usize>,
+    /// What each transition trains from: the source level's cell centres with jittered
+    /// copies (default), or its exact continuous states
+    /// ([`crate::levelset::LevelSets::exact_states`], `states`-propagated sets only), balanced
+    /// per cell or taken once each. A missing field in a model file reads as
+    /// [`Sources::Centres`].
+    #[serde(default)]
+    pub sources: Sources,
     /// Seed of the initial weights, the padding jitter and the batch order.
     pub seed: u64,
     /// Train only these transitions k (L_k -> L_{k+1}); `None` trains all of them.
@@ -215,6 +239,7 @@ impl Default for TrainConfig {
             pad: true,
             pad_to: None,
             level_states: None,
+            sources: Sources::Centres,
             seed: 0,
             levels: None,
             max_batches: None,

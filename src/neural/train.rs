@@ -7,9 +7,10 @@ use super::engine::{Net, Trainer};
 use super::lattice::{adaptive_refine, GridCounts, Lattice, Refresh, Stencil};
 use super::model::{Model, ModelMeta};
 use super::net::{NetSpec, Weights};
-use super::TrainConfig;
+use super::{Sources, TrainConfig};
 use crate::dynamics::{Dynamics, State};
 use crate::error::{Error, Result};
+use crate::grid::Grid;
 use crate::levelset::LevelSets;
 use crate::progress;
 use rand::seq::SliceRandom;
@@ -146,6 +147,57 @@ fn sources(ls: &LevelSets, k: usize, target: usize, pad: bool, rng: &mut ChaCha8
     out
 }
 
+/// Source states of transition k from its level's exact states (sorted by cell, as
+/// [`LevelSets::exact_states`] gives them): each once, or, when `per_cell`
+/// ([`Sources::ExactCells`]), every cell contributing the same number of sources, the most
+/// states any cell of the level holds, cycling through its own states (a C-Uniform policy's
+/// states at step k are uniform over the level's cells, not over the exact states, which crowd
+/// some cells more than others). Then (when padding) `r` exact copies of each, `r` as in
+/// [`sources`].
+fn exact_sources(
+    grid: &Grid,
+    states: &[State],
+    per_cell: bool,
+    target: usize,
+    pad: bool,
+) -> Vec<State> {
+    if !per_cell {
+        return repeat_to(states.to_vec(), target, pad);
+    }
+    let mut cells: Vec<&[State]> = Vec::new();
+    let mut at = 0;
+    while at < states.len() {
+        let key = grid.key(&states[at]);
+        let len = states[at..]
+            .iter()
+            .position(|s| grid.key(s) != key)
+            .unwrap_or(states.len() - at);
+        cells.push(&states[at..at + len]);
+        at += len;
+    }
+    let per_cell = cells.iter().map(|c| c.len()).max().unwrap_or(0);
+    let mut out: Vec<State> = Vec::with_capacity(per_cell * cells.len());
+    for c in &cells {
+        out.extend((0..per_cell).map(|i| c[i % c.len()]));
+    }
+    repeat_to(out, target, pad)
+}
+
+/// `out` plus (when padding to `target`) `r = round_half_even((target - n) / n)` exact copies
+/// of each of its `n` states.
+fn repeat_to(mut out: Vec<State>, target: usize, pad: bool) -> Vec<State> {
+    let n = out.len();
+    if pad && target > n && n > 0 {
+        let r = ((target - n) as f64 / n as f64).round_ties_even() as usize;
+        let base = out.clone();
+        out.reserve(n * r);
+        for s in &base {
+            out.extend(std::iter::repeat_n(*s, r));
+        }
+    }
+    out
+}
+
 fn rng_for(seed: u64, stream: u64) -> ChaCha8Rng {
     let mut r = ChaCha8Rng::seed_from_u64(seed);
     r.set_stream(stream);
@@ -205,10 +257,15 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
     if ks.is_empty() {
         return Err(Error::Input("no level-set transition to train".into()));
     }
+    // The exact states of every level when training on them (recomputed from the system).
+    let exact = (cfg.sources != Sources::Centres)
+        .then(|| ls.exact_states())
+        .transpose()?;
+    let source_len = |k: usize| exact.as_ref().map_or(ls.levels[k].len(), |e| e[k].len());
     let target = cfg
         .level_states
         .or(cfg.pad_to)
-        .unwrap_or_else(|| ks.iter().map(|&k| ls.levels[k].len()).max().unwrap_or(1));
+        .unwrap_or_else(|| ks.iter().map(|&k| source_len(k)).max().unwrap_or(1));
     let log_last = (ls.levels[big_t].len() as f64).ln();
     let transitions: Vec<Transition> = ks
         .iter()
@@ -229,7 +286,16 @@ pub fn train(cfg: &TrainConfig, ls: &LevelSets, show: bool) -> Result<(Model, Tr
             });
             Transition {
                 k,
-                sources: sources(ls, k, target, cfg.pad, &mut rng),
+                sources: match &exact {
+                    Some(e) => exact_sources(
+                        &sys.grid,
+                        &e[k],
+                        cfg.sources == Sources::ExactCells,
+                        target,
+                        cfg.pad,
+                    ),
+                    None => sources(ls, k, target, cfg.pad, &mut rng),
+                },
                 index,
                 local,
                 reps: n,
@@ -715,6 +781,76 @@ mod tests {
         for s in &a {
             assert!(ls.position(1, sys.grid.key(s)).is_some());
         }
+    }
+
+    /// `exact_sources`: a transition's sources are its level's exact states, padded by exact
+    /// repetition (no jitter), and training on them runs deterministically; a `cells` system
+    /// is refused.
+    #[test]
+    fn exact_sources_repeat_the_exact_states() {
+        let sys = resolve("ks-coarse-states").unwrap().with_steps(4);
+        let ls = LevelSets::compute(&sys, false).unwrap();
+        let ex = ls.exact_states().unwrap();
+        // Every cell of L_2 gets as many sources as its most crowded one, from its own states.
+        let grid = &sys.grid;
+        let per_cell = |states: &[State]| {
+            let mut m: std::collections::BTreeMap<_, usize> = Default::default();
+            for s in states {
+                *m.entry(grid.key(s)).or_default() += 1;
+            }
+            m
+        };
+        let crowd = per_cell(&ex[2]);
+        let most = *crowd.values().max().unwrap();
+        assert!(most > *crowd.values().min().unwrap(), "{crowd:?}");
+        let src = exact_sources(grid, &ex[2], true, 0, false);
+        let got = per_cell(&src);
+        assert_eq!(got.len(), crowd.len());
+        assert!(got.values().all(|&c| c == most), "{got:?}");
+        for s in &src {
+            assert!(ex[2].contains(s), "{s:?} is one of L_2's exact states");
+        }
+        // Padding repeats them exactly.
+        let n = src.len();
+        let padded = exact_sources(grid, &ex[2], true, 4 * n, true);
+        assert_eq!(padded.len(), 4 * n);
+        assert_eq!(per_cell(&padded).values().max(), Some(&(4 * most)));
+        let cfg = TrainConfig {
+            epochs: 1,
+            sources: Sources::ExactCells,
+            level_states: Some(256),
+            engine: super::super::Engine::Fused,
+            evaluate: false,
+            actions: super::super::PolicyActions {
+                count: 9,
+                min: None,
+                max: None,
+            },
+            hidden: 16,
+            ..TrainConfig::default()
+        };
+        let (a, _) = train(&cfg, &ls, false).unwrap();
+        let (b, _) = train(&cfg, &ls, false).unwrap();
+        assert_eq!(a.weights, b.weights);
+        for other in [Sources::Centres, Sources::ExactStates] {
+            let (c, _) = train(
+                &TrainConfig {
+                    sources: other,
+                    ..cfg.clone()
+                },
+                &ls,
+                false,
+            )
+            .unwrap();
+            assert_ne!(a.weights, c.weights, "{other:?} trains from other sources");
+        }
+        // Each exact state once, padded by repetition.
+        assert_eq!(exact_sources(grid, &ex[2], false, 0, false), ex[2]);
+        let once = exact_sources(grid, &ex[2], false, 3 * ex[2].len(), true);
+        assert_eq!(once.len(), 3 * ex[2].len());
+        let cells =
+            LevelSets::compute(&resolve("ks-coarse").unwrap().with_steps(3), false).unwrap();
+        assert!(train(&cfg, &cells, false).is_err());
     }
 
     #[test]
