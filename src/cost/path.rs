@@ -332,35 +332,39 @@ impl PathCost<'_> {
         c: &[f32; L],
         s: &[f32; L],
     ) {
-        let cells = self.costmap.cells();
-        let n = cells.len() as u32;
-        let outside = self.costmap.outside_cost();
+        // The cell of Costmap::index_of read from the padded map (Costmap::padded_cells): a
+        // clamp to its border instead of a bounds test and an outside-cost select.
+        let cells = self.costmap.padded_cells();
+        let (inv, ox, oy, w, h) = self.costmap.index_consts();
+        let (x_top, y_top, pw) = (w as f32 + 1.0, h as f32 + 1.0, w + 2);
+        #[inline(always)]
+        fn clamped(v: f32, top: f32) -> u32 {
+            // NaN goes to 0 (both comparisons are false), as max_ps does.
+            let v = if v > 0.0 { v } else { 0.0 };
+            let v = if v < top { v } else { top };
+            // SAFETY: v is finite and within [0, top], top < 2^24.
+            unsafe { v.to_int_unchecked::<i32>() as u32 }
+        }
         let mut g = [0.0f32; L];
         let mut reached = [0.0f32; L];
         let mut idx = [0u32; L];
-        let mut inside = [0.0f32; L];
         for l in 0..L {
             let (gl, rl) = self.goal.eval(x[l], y[l], c[l], s[l]);
             g[l] = gl;
             reached[l] = if rl { 1.0 } else { 0.0 };
-            let i = self.costmap.index_of(x[l], y[l]);
-            let ok = i < n;
-            idx[l] = if ok { i } else { 0 };
-            inside[l] = if ok { 1.0 } else { 0.0 };
+            let px = clamped(x[l] * inv + ox, x_top);
+            let py = clamped(y[l] * inv + oy, y_top);
+            idx[l] = py * pw + px;
         }
         let mut obs = [0.0f32; L];
-        if n == 0 {
-            obs = [outside; L];
-        } else {
-            // SAFETY: idx[l] < n = cells.len() (0 when off the map, and n > 0); a costmap
-            // has far fewer than 2^31 cells; HW only inside AVX2 code (the caller's contract).
-            unsafe { crate::simd::gather_f32::<HW, L>(cells, &idx, &mut obs) };
-        }
+        // SAFETY: idx[l] <= (h + 1) (w + 2) + w + 1 < cells.len() = (w + 2) (h + 2); a costmap
+        // has far fewer than 2^31 cells; HW only inside AVX2 code (the caller's contract).
+        unsafe { crate::simd::gather_f32::<HW, L>(cells, &idx, &mut obs) };
         // Selects as bit masks (all ones or zero), which vectorise on every baseline; the
         // values are exactly those of the branches.
         use crate::simd::{lane_mask as mask, lane_pick as pick};
         for l in 0..L {
-            let obs = pick(mask(inside[l] != 0.0), obs[l], outside);
+            let obs = obs[l];
             let g = g[l];
             let a = mask(acc.active[l] != 0.0);
             let r = mask(reached[l] != 0.0);

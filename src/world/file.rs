@@ -227,6 +227,7 @@ impl GridMap {
                         }
                     }
                 }
+                cm.repad();
             }
         }
         Ok(cm)

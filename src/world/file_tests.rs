@@ -415,6 +415,21 @@ fn window_beyond_the_map_follows_the_outside_policy() {
     let cm = half.local_costmap(&[], x0, y0, 1.6, &inf).unwrap();
     assert_eq!(cm.cost_at(-1.3, 1.5), 0.5);
     assert_eq!(cm.cost_at(-0.75, 1.5), 0.0);
+    // The padded copy the SIMD kernels read follows the raised cells beyond the map.
+    let (w, h) = cm.size();
+    let (cells, padded) = (cm.cells(), cm.padded_cells());
+    assert_eq!(padded.len(), (w + 2) * (h + 2));
+    for iy in 0..h + 2 {
+        for ix in 0..w + 2 {
+            let want = if (1..=w).contains(&ix) && (1..=h).contains(&iy) {
+                cells[(iy - 1) * w + ix - 1]
+            } else {
+                cm.outside_cost()
+            };
+            assert_eq!(padded[iy * (w + 2) + ix], want, "padded cell ({ix}, {iy})");
+        }
+    }
+    assert!(cells.contains(&0.5), "some window cells lie beyond the map");
     // Collisions: leaving the map hits only when the outside is lethal.
     let r = RectFootprint::from_center(0.5, 0.3, 0.0);
     assert!(lethal.footprint_hits(&[-0.9, 1.5, 0.0], &r));

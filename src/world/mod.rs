@@ -200,11 +200,7 @@ impl OccupancyGrid {
         if self.width == 0 || self.height == 0 {
             return Err(Error::Input("occupancy grid has no cells".into()));
         }
-        if (self.width as u64) * (self.height as u64) >= u32::MAX as u64 {
-            return Err(Error::Input(
-                "occupancy grid has too many cells (>= 2^32)".into(),
-            ));
-        }
+        check_size("occupancy grid", self.width, self.height)?;
         if self.occupied.len() != self.width * self.height {
             return Err(Error::Input(format!(
                 "occupancy grid holds {} cells, expected {} x {}",
@@ -296,6 +292,25 @@ impl InflationParams {
     }
 }
 
+/// The largest side of a costmap or occupancy grid in cells: below 2^24, every shifted
+/// coordinate bound (`side + 1`) is an exact f32, which the clamped lookups of
+/// [`Costmap::padded_cells`] rely on.
+pub const MAX_SIDE: usize = (1 << 24) - 1;
+
+/// Error unless a `width x height` grid (`what`) fits the lookups: each side at most
+/// [`MAX_SIDE`], and the cells with a one-cell border at most `i32::MAX` (the SIMD gathers'
+/// indices).
+fn check_size(what: &str, width: usize, height: usize) -> Result<()> {
+    let padded = (width as u64 + 2) * (height as u64 + 2);
+    if width > MAX_SIDE || height > MAX_SIDE || padded > i32::MAX as u64 {
+        return Err(Error::Input(format!(
+            "{what} of {width} x {height} cells is too large: at most {MAX_SIDE} cells a side \
+             and 2^31 - 1 cells with a one-cell border"
+        )));
+    }
+    Ok(())
+}
+
 /// `cost` (`width x height`, row-major) inside a one-cell border of `outside`.
 fn pad_cells(cost: &[f32], width: usize, height: usize, outside: f32) -> Vec<f32> {
     let pw = width + 2;
@@ -351,9 +366,7 @@ impl Costmap {
         if width == 0 || height == 0 {
             return Err(Error::Input("costmap has no cells".into()));
         }
-        if (width as u64) * (height as u64) >= u32::MAX as u64 {
-            return Err(Error::Input("costmap has too many cells (>= 2^32)".into()));
-        }
+        check_size("costmap", width, height)?;
         if circles
             .iter()
             .any(|c| !(c.x.is_finite() && c.y.is_finite() && c.r.is_finite() && c.r >= 0.0))
@@ -468,7 +481,7 @@ impl Costmap {
         policy.validate()?;
         self.outside = policy.cost();
         self.outside_policy = policy;
-        self.padded = pad_cells(&self.cost, self.width, self.height, self.outside);
+        self.repad();
         Ok(self)
     }
 
@@ -555,6 +568,12 @@ impl Costmap {
     /// `padded[py (width + 2) + px]` is exactly [`Costmap::cost_at`].
     pub fn padded_cells(&self) -> &[f32] {
         &self.padded
+    }
+
+    /// Rebuild [`Costmap::padded_cells`] after `cost` or `outside` changed; every change to
+    /// either must call this.
+    fn repad(&mut self) {
+        self.padded = pad_cells(&self.cost, self.width, self.height, self.outside);
     }
 
     /// The cost off-map lookups return.
@@ -812,6 +831,12 @@ mod tests {
             assert!(obstacle > 100, "{obstacle} inflated cells seen");
         }
         assert_ne!(base.outside_cost(), free.outside_cost());
+        // Sizes the clamped lookup cannot serve are refused before anything is allocated.
+        let inf = InflationParams::default();
+        for (w, h) in [(MAX_SIDE + 1, 1), (1, MAX_SIDE + 1), (50_000, 50_000)] {
+            let e = Costmap::from_circles(&circles, 0.0, 0.0, 0.05, w, h, &inf).unwrap_err();
+            assert!(e.to_string().contains("too large"), "{e}");
+        }
     }
 
     #[test]
