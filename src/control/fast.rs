@@ -685,8 +685,8 @@ pub mod avx2 {
     /// [`box_muller`] of `N` independent vector pairs at once: the same operations, written
     /// lane by lane over the `N` pairs so that their long dependency chains (the logarithm's
     /// polynomial, the square root, the sine and cosine series) interleave in the
-    /// instruction stream instead of waiting on one another. One pair alone is latency-bound
-    /// (about 90 cycles from word to normal); four in flight keep the FMA pipes busy.
+    /// instruction stream instead of waiting on one another (in `perf`, one pair at a time
+    /// stalled on its square root; four at a time made the ARS step 0.95x).
     ///
     /// # Safety
     /// The CPU must have AVX2 and FMA ([`super::available`]).
