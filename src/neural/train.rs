@@ -724,14 +724,10 @@ mod tests {
         assert!(e[2][1] < 0.01 && e[2][2] < 2e-3 && e[2][4] < 5e-3, "{e:?}");
     }
 
-    /// `level_states`: every level trains on about the same number of states per epoch, the
-    /// large ones on a subset; the fused engine trains deterministically from the seed.
-    #[test]
-    fn level_states_even_out_the_batches_and_fused_is_deterministic() {
-        let sys = resolve("ks-coarse").unwrap().with_steps(4);
-        let ls = LevelSets::compute(&sys, false).unwrap();
-        let cfg = TrainConfig {
-            epochs: 2,
+    /// A small fused-engine training setup: 256 states per level and epoch, 9 actions, no
+    /// evaluation.
+    fn small_fused() -> TrainConfig {
+        TrainConfig {
             level_states: Some(256),
             engine: super::super::Engine::Fused,
             evaluate: false,
@@ -740,8 +736,20 @@ mod tests {
                 min: None,
                 max: None,
             },
-            hidden: 32,
             ..TrainConfig::default()
+        }
+    }
+
+    /// `level_states`: every level trains on about the same number of states per epoch, the
+    /// large ones on a subset; the fused engine trains deterministically from the seed.
+    #[test]
+    fn level_states_even_out_the_batches_and_fused_is_deterministic() {
+        let sys = resolve("ks-coarse").unwrap().with_steps(4);
+        let ls = LevelSets::compute(&sys, false).unwrap();
+        let cfg = TrainConfig {
+            epochs: 2,
+            hidden: 32,
+            ..small_fused()
         };
         let (m, r) = train(&cfg, &ls, false).unwrap();
         assert!(ls.levels[3].len() > 256, "{:?}", ls.sizes());
@@ -818,16 +826,8 @@ mod tests {
         let cfg = TrainConfig {
             epochs: 1,
             sources: Sources::ExactCells,
-            level_states: Some(256),
-            engine: super::super::Engine::Fused,
-            evaluate: false,
-            actions: super::super::PolicyActions {
-                count: 9,
-                min: None,
-                max: None,
-            },
             hidden: 16,
-            ..TrainConfig::default()
+            ..small_fused()
         };
         let (a, _) = train(&cfg, &ls, false).unwrap();
         let (b, _) = train(&cfg, &ls, false).unwrap();

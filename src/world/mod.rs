@@ -714,6 +714,23 @@ fn edt_1d(f: &[f64], d: &mut [f64], v: &mut [usize], z: &mut [f64]) {
 mod tests {
     use super::*;
 
+    /// Coordinates that test a lookup's edges: NaN, infinities, huge values, and points on
+    /// and next to the test maps' origin (-1.25, 0.5).
+    const SPECIAL_COORDS: [f32; 12] = [
+        f32::NAN,
+        f32::INFINITY,
+        f32::NEG_INFINITY,
+        f32::MAX,
+        f32::MIN,
+        3e9,
+        -3e9,
+        -1.25,
+        -1.25 - 1e-6,
+        0.5,
+        0.6,
+        1.6,
+    ];
+
     /// `index_of` gives the same cell as the saturating-cast formula it replaced (truncation
     /// of the one-cell-shifted coordinate, `u32::MAX` off the map), NaN, infinities and huge
     /// values included.
@@ -730,20 +747,7 @@ mod tests {
                 u32::MAX
             }
         };
-        let special = [
-            f32::NAN,
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-            f32::MAX,
-            f32::MIN,
-            3e9,
-            -3e9,
-            -1.25,
-            -1.25 - 1e-6,
-            0.5,
-            0.6,
-            1.6,
-        ];
+        let special = SPECIAL_COORDS;
         let mut checked = 0;
         let mut inside = 0;
         let mut v = -3.0f32;
@@ -794,20 +798,7 @@ mod tests {
         )
         .unwrap();
         let free = base.clone().with_outside(OutsidePolicy::Free).unwrap();
-        let special = [
-            f32::NAN,
-            f32::INFINITY,
-            f32::NEG_INFINITY,
-            f32::MAX,
-            f32::MIN,
-            3e9,
-            -3e9,
-            -1.25,
-            -1.25 - 1e-6,
-            0.5,
-            0.6,
-            1.6,
-        ];
+        let special = SPECIAL_COORDS;
         let grid: Vec<f32> = (0..530).map(|i| -3.0 + 0.0123 * i as f32).collect();
         for cm in [&base, &free] {
             let (inv, ox, oy, w, h) = cm.index_consts();
