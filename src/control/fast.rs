@@ -473,11 +473,52 @@ pub mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub fn sincos(x: F) -> (F, F) {
-        use crate::simd::{COS_FULL, SIN_FULL};
-        let x2 = _mm256_mul_ps(x, x);
-        let s = _mm256_fmadd_ps(_mm256_mul_ps(horner(x2, &SIN_FULL), x2), x, x);
-        let c = _mm256_fmadd_ps(horner(x2, &COS_FULL), x2, set(1.0));
+        // SAFETY: AVX2 + FMA are enabled here.
+        let ([s], [c]) = unsafe { sincos_n([x]) };
         (s, c)
+    }
+
+    /// [`horner`] over `N` vectors, one coefficient for all of them before the next (so the
+    /// `N` chains interleave).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA ([`super::available`]).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // one stage over all N vectors at a time, by design
+    unsafe fn horner_n<const N: usize>(x: &[F; N], c: &[f32]) -> [F; N] {
+        let (&last, rest) = c.split_last().expect("a polynomial has a coefficient");
+        // SAFETY: AVX2 + FMA (the caller's contract).
+        unsafe {
+            let mut p = [_mm256_set1_ps(last); N];
+            for &k in rest.iter().rev() {
+                for q in 0..N {
+                    p[q] = _mm256_fmadd_ps(p[q], x[q], _mm256_set1_ps(k));
+                }
+            }
+            p
+        }
+    }
+
+    /// [`sincos`] of `N` vectors, each stage over all of them (see [`horner_n`]).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA ([`super::available`]).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // one stage over all N vectors at a time, by design
+    unsafe fn sincos_n<const N: usize>(x: [F; N]) -> ([F; N], [F; N]) {
+        use crate::simd::{COS_FULL, SIN_FULL};
+        // SAFETY: AVX2 + FMA (the caller's contract).
+        unsafe {
+            let x2 = x.map(|v| _mm256_mul_ps(v, v));
+            let ps = horner_n(&x2, &SIN_FULL);
+            let pc = horner_n(&x2, &COS_FULL);
+            let (mut s, mut c) = (x2, x2);
+            for q in 0..N {
+                s[q] = _mm256_fmadd_ps(_mm256_mul_ps(ps[q], x2[q]), x[q], x[q]);
+                c[q] = _mm256_fmadd_ps(pc[q], x2[q], _mm256_set1_ps(1.0));
+            }
+            (s, c)
+        }
     }
 
     /// sin and cos for |x| <= [`crate::simd::SHORT_TRIG_MAX`]: the shorter Taylor series of
@@ -516,27 +557,52 @@ pub mod avx2 {
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     pub fn ln(x: F) -> F {
-        let bits = _mm256_castps_si256(x);
-        let e = _mm256_sub_epi32(
-            _mm256_and_si256(_mm256_srli_epi32(bits, 23), _mm256_set1_epi32(0xff)),
-            _mm256_set1_epi32(126),
-        );
-        let m = _mm256_castsi256_ps(_mm256_or_si256(
-            _mm256_and_si256(bits, _mm256_set1_epi32(0x007f_ffff)),
-            _mm256_set1_epi32(0x3f00_0000),
-        ));
-        let small = _mm256_cmp_ps::<_CMP_LT_OQ>(m, set(std::f32::consts::FRAC_1_SQRT_2));
-        // e -= small (the mask is -1 where small).
-        let e = _mm256_add_epi32(e, _mm256_castps_si256(small));
-        let m = _mm256_sub_ps(_mm256_add_ps(m, _mm256_and_ps(small, m)), set(1.0));
-        let z = _mm256_mul_ps(m, m);
+        // SAFETY: AVX2 + FMA are enabled here.
+        unsafe { ln_n([x])[0] }
+    }
+
+    /// [`ln`] of `N` vectors, each stage over all of them (see [`horner_n`]).
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA ([`super::available`]).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // one stage over all N vectors at a time, by design
+    unsafe fn ln_n<const N: usize>(x: [F; N]) -> [F; N] {
         use crate::sampler::noise::LN_POLY;
         use crate::simd::{LN2_HI, LN2_LO};
-        let mut y = _mm256_mul_ps(_mm256_mul_ps(horner(m, &LN_POLY), m), z);
-        let ef = _mm256_cvtepi32_ps(e);
-        y = _mm256_fmadd_ps(set(LN2_LO), ef, y);
-        y = _mm256_fmadd_ps(set(-0.5), z, y);
-        _mm256_fmadd_ps(set(LN2_HI), ef, _mm256_add_ps(m, y))
+        // SAFETY: AVX2 + FMA (the caller's contract).
+        unsafe {
+            let (mut m, mut ef) = (x, x);
+            for q in 0..N {
+                let bits = _mm256_castps_si256(x[q]);
+                // x > 0, so its sign bit is clear and the exponent needs no mask.
+                let e = _mm256_sub_epi32(_mm256_srli_epi32(bits, 23), _mm256_set1_epi32(126));
+                let m0 = _mm256_castsi256_ps(_mm256_or_si256(
+                    _mm256_and_si256(bits, _mm256_set1_epi32(0x007f_ffff)),
+                    _mm256_set1_epi32(0x3f00_0000),
+                ));
+                let small = _mm256_cmp_ps::<_CMP_LT_OQ>(
+                    m0,
+                    _mm256_set1_ps(std::f32::consts::FRAC_1_SQRT_2),
+                );
+                // e -= small (the mask is -1 where small).
+                ef[q] = _mm256_cvtepi32_ps(_mm256_add_epi32(e, _mm256_castps_si256(small)));
+                m[q] = _mm256_sub_ps(
+                    _mm256_add_ps(m0, _mm256_and_ps(small, m0)),
+                    _mm256_set1_ps(1.0),
+                );
+            }
+            let poly = horner_n(&m, &LN_POLY);
+            let mut out = x;
+            for q in 0..N {
+                let z = _mm256_mul_ps(m[q], m[q]);
+                let y = _mm256_mul_ps(_mm256_mul_ps(poly[q], m[q]), z);
+                let y = _mm256_fmadd_ps(_mm256_set1_ps(LN2_LO), ef[q], y);
+                let y = _mm256_fmadd_ps(_mm256_set1_ps(-0.5), z, y);
+                out[q] = _mm256_fmadd_ps(_mm256_set1_ps(LN2_HI), ef[q], _mm256_add_ps(m[q], y));
+            }
+            out
+        }
     }
 
     /// e^x for x <= 0 (Cephes `expf`: 2^n split and a degree-5 polynomial; about 2e-7
@@ -682,66 +748,30 @@ pub mod avx2 {
         (c, s)
     }
 
-    /// [`box_muller`] of `N` independent vector pairs at once: the same operations, written
-    /// lane by lane over the `N` pairs so that their long dependency chains (the logarithm's
-    /// polynomial, the square root, the sine and cosine series) interleave in the
-    /// instruction stream instead of waiting on one another (in `perf`, one pair at a time
-    /// stalled on its square root; four at a time made the ARS step 0.95x).
+    /// [`box_muller`] of `N` independent vector pairs at once, each stage ([`ln_n`], the
+    /// square root, [`sincos_n`]) over all `N` pairs before the next, so that their long
+    /// dependency chains interleave in the instruction stream instead of waiting on one
+    /// another (in `perf`, one pair at a time stalled on its square root; four at a time made
+    /// the ARS step 0.95x; calling the one-vector `ln` and `sincos` per pair instead of the
+    /// stage-wise forms was 1.024x slower).
     ///
     /// # Safety
     /// The CPU must have AVX2 and FMA ([`super::available`]).
     #[inline(always)]
     #[allow(clippy::needless_range_loop)] // one stage over all N pairs at a time, by design
     unsafe fn box_muller_n<const N: usize>(a: [I; N], b: [I; N]) -> ([F; N], [F; N]) {
-        use crate::sampler::noise::LN_POLY;
-        use crate::simd::{COS_FULL, LN2_HI, LN2_LO, SIN_FULL};
         // SAFETY: AVX2 + FMA (the caller's contract) for every intrinsic below.
         unsafe {
             let zero = _mm256_setzero_ps();
-            let (mut m, mut ef, mut z) = ([zero; N], [zero; N], [zero; N]);
+            let (mut u1, mut phi) = ([zero; N], [zero; N]);
             for q in 0..N {
                 // (c + 0.5) 2^-31 as one FMA: scaling by a power of two is exact, so this
-                // rounds exactly as the add did.
-                let u1 = _mm256_fmadd_ps(
+                // rounds exactly as an add and a multiply would.
+                u1[q] = _mm256_fmadd_ps(
                     _mm256_cvtepi32_ps(_mm256_srli_epi32(a[q], 1)),
                     _mm256_set1_ps(1.0 / 2_147_483_648.0),
                     _mm256_set1_ps(0.5 / 2_147_483_648.0),
                 );
-                // ln(u1) as in `ln`: exponent and mantissa (u1 > 0, so its sign bit is
-                // clear and needs no mask).
-                let bits = _mm256_castps_si256(u1);
-                let e = _mm256_sub_epi32(_mm256_srli_epi32(bits, 23), _mm256_set1_epi32(126));
-                let m0 = _mm256_castsi256_ps(_mm256_or_si256(
-                    _mm256_and_si256(bits, _mm256_set1_epi32(0x007f_ffff)),
-                    _mm256_set1_epi32(0x3f00_0000),
-                ));
-                let small = _mm256_cmp_ps::<_CMP_LT_OQ>(
-                    m0,
-                    _mm256_set1_ps(std::f32::consts::FRAC_1_SQRT_2),
-                );
-                ef[q] = _mm256_cvtepi32_ps(_mm256_add_epi32(e, _mm256_castps_si256(small)));
-                m[q] = _mm256_sub_ps(
-                    _mm256_add_ps(m0, _mm256_and_ps(small, m0)),
-                    _mm256_set1_ps(1.0),
-                );
-                z[q] = _mm256_mul_ps(m[q], m[q]);
-            }
-            let (&last, rest) = LN_POLY
-                .split_last()
-                .expect("a polynomial has a coefficient");
-            let mut poly = [_mm256_set1_ps(last); N];
-            for &k in rest.iter().rev() {
-                for q in 0..N {
-                    poly[q] = _mm256_fmadd_ps(poly[q], m[q], _mm256_set1_ps(k));
-                }
-            }
-            let (mut r, mut phi, mut x2) = ([zero; N], [zero; N], [zero; N]);
-            for q in 0..N {
-                let y = _mm256_mul_ps(_mm256_mul_ps(poly[q], m[q]), z[q]);
-                let y = _mm256_fmadd_ps(_mm256_set1_ps(LN2_LO), ef[q], y);
-                let y = _mm256_fmadd_ps(_mm256_set1_ps(-0.5), z[q], y);
-                let lnu = _mm256_fmadd_ps(_mm256_set1_ps(LN2_HI), ef[q], _mm256_add_ps(m[q], y));
-                r[q] = _mm256_sqrt_ps(_mm256_mul_ps(_mm256_set1_ps(-2.0), lnu));
                 // c 2^-24 - 0.5 is exact (c < 2^24), so one FMA gives the same value.
                 phi[q] = _mm256_mul_ps(
                     _mm256_fmadd_ps(
@@ -751,34 +781,16 @@ pub mod avx2 {
                     ),
                     _mm256_set1_ps(std::f32::consts::PI),
                 );
-                x2[q] = _mm256_mul_ps(phi[q], phi[q]);
             }
-            // sin and cos as in `sincos`.
-            let (&sl, sr) = SIN_FULL
-                .split_last()
-                .expect("a polynomial has a coefficient");
-            let (&cl, cr) = COS_FULL
-                .split_last()
-                .expect("a polynomial has a coefficient");
-            let (mut ps, mut pc) = ([_mm256_set1_ps(sl); N], [_mm256_set1_ps(cl); N]);
-            for i in 0..cr.len() {
-                for q in 0..N {
-                    if i < sr.len() {
-                        let k = sr[sr.len() - 1 - i];
-                        ps[q] = _mm256_fmadd_ps(ps[q], x2[q], _mm256_set1_ps(k));
-                    }
-                    let k = cr[cr.len() - 1 - i];
-                    pc[q] = _mm256_fmadd_ps(pc[q], x2[q], _mm256_set1_ps(k));
-                }
-            }
+            let lnu = ln_n(u1);
+            let (s, c) = sincos_n(phi);
             let (mut zc, mut zs) = ([zero; N], [zero; N]);
             for q in 0..N {
-                let c = _mm256_fmadd_ps(pc[q], x2[q], _mm256_set1_ps(1.0));
+                let r = _mm256_sqrt_ps(_mm256_mul_ps(_mm256_set1_ps(-2.0), lnu[q]));
                 // The lowest bit of a, shifted to the sign.
                 let sign = _mm256_slli_epi32(a[q], 31);
-                zc[q] = _mm256_mul_ps(r[q], _mm256_xor_ps(c, _mm256_castsi256_ps(sign)));
-                let s = _mm256_fmadd_ps(_mm256_mul_ps(ps[q], x2[q]), phi[q], phi[q]);
-                zs[q] = _mm256_mul_ps(r[q], s);
+                zc[q] = _mm256_mul_ps(r, _mm256_xor_ps(c[q], _mm256_castsi256_ps(sign)));
+                zs[q] = _mm256_mul_ps(r, s[q]);
             }
             (zc, zs)
         }
