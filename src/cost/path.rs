@@ -332,19 +332,9 @@ impl PathCost<'_> {
         c: &[f32; L],
         s: &[f32; L],
     ) {
-        // The cell of Costmap::index_of read from the padded map (Costmap::padded_cells): a
+        // The cell of Costmap::index_of read from the padded map (Costmap::padded_index): a
         // clamp to its border instead of a bounds test and an outside-cost select.
         let cells = self.costmap.padded_cells();
-        let (inv, ox, oy, w, h) = self.costmap.index_consts();
-        let (x_top, y_top, pw) = (w as f32 + 1.0, h as f32 + 1.0, w + 2);
-        #[inline(always)]
-        fn clamped(v: f32, top: f32) -> u32 {
-            // NaN goes to 0 (both comparisons are false), as max_ps does.
-            let v = if v > 0.0 { v } else { 0.0 };
-            let v = if v < top { v } else { top };
-            // SAFETY: v is finite and within [0, top], top < 2^24.
-            unsafe { v.to_int_unchecked::<i32>() as u32 }
-        }
         let mut g = [0.0f32; L];
         let mut reached = [0.0f32; L];
         let mut idx = [0u32; L];
@@ -352,13 +342,11 @@ impl PathCost<'_> {
             let (gl, rl) = self.goal.eval(x[l], y[l], c[l], s[l]);
             g[l] = gl;
             reached[l] = if rl { 1.0 } else { 0.0 };
-            let px = clamped(x[l] * inv + ox, x_top);
-            let py = clamped(y[l] * inv + oy, y_top);
-            idx[l] = py * pw + px;
+            idx[l] = self.costmap.padded_index(x[l], y[l]);
         }
         let mut obs = [0.0f32; L];
-        // SAFETY: idx[l] <= (h + 1) (w + 2) + w + 1 < cells.len() = (w + 2) (h + 2); a costmap
-        // has far fewer than 2^31 cells; HW only inside AVX2 code (the caller's contract).
+        // SAFETY: padded_index is < cells.len() = (w + 2) (h + 2) <= i32::MAX (check_size); HW
+        // only inside AVX2 code (the caller's contract).
         unsafe { crate::simd::gather_f32::<HW, L>(cells, &idx, &mut obs) };
         // Selects as bit masks (all ones or zero), which vectorise on every baseline; the
         // values are exactly those of the branches.

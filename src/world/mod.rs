@@ -311,6 +311,18 @@ fn check_size(what: &str, width: usize, height: usize) -> Result<()> {
     Ok(())
 }
 
+/// `v` clamped to `[0, top]` (NaN to 0: both comparisons are false for NaN, and each
+/// compiles to one min / max instruction) and truncated. With the clamp first the cast needs no
+/// saturation check, whose NaN test and conditional moves per coordinate kept lane loops scalar
+/// at the SSE2 baseline. `top` must be below 2^31.
+#[inline(always)]
+fn clamp_trunc(v: f32, top: f32) -> i32 {
+    let v = if v > 0.0 { v } else { 0.0 };
+    let v = if v < top { v } else { top };
+    // SAFETY: v is finite and within [0, top], top < 2^31, so its truncation fits an i32.
+    unsafe { v.to_int_unchecked::<i32>() }
+}
+
 /// `cost` (`width x height`, row-major) inside a one-cell border of `outside`.
 fn pad_cells(cost: &[f32], width: usize, height: usize, outside: f32) -> Vec<f32> {
     let pw = width + 2;
@@ -497,24 +509,26 @@ impl Costmap {
         /// The largest f32 below 2^31: every clamped coordinate fits an i32.
         const TOP: f32 = 2_147_483_520.0;
         // Shifted by one cell so that truncation toward zero acts as floor for every in-map
-        // point. The shifted coordinate is clamped to [0, TOP] first, NaN going to 0: both
-        // comparisons are false for NaN, and each compiles to one min / max instruction. So
-        // the cast needs no saturation check, whose NaN test and conditional moves per
-        // coordinate kept this loop scalar at the SSE2 baseline. A clamped point was off the
+        // point, and clamped to [0, TOP] first (`clamp_trunc`). A clamped point was off the
         // map before and stays off it (0 - 1 and TOP - 1 are out of range): same indices.
-        #[inline(always)]
-        fn cell(v: f32) -> u32 {
-            let v = if v > 0.0 { v } else { 0.0 };
-            let v = if v < TOP { v } else { TOP };
-            // SAFETY: v is finite and within [0, 2^31), so its truncation fits an i32.
-            (unsafe { v.to_int_unchecked::<i32>() } - 1) as u32
-        }
-        let ix = cell(x * self.inv_res + self.off_x);
-        let iy = cell(y * self.inv_res + self.off_y);
+        let ix = (clamp_trunc(x * self.inv_res + self.off_x, TOP) - 1) as u32;
+        let iy = (clamp_trunc(y * self.inv_res + self.off_y, TOP) - 1) as u32;
         let w = self.width as u32;
         let inside = (ix < w) & (iy < self.height as u32);
         let m = (inside as u32).wrapping_neg();
         (iy.wrapping_mul(w).wrapping_add(ix) & m) | !m
+    }
+
+    /// Index into [`Costmap::padded_cells`] of world point `(x, y)`: the shifted coordinate
+    /// of [`Costmap::index_of`] clamped to the border (`[0, width + 1]`, NaN to 0), so
+    /// `padded_cells()[padded_index(x, y)]` is exactly [`Costmap::cost_at`]. Branch-free and
+    /// with no bounds test, for lane loops.
+    #[inline(always)]
+    pub fn padded_index(&self, x: f32, y: f32) -> u32 {
+        // Exact f32 bounds: sides are at most MAX_SIDE < 2^24 (check_size).
+        let px = clamp_trunc(x * self.inv_res + self.off_x, self.width as f32 + 1.0);
+        let py = clamp_trunc(y * self.inv_res + self.off_y, self.height as f32 + 1.0);
+        py as u32 * (self.width as u32 + 2) + px as u32
     }
 
     /// The constants of [`Costmap::index_of`]: `(1 / resolution, x offset, y offset, width,
@@ -814,7 +828,9 @@ mod tests {
                 for &y in special.iter().chain(&grid) {
                     let px = clamp(x * inv + ox, w as f32 + 1.0);
                     let py = clamp(y * inv + oy, h as f32 + 1.0);
-                    let c = padded[py * (w as usize + 2) + px];
+                    let i = py * (w as usize + 2) + px;
+                    assert_eq!(cm.padded_index(x, y) as usize, i, "({x}, {y})");
+                    let c = padded[i];
                     assert_eq!(c.to_bits(), cm.cost_at(x, y).to_bits(), "({x}, {y})");
                     obstacle += usize::from(c > 0.0 && c < 1.0);
                 }
