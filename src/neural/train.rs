@@ -120,14 +120,14 @@ pub fn one_step_uniformity(
     crate::metrics::entropy_ratio(&mass, mass.len())
 }
 
-/// Source states of transition k: the centres of L_k, plus (when padding) `r` jittered copies of
-/// each, `r = round_half_even((target - |L_k|) / |L_k|)`.
+/// Source states of transition k: the centres of L_k, plus [`pad_copies`] jittered copies of
+/// each.
 fn sources(ls: &LevelSets, k: usize, target: usize, pad: bool, rng: &mut ChaCha8Rng) -> Vec<State> {
     let centers = ls.centers(k);
     let n = centers.len();
     let mut out = centers.clone();
-    if pad && target > n {
-        let r = ((target - n) as f64 / n as f64).round_ties_even() as usize;
+    let r = pad_copies(n, target, pad);
+    if r > 0 {
         let g = &ls.system.grid;
         let hx = g.cell_x / 2.01;
         let hy = g.cell_y / 2.01;
@@ -152,8 +152,7 @@ fn sources(ls: &LevelSets, k: usize, target: usize, pad: bool, rng: &mut ChaCha8
 /// ([`Sources::ExactCells`]), every cell contributing the same number of sources, the most
 /// states any cell of the level holds, cycling through its own states (a C-Uniform policy's
 /// states at step k are uniform over the level's cells, not over the exact states, which crowd
-/// some cells more than others). Then (when padding) `r` exact copies of each, `r` as in
-/// [`sources`].
+/// some cells more than others). Then [`pad_copies`] exact copies of each.
 fn exact_sources(
     grid: &Grid,
     states: &[State],
@@ -164,17 +163,7 @@ fn exact_sources(
     if !per_cell {
         return repeat_to(states.to_vec(), target, pad);
     }
-    let mut cells: Vec<&[State]> = Vec::new();
-    let mut at = 0;
-    while at < states.len() {
-        let key = grid.key(&states[at]);
-        let len = states[at..]
-            .iter()
-            .position(|s| grid.key(s) != key)
-            .unwrap_or(states.len() - at);
-        cells.push(&states[at..at + len]);
-        at += len;
-    }
+    let cells: Vec<&[State]> = states.chunk_by(|a, b| grid.key(a) == grid.key(b)).collect();
     let per_cell = cells.iter().map(|c| c.len()).max().unwrap_or(0);
     let mut out: Vec<State> = Vec::with_capacity(per_cell * cells.len());
     for c in &cells {
@@ -183,12 +172,21 @@ fn exact_sources(
     repeat_to(out, target, pad)
 }
 
-/// `out` plus (when padding to `target`) `r = round_half_even((target - n) / n)` exact copies
-/// of each of its `n` states.
+/// Padding copies per source state for a level of `n` states and a `target`:
+/// `round_half_even((target - n) / n)` when padding and below the target, else 0.
+fn pad_copies(n: usize, target: usize, pad: bool) -> usize {
+    if pad && target > n && n > 0 {
+        ((target - n) as f64 / n as f64).round_ties_even() as usize
+    } else {
+        0
+    }
+}
+
+/// `out` plus [`pad_copies`] exact copies of each of its states.
 fn repeat_to(mut out: Vec<State>, target: usize, pad: bool) -> Vec<State> {
     let n = out.len();
-    if pad && target > n && n > 0 {
-        let r = ((target - n) as f64 / n as f64).round_ties_even() as usize;
+    let r = pad_copies(n, target, pad);
+    if r > 0 {
         let base = out.clone();
         out.reserve(n * r);
         for s in &base {
