@@ -91,7 +91,15 @@ fn report(name: &str, n: usize) {
         SpreadMode::Balanced { sweeps: 100 },
     ] {
         let t0 = Instant::now();
-        let net = FlowNetwork::build(&ls, &FlowOptions { spread }, false).unwrap();
+        let net = FlowNetwork::build(
+            &ls,
+            &FlowOptions {
+                spread,
+                ..Default::default()
+            },
+            false,
+        )
+        .unwrap();
         let secs = t0.elapsed().as_secs_f64();
         println!("  {spread:?}: build {secs:.2} s");
         println!("    flow ratios  {}", fmt(&net.flow_ratios()));
@@ -191,7 +199,15 @@ fn measure_ks_paper_uniformity() {
     let ls = LevelSets::compute(&resolve("ks").unwrap(), false).unwrap();
     for spread in [SpreadMode::None, SpreadMode::Balanced { sweeps }] {
         let c0 = cpu_seconds();
-        let (net, times) = FlowNetwork::build_timed(&ls, &FlowOptions { spread }, false).unwrap();
+        let (net, times) = FlowNetwork::build_timed(
+            &ls,
+            &FlowOptions {
+                spread,
+                ..Default::default()
+            },
+            false,
+        )
+        .unwrap();
         println!("ks {spread:?}: {times:?}, {:.2} s cpu", cpu_seconds() - c0);
         println!("    traj entropy {}", fmt(&uniformity(&net, 20_000, 1)));
         println!("    exact        {}", fmt(&exact_uniformity(&net)));

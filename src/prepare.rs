@@ -211,6 +211,7 @@ pub fn prepare(system: &System, opts: &PrepareOptions, dir: &Path) -> Result<Pre
                     &ls,
                     &FlowOptions {
                         spread: SpreadMode::None,
+                        ..Default::default()
                     },
                     opts.show,
                 )?;

@@ -430,6 +430,27 @@ fn flow_pipeline_beats_uniform_on_the_trajectory_metric() {
         );
     }
 
+    // Exact-state arcs need `states` level sets, and the source must be known; the flow
+    // file already written is kept.
+    let before = std::fs::read(&flow).unwrap();
+    for (arcs, msg) in [
+        ("exact-states", "propagation = \"states\""),
+        ("centres", "unknown arc source"),
+    ] {
+        let o = cuniform(&[
+            "flow",
+            "--levelsets",
+            ls.to_str().unwrap(),
+            "--out",
+            flow.to_str().unwrap(),
+            "--arcs",
+            arcs,
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{arcs}");
+        assert!(stderr(&o).contains(msg), "{}", stderr(&o));
+    }
+    assert_eq!(std::fs::read(&flow).unwrap(), before);
+
     // The flow cannot extrapolate beyond its level sets.
     let o = cuniform(&[
         "uniformity",

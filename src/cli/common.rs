@@ -156,6 +156,7 @@ impl SamplerArgs {
                 SamplerKind::Flow => {
                     let options = FlowOptions {
                         spread: SpreadMode::from_name(&self.spread, 30)?,
+                        ..Default::default()
                     };
                     Source::Flow(Box::new(FlowNetwork::build(&levelsets, &options, show)?))
                 }

@@ -50,6 +50,10 @@ pub struct UniformityArgs {
     /// Output folder.
     #[arg(long, default_value = "results/uniformity")]
     pub out: PathBuf,
+    /// The states the flow samplers' arcs leave from: `sub-cells` (the paper's graph) or
+    /// `exact-states` (the exact states of `states`-propagated level sets).
+    #[arg(long, default_value = "sub-cells")]
+    pub flow_arcs: String,
 }
 
 /// Options of a closed-loop experiment.
@@ -125,6 +129,7 @@ fn uniformity(a: &UniformityArgs) -> Result<()> {
         n: a.n,
         seed: a.seed,
         out: a.out.clone(),
+        flow_arcs: cuniform::flow::ArcSource::from_name(&a.flow_arcs)?,
         show: show_progress(),
     };
     let reports = cuniform::experiment::uniformity::experiment(&o)?;

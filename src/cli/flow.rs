@@ -3,7 +3,7 @@
 use super::common::{print_json, show_progress};
 use clap::Args;
 use cuniform::error::Result;
-use cuniform::flow::{write_flow, FlowNetwork, FlowOptions, SpreadMode};
+use cuniform::flow::{write_flow, ArcSource, FlowNetwork, FlowOptions, SpreadMode};
 use cuniform::levelset::read_levelsets;
 use serde::Serialize;
 use std::path::PathBuf;
@@ -24,6 +24,11 @@ pub struct FlowArgs {
     /// Iterations / sweeps of the spreading pass.
     #[arg(long, default_value_t = 30)]
     pub sweeps: u32,
+    /// The states each cell's arcs leave from: `sub-cells` (its 3-per-dimension sub-cell
+    /// samples, the paper's graph) or `exact-states` (the exact reachable states of
+    /// `[levelset] propagation = "states"` sets).
+    #[arg(long, default_value = "sub-cells")]
+    pub arcs: String,
     /// Print one JSON object (`flow_ratio` per transition, `seconds`, ...) on stdout.
     #[arg(long)]
     pub json: bool,
@@ -38,6 +43,7 @@ struct Summary {
     max_flow_seconds: f64,
     spread_seconds: f64,
     spread: String,
+    arcs: String,
     out: PathBuf,
 }
 
@@ -55,6 +61,7 @@ pub fn spread_mode(name: &str, sweeps: u32) -> Result<SpreadMode> {
 pub fn run(a: &FlowArgs) -> Result<()> {
     let options = FlowOptions {
         spread: spread_mode(&a.spread, a.sweeps)?,
+        arcs: ArcSource::from_name(&a.arcs)?,
     };
     let ls = read_levelsets(&a.levelsets)?;
     let (net, times) = FlowNetwork::build_timed(&ls, &options, show_progress())?;
@@ -67,6 +74,7 @@ pub fn run(a: &FlowArgs) -> Result<()> {
         max_flow_seconds: times.max_flow,
         spread_seconds: times.spread,
         spread: net.spread.name().to_string(),
+        arcs: net.arcs.name().to_string(),
         out: a.out.clone(),
     };
     if a.json {

@@ -25,6 +25,9 @@ pub struct UniformityOptions {
     pub seed: u64,
     /// Output folder.
     pub out: std::path::PathBuf,
+    /// The states the flow samplers' arcs leave from ([`crate::flow::ArcSource`]; exact
+    /// states need `states`-propagated level sets).
+    pub flow_arcs: crate::flow::ArcSource,
     /// Show progress bars.
     pub show: bool,
 }
@@ -81,11 +84,19 @@ pub fn experiment(o: &UniformityOptions) -> Result<Vec<UniformityReport>> {
     let neural = NeuralSampler::for_system(model, &sys)?;
     let graph = FlowNetwork::from_policy(&ls, &neural, o.show)?;
     let uniform = UniformSampler::new(&sys);
-    let plain = FlowNetwork::build(&ls, &FlowOptions::default(), o.show)?;
+    let plain = FlowNetwork::build(
+        &ls,
+        &FlowOptions {
+            arcs: o.flow_arcs,
+            ..Default::default()
+        },
+        o.show,
+    )?;
     let balanced = FlowNetwork::build(
         &ls,
         &FlowOptions {
             spread: SpreadMode::Balanced { sweeps: 30 },
+            arcs: o.flow_arcs,
         },
         o.show,
     )?;

@@ -112,13 +112,18 @@ impl Transition {
 
 /// Arcs of transition t under the system's actions: flows zero, or with `policy` the summed
 /// probability `sum p(a | s)` of the (sub-cell sample s, action a) pairs that land on the arc
-/// ([`FlowNetwork::from_policy`] sets the system's actions to the policy's own).
+/// ([`FlowNetwork::from_policy`] sets the system's actions to the policy's own). With `exact`
+/// (L_t's exact states, sorted by cell; no policy) the arcs leave from those states instead
+/// of the sub-cell samples ([`ArcSource::ExactStates`]).
+///
+/// [`ArcSource::ExactStates`]: super::ArcSource::ExactStates
 ///
 /// [`FlowNetwork::from_policy`]: super::FlowNetwork::from_policy
 pub(super) fn build_arcs(
     ls: &LevelSets,
     t: usize,
     policy: Option<&dyn Policy>,
+    exact: Option<&[State]>,
 ) -> Result<Transition> {
     let sys = &ls.system;
     let prop = sys.batched_propagator_with(&sys.actions);
@@ -139,6 +144,33 @@ pub(super) fn build_arcs(
         counts: Vec<u16>,
     }
     let samples = ls.samples_of(from[0]).len();
+    // With exact states (sorted by cell, as L_t), cell i of L_t owns
+    // exact[starts[i]..starts[i + 1]].
+    let mut starts = Vec::new();
+    if let Some(ex) = exact {
+        assert!(policy.is_none(), "policy graphs use sub-cell samples");
+        starts.reserve(from.len() + 1);
+        starts.push(0);
+        let mut cells = from.iter();
+        for g in ex.chunk_by(|a, b| sys.grid.key(a) == sys.grid.key(b)) {
+            if cells.next() != Some(&sys.grid.key(&g[0])) {
+                return Err(Error::Input(format!(
+                    "the exact states of L_{t} are not those of its cells"
+                )));
+            }
+            starts.push(starts[starts.len() - 1] + g.len());
+        }
+        if starts.len() != from.len() + 1 {
+            return Err(Error::Input(format!(
+                "some cells of L_{t} have no exact state"
+            )));
+        }
+    }
+    let starts = &starts;
+    let max_samples = match exact {
+        Some(_) => starts.windows(2).map(|w| w[1] - w[0]).max().unwrap_or(1),
+        None => samples,
+    };
     // With a policy, its probabilities are computed per block of cells before the parallel
     // part: network policies serialise inference behind a lock, which a rayon worker must
     // not take (work stealing could re-enter it on the same thread).
@@ -167,11 +199,19 @@ pub(super) fn build_arcs(
                 counts: Vec::new(),
             };
             let mut next = vec![[0.0; 3]; na];
-            let mut counter = Counter::new(samples * na, na);
+            let mut counter = Counter::new(max_samples * na, na);
             let mut row = ci * 512 * samples;
-            for &cell in cells {
+            for (j, &cell) in cells.iter().enumerate() {
                 counter.clear();
-                for s in ls.samples_of(cell) {
+                let own = match exact {
+                    // Without a policy there is one block, so this is the cell's place in L_t.
+                    Some(ex) => {
+                        let i = ci * 512 + j;
+                        ex[starts[i]..starts[i + 1]].to_vec()
+                    }
+                    None => ls.samples_of(cell),
+                };
+                for s in own {
                     prop.step_all(&s, &mut next);
                     for (a, y) in next.iter().enumerate() {
                         let w = probs.get(row * na + a).copied().unwrap_or(0.0);

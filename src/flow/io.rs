@@ -1,6 +1,6 @@
 //! The flow file (`CUNFLOW\0`, version 1); the layout is documented in [`crate::flow`].
 
-use super::{FlowNetwork, SpreadMode, Transition};
+use super::{ArcSource, FlowNetwork, SpreadMode, Transition};
 use crate::error::Result;
 use crate::fileio::{Reader, Writer};
 use crate::levelset::LevelSets;
@@ -8,25 +8,26 @@ use std::path::Path;
 
 const MAGIC: &[u8; 8] = b"CUNFLOW\0";
 const VERSION: u32 = 1;
+/// Added to the stored spread code for [`ArcSource::ExactStates`].
+const ARC_CODE: u32 = 16;
 
 /// Write a solved flow network, level sets included, to `path` (atomically).
 pub fn write_flow(net: &FlowNetwork, path: &Path) -> Result<()> {
     let ls = &net.levelsets;
     let mut w = Writer::new(MAGIC, VERSION, &ls.system.config);
-    match net.spread {
-        SpreadMode::None => {
-            w.u32(0);
-            w.u32(0);
-        }
-        SpreadMode::Proportional { iters } => {
-            w.u32(1);
-            w.u32(iters);
-        }
-        SpreadMode::Balanced { sweeps } => {
-            w.u32(2);
-            w.u32(sweeps);
-        }
-    }
+    // The spread's code, plus ARC_CODE for exact-state arcs (files from before the arc
+    // source have sub-cell arcs and read unchanged).
+    let arcs = match net.arcs {
+        ArcSource::SubCells => 0,
+        ArcSource::ExactStates => ARC_CODE,
+    };
+    let (code, param) = match net.spread {
+        SpreadMode::None => (0, 0),
+        SpreadMode::Proportional { iters } => (1, iters),
+        SpreadMode::Balanced { sweeps } => (2, sweeps),
+    };
+    w.u32(code + arcs);
+    w.u32(param);
     crate::levelset::write_levels(&mut w, &ls.levels);
     w.u64(net.transitions.len() as u64);
     let mut buf = Vec::new();
@@ -157,12 +158,21 @@ fn check_capacities(
 pub fn read_flow(path: &Path) -> Result<FlowNetwork> {
     let mut r = Reader::open(path, MAGIC, VERSION, "flow")?;
     let system = r.config.build()?;
-    let spread = match (r.u32()?, r.u32()?) {
-        (0, _) => SpreadMode::None,
-        (1, iters) => SpreadMode::Proportional { iters },
-        (2, sweeps) => SpreadMode::Balanced { sweeps },
-        (m, _) => return Err(r.error(format!("unknown spread mode {m}"))),
+    let (code, param) = (r.u32()?, r.u32()?);
+    let arcs = match code / ARC_CODE {
+        0 => ArcSource::SubCells,
+        1 => ArcSource::ExactStates,
+        _ => return Err(r.error(format!("unknown spread mode {code}"))),
     };
+    let spread = match code % ARC_CODE {
+        0 => SpreadMode::None,
+        1 => SpreadMode::Proportional { iters: param },
+        2 => SpreadMode::Balanced { sweeps: param },
+        _ => return Err(r.error(format!("unknown spread mode {code}"))),
+    };
+    if arcs == ArcSource::ExactStates && system.propagation != crate::config::Propagation::States {
+        return Err(r.error("exact-state arcs on level sets without exact states"));
+    }
     let levels = crate::levelset::read_levels(&mut r, system.steps)?;
     crate::levelset::check_levels(&system, &levels).map_err(|m| r.error(m))?;
     let levelsets = LevelSets { system, levels };
@@ -239,6 +249,7 @@ pub fn read_flow(path: &Path) -> Result<FlowNetwork> {
         levelsets,
         transitions,
         spread,
+        arcs,
     })
 }
 
@@ -269,12 +280,14 @@ mod tests {
         assert_eq!(a, b);
         let options = FlowOptions {
             spread: crate::flow::SpreadMode::Balanced { sweeps: 3 },
+            ..Default::default()
         };
         let balanced = FlowNetwork::build(&ls, &options, false).unwrap();
         write_flow(&balanced, &p).unwrap();
         assert_eq!(read_flow(&p).unwrap(), balanced);
         let options = FlowOptions {
             spread: crate::flow::SpreadMode::Proportional { iters: 5 },
+            ..Default::default()
         };
         let proportional = FlowNetwork::build(&ls, &options, false).unwrap();
         write_flow(&proportional, &p).unwrap();
@@ -343,5 +356,45 @@ mod tests {
         bytes[end..].copy_from_slice(&h.to_le_bytes());
         std::fs::write(&p, &bytes).unwrap();
         assert!(read_flow(&p).unwrap_err().to_string().contains("version 9"));
+    }
+
+    /// The arc source is stored with the spread: exact-state arcs read back as such, and a
+    /// file that claims them for `cells` level sets, or an unknown code, is refused.
+    #[test]
+    fn arc_source_roundtrip() {
+        let mut c = resolve("ks-coarse").unwrap().config;
+        c.levelset.propagation = crate::config::Propagation::States;
+        let ls = LevelSets::compute(&c.build().unwrap().with_steps(3), false).unwrap();
+        let options = FlowOptions {
+            spread: crate::flow::SpreadMode::Balanced { sweeps: 3 },
+            arcs: ArcSource::ExactStates,
+        };
+        let net = FlowNetwork::build(&ls, &options, false).unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("net.flow");
+        write_flow(&net, &p).unwrap();
+        assert_eq!(read_flow(&p).unwrap(), net);
+
+        let cells =
+            LevelSets::compute(&resolve("ks-coarse").unwrap().with_steps(3), false).unwrap();
+        let mut bad = FlowNetwork::build(&cells, &FlowOptions::default(), false).unwrap();
+        bad.arcs = ArcSource::ExactStates;
+        write_flow(&bad, &p).unwrap();
+        let e = read_flow(&p).unwrap_err().to_string();
+        assert!(e.contains("exact-state arcs"), "{e}");
+
+        // The spread code is the first word after the header (magic, version, config).
+        bad.arcs = ArcSource::SubCells;
+        write_flow(&bad, &p).unwrap();
+        let mut bytes = std::fs::read(&p).unwrap();
+        let at = 16 + u32::from_le_bytes(bytes[12..16].try_into().unwrap()) as usize;
+        assert_eq!(bytes[at..at + 4], 0u32.to_le_bytes());
+        bytes[at..at + 4].copy_from_slice(&(2 * ARC_CODE).to_le_bytes());
+        let end = bytes.len() - 8;
+        let h = crate::fileio::fnv1a(&bytes[..end]);
+        bytes[end..].copy_from_slice(&h.to_le_bytes());
+        std::fs::write(&p, &bytes).unwrap();
+        let e = read_flow(&p).unwrap_err().to_string();
+        assert!(e.contains("unknown spread mode 32"), "{e}");
     }
 }

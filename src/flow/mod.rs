@@ -8,7 +8,8 @@
 //!   that some (sample, action) pair lands in; pairs landing outside L_{t+1} are dropped. Each arc
 //!   remembers how many pairs of each action index land on it, so action probabilities are exact
 //!   (no inverse dynamics). Arcs are stored in CSR form with `u32` indices (positions in the sorted
-//!   level vectors); there is no per-node heap object.
+//!   level vectors); there is no per-node heap object. On `states` level sets the arcs can leave
+//!   from the exact reachable states kept in each cell instead ([`ArcSource::ExactStates`]).
 //! - **Pruning.** Dead ends are removed as in the reference (backward: a cell of L_t with no arc to
 //!   a live cell of L_{t+1} dies; forward: a cell of L_t, t >= 1, with no arc from a live cell of
 //!   L_{t-1} dies). Afterwards every live cell below the last level has an outgoing arc and every
@@ -46,7 +47,7 @@
 //!
 //! | field | content |
 //! |---|---|
-//! | `u32` | spread mode (0 = none, 1 = proportional, 2 = balanced), then `u32` iterations |
+//! | `u32` | spread mode (0 = none, 1 = proportional, 2 = balanced; plus 16 for [`ArcSource::ExactStates`] arcs), then `u32` iterations |
 //! | `u64` L | number of levels (T + 1), then per level: `u64` count and that many `u64` cell keys (sorted) |
 //! | `u64` | number of transitions (T), then per transition t: |
 //! | `u64` n, `u64` m, `u64` k | cells of L_t, arcs, action entries |
@@ -74,7 +75,7 @@ pub mod spread;
 
 pub use graph::Transition;
 pub use io::{read_flow, write_flow};
-pub use network::{BuildTimes, FlowNetwork, FlowOptions, SpreadMode};
+pub use network::{ArcSource, BuildTimes, FlowNetwork, FlowOptions, SpreadMode};
 pub use sampler::FlowSampler;
 
 #[cfg(test)]
@@ -206,6 +207,7 @@ mod tests {
         // The balanced allocation keeps every level >= 0.95 (measured 0.958 at level 10).
         let options = FlowOptions {
             spread: SpreadMode::Balanced { sweeps: 30 },
+            ..Default::default()
         };
         let balanced = FlowNetwork::build(&net.levelsets, &options, false).unwrap();
         assert_eq!(balanced.flow_ratios(), net.flow_ratios());
@@ -331,5 +333,70 @@ mod tests {
         // The skew shows: left turns (low indices) dominate the first step.
         let left = (0..a.n).filter(|&i| a.actions_of(i)[0] < 0.0).count();
         assert!(left > a.n / 2, "{left} of {}", a.n);
+    }
+
+    /// Exact-state arcs: each cell's arcs are the cells of L_{t+1} that its exact states
+    /// reach, every action counted once per (state, action) pair landing there; they differ
+    /// from the sub-cell arcs; `cells`-mode sets, which have no exact states, are refused.
+    #[test]
+    fn exact_state_arcs_follow_the_exact_states() {
+        use std::collections::BTreeMap;
+        let mut c = resolve("ks-coarse").unwrap().config;
+        c.levelset.propagation = crate::config::Propagation::States;
+        let ls = LevelSets::compute(&c.build().unwrap().with_steps(4), false).unwrap();
+        let ex = ls.exact_states().unwrap();
+        let sys = &ls.system;
+        let prop = sys.batched_propagator_with(&sys.actions);
+        let mut next = vec![[0.0; 3]; prop.len()];
+        for (t, states) in ex.iter().enumerate().take(ls.steps()) {
+            let tr = super::graph::build_arcs(&ls, t, None, Some(states)).unwrap();
+            let mut want: BTreeMap<(usize, u32, u16), u16> = BTreeMap::new();
+            for s in states {
+                let u = ls.position(t, sys.grid.key(s)).unwrap();
+                prop.step_all(s, &mut next);
+                for (a, y) in next.iter().enumerate() {
+                    if let Some(v) = ls.position(t + 1, sys.grid.key(y)) {
+                        *want.entry((u, v as u32, a as u16)).or_default() += 1;
+                    }
+                }
+            }
+            let mut got = BTreeMap::new();
+            for u in 0..tr.cells() {
+                for e in tr.arcs_of(u) {
+                    for i in tr.actions_of(e) {
+                        got.insert((u, tr.targets[e], tr.action_ids[i]), tr.action_counts[i]);
+                    }
+                }
+            }
+            assert!(!want.is_empty());
+            assert_eq!(got, want, "transition {t}");
+        }
+        let exact = FlowOptions {
+            arcs: ArcSource::ExactStates,
+            ..Default::default()
+        };
+        let sub = FlowNetwork::build(&ls, &FlowOptions::default(), false).unwrap();
+        let net = FlowNetwork::build(&ls, &exact, false).unwrap();
+        assert_eq!(
+            (sub.arcs, net.arcs),
+            (ArcSource::SubCells, ArcSource::ExactStates)
+        );
+        assert_ne!(sub.transitions, net.transitions);
+        assert_ne!(sub, net);
+        let cells =
+            LevelSets::compute(&resolve("ks-coarse").unwrap().with_steps(2), false).unwrap();
+        let e = FlowNetwork::build(&cells, &exact, false)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("propagation = \"states\""), "{e}");
+        assert_eq!(
+            ArcSource::from_name("exact-states").unwrap(),
+            ArcSource::ExactStates
+        );
+        assert_eq!(
+            ArcSource::from_name(ArcSource::SubCells.name()).unwrap(),
+            ArcSource::SubCells
+        );
+        assert!(ArcSource::from_name("centres").is_err());
     }
 }

@@ -11,6 +11,43 @@ use crate::progress;
 use crate::sampler::Policy;
 use rayon::prelude::*;
 
+/// Which states of each cell of L_t the graph steps by every action to find the cell's arcs
+/// into L_{t+1}.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ArcSource {
+    /// The cell's sub-cell samples, 3 per dimension (the paper's and the released code's
+    /// graph): points spread over the whole cell volume, reachable or not.
+    #[default]
+    SubCells,
+    /// The exact reachable states `states`-propagated level sets keep in the cell
+    /// ([`LevelSets::exact_states`], 1 to `3^dims` per cell): an arc exists only where a real
+    /// trajectory of the level-set actions goes, so the flow's actions, executed on the
+    /// continuous dynamics, stay in the level sets longer. `cells`-mode sets have no exact
+    /// states and are refused.
+    ExactStates,
+}
+
+impl ArcSource {
+    /// Parse a source by name (`sub-cells`, `exact-states`), for command lines.
+    pub fn from_name(name: &str) -> Result<Self> {
+        match name {
+            "sub-cells" => Ok(ArcSource::SubCells),
+            "exact-states" => Ok(ArcSource::ExactStates),
+            other => Err(Error::Input(format!(
+                "unknown arc source `{other}` (expected sub-cells or exact-states)"
+            ))),
+        }
+    }
+
+    /// The source's name, as accepted by [`ArcSource::from_name`].
+    pub fn name(&self) -> &'static str {
+        match self {
+            ArcSource::SubCells => "sub-cells",
+            ArcSource::ExactStates => "exact-states",
+        }
+    }
+}
+
 /// How the flow of each cell is distributed over its arcs once the maximum flow is known.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum SpreadMode {
@@ -61,6 +98,8 @@ impl SpreadMode {
 pub struct FlowOptions {
     /// Post-processing of the maximum flow.
     pub spread: SpreadMode,
+    /// The states the arcs leave from.
+    pub arcs: ArcSource,
 }
 
 /// Level sets plus one solved [`Transition`] per step: everything the flow sampler needs.
@@ -72,6 +111,8 @@ pub struct FlowNetwork {
     pub transitions: Vec<Transition>,
     /// The spreading applied after the maximum flow.
     pub spread: SpreadMode,
+    /// The states the arcs were found from.
+    pub arcs: ArcSource,
 }
 
 impl PartialEq for FlowNetwork {
@@ -80,6 +121,7 @@ impl PartialEq for FlowNetwork {
             && self.levelsets.levels == other.levelsets.levels
             && self.transitions == other.transitions
             && self.spread == other.spread
+            && self.arcs == other.arcs
     }
 }
 
@@ -117,8 +159,15 @@ impl FlowNetwork {
         }
         let bar = progress::bar(steps as u64, "flow graph", show);
         let mut transitions = Vec::with_capacity(steps);
+        // The exact states of every level, when the arcs leave from them (one recomputation
+        // of the sets; an error for `cells`-mode sets).
+        let exact = match options.arcs {
+            ArcSource::SubCells => None,
+            ArcSource::ExactStates => Some(ls.exact_states()?),
+        };
         for t in 0..steps {
-            transitions.push(build_arcs(ls, t, None)?);
+            let from = exact.as_ref().map(|e| e[t].as_slice());
+            transitions.push(build_arcs(ls, t, None, from)?);
             bar.inc(1);
         }
         bar.finish_and_clear();
@@ -145,12 +194,14 @@ impl FlowNetwork {
             levelsets: ls.clone(),
             transitions,
             spread: options.spread,
+            arcs: options.arcs,
         };
         Ok((net, times))
     }
 
     /// The level-set graph weighted by a state-feedback policy instead of a maximum flow: the
-    /// "graph variant" of Neural C-Uniform in the reference code. Every sub-cell sample of a
+    /// "graph variant" of Neural C-Uniform in the reference code ([`ArcSource::SubCells`]
+    /// arcs). Every sub-cell sample of a
     /// cell u of L_t is stepped under each of the policy's actions; the weight of arc (u, v) is
     /// the summed probability `p(a | s)` of the pairs that land in v, and pairs leaving L_{t+1}
     /// are dropped (so [`FlowSampler`] renormalises over the arcs that stay in the level
@@ -170,7 +221,7 @@ impl FlowNetwork {
         let bar = progress::bar(steps as u64, "policy graph", show);
         let mut transitions = Vec::with_capacity(steps);
         for t in 0..steps {
-            transitions.push(build_arcs(&ls, t, Some(policy))?);
+            transitions.push(build_arcs(&ls, t, Some(policy), None)?);
             bar.inc(1);
         }
         bar.finish_and_clear();
@@ -182,6 +233,7 @@ impl FlowNetwork {
             levelsets: ls,
             transitions,
             spread: SpreadMode::None,
+            arcs: ArcSource::SubCells,
         })
     }
 

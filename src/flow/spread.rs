@@ -191,6 +191,7 @@ mod tests {
             &ls,
             &FlowOptions {
                 spread: SpreadMode::Proportional { iters: 20 },
+                ..Default::default()
             },
             false,
         )
@@ -199,6 +200,7 @@ mod tests {
             &ls,
             &FlowOptions {
                 spread: SpreadMode::Balanced { sweeps: 10 },
+                ..Default::default()
             },
             false,
         )

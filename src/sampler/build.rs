@@ -112,7 +112,14 @@ impl BankSource {
             Self::Flow { spread } => {
                 let sys = own("ks-coarse")?;
                 let ls = LevelSets::compute(&sys, false)?;
-                let net = FlowNetwork::build(&ls, &FlowOptions { spread: *spread }, false)?;
+                let net = FlowNetwork::build(
+                    &ls,
+                    &FlowOptions {
+                        spread: *spread,
+                        ..Default::default()
+                    },
+                    false,
+                )?;
                 let mut t = FlowSampler::new(&net).sample(n, steps, seed)?;
                 reroll(&sys, &mut t);
                 Ok((t, sys))
