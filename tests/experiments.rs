@@ -190,3 +190,24 @@ fn c2c_quick_with_the_bank_ablation() {
         assert!(md.contains(&row), "{row} in {md}");
     }
 }
+
+/// `route`: every method is named `/route` and runs; on BARN the footprint term stays.
+#[test]
+fn barn_quick_with_the_route_goal() {
+    use cuniform::control::ControllerKind;
+    let dir = tempfile::tempdir().unwrap();
+    let o = SuiteOptions {
+        trials: Some(1),
+        kinds: Some(vec![ControllerKind::Mppi]),
+        route: true,
+        ..opts(dir.path())
+    };
+    let res = suite::barn(&o).unwrap();
+    assert!(!res.rows.is_empty());
+    assert!(
+        res.rows.iter().all(|r| r.method.ends_with("/route")),
+        "{:?}",
+        res.rows[0].method
+    );
+    assert!(res.rows.iter().all(|r| r.time > 0.0));
+}

@@ -101,6 +101,11 @@ pub struct SuiteArgs {
     /// "Bank ablation" section.
     #[arg(long)]
     pub ablation: bool,
+    /// Score the goal by its route over the costmap (round the obstacles it shows) instead of
+    /// the paper's straight-line distance: J split into `goal` (with `route = true`) and
+    /// `obstacle` terms; method names end in `/route`.
+    #[arg(long)]
+    pub route: bool,
 }
 
 /// Run `cuniform experiment uniformity`.
@@ -173,6 +178,7 @@ pub fn run(c: &ExperimentCommand) -> Result<()> {
         samples: a.samples.clone(),
         system,
         ablation: a.ablation,
+        route: a.route,
     };
     let res = match c {
         ExperimentCommand::C2c(_) => suite::c2c(&o)?,

@@ -369,6 +369,25 @@ impl CostPlan {
     /// The stack for reaching `goal` (x, y, heading) on `costmap`. Errors on a non-finite
     /// goal.
     pub fn build<'a>(&self, costmap: &'a Costmap, goal: &State) -> Result<CostStack<'a>> {
+        self.build_routed(costmap, goal, None)
+    }
+
+    /// Whether a goal term measures along the route ([`GoalTermConfig::route`]), so that a
+    /// caller with a larger map than the costmap may give its own route field.
+    pub fn routes(&self) -> bool {
+        self.terms
+            .iter()
+            .any(|t| matches!(t, Prepared::Goal(c) if c.route))
+    }
+
+    /// [`CostPlan::build`] with `route` (computed for this `goal`) as the route field of the
+    /// goal terms that measure along the route, instead of one from `costmap`.
+    pub fn build_routed<'a>(
+        &self,
+        costmap: &'a Costmap,
+        goal: &State,
+        route: Option<&Arc<crate::world::RouteField>>,
+    ) -> Result<CostStack<'a>> {
         if goal.iter().any(|v| !v.is_finite()) {
             return Err(Error::Input(format!("goal {goal:?} is not finite")));
         }
@@ -379,7 +398,7 @@ impl CostPlan {
         for t in &self.terms {
             match t {
                 Prepared::Paper(p) => stack.push(PaperTerm::new(costmap, goal, p)?),
-                Prepared::Goal(c) => stack.push(GoalTerm::new(goal, c)?),
+                Prepared::Goal(c) => stack.push(GoalTerm::on_map(costmap, goal, c, route)?),
                 Prepared::Obstacle(c) => stack.push(ObstacleTerm::new(costmap, c)?),
                 Prepared::Footprint(c) => stack.push(FootprintTerm::new(costmap, c)?),
                 Prepared::Path(line, c) => stack.push(PathTerm::new(line.clone(), c)?),

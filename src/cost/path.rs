@@ -162,6 +162,18 @@ impl GoalCost {
         })
     }
 
+    /// [`GoalCost::eval`] with the position part measured as `dist` (m) instead of the
+    /// straight line (`wx dist^2`; the weights must have `wx == wy`, which the `goal` term's
+    /// `route` option checks); the reached test is still the straight-line one.
+    #[inline]
+    pub fn eval_at_distance(&self, dist: f32, x: f32, y: f32, c: f32, s: f32) -> (f32, bool) {
+        let (_, reached) = self.eval(x, y, c, s);
+        let dc = c - self.gc;
+        let ds = s - self.gs;
+        let e = self.wx * dist * dist + self.wh * (dc * dc + ds * ds);
+        (e.sqrt(), reached)
+    }
+
     /// Goal cost of one state and whether it counts as reached.
     #[inline(always)]
     pub fn eval(&self, x: f32, y: f32, c: f32, s: f32) -> (f32, bool) {

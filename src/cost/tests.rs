@@ -85,6 +85,7 @@ fn split(p: &PathCostParams) -> CostConfig {
                 heading_tolerance_deg: p.heading_tolerance_deg,
                 stop_at_goal: true,
                 include_initial: p.include_initial,
+                route: false,
             }),
             CostTermConfig::Obstacle(terms::ObstacleTermConfig {
                 weight: p.obstacle_weight,

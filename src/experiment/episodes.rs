@@ -15,6 +15,7 @@ use super::single::{scenario_cost_config, scenario_sim};
 use crate::control::ControllerConfig;
 use crate::cost::{CostConfig, PathCostParams};
 use crate::error::{Error, Result};
+use crate::experiment::single::route_goal;
 use crate::fileio::fnv1a;
 use crate::progress;
 use crate::sampler::TrajectoryBank;
@@ -36,6 +37,9 @@ pub struct Method {
     pub config: ControllerConfig,
     /// The C-Uniform bank for CU variants.
     pub bank: Option<Arc<TrajectoryBank>>,
+    /// Score the goal by its route over the costmap ([`route_goal`]) instead of J's straight
+    /// line (the name ends in `/route`).
+    pub route: bool,
 }
 
 /// One episode to run.
@@ -409,7 +413,10 @@ fn run_one(
     record_path: bool,
 ) -> Result<(u64, crate::sim::Episode)> {
     let seed = episode_seed(experiment, &scenario.name, trial, &method.name);
-    let cost: CostConfig = scenario_cost_config(scenario, PathCostParams::default());
+    let mut cost: CostConfig = scenario_cost_config(scenario, PathCostParams::default());
+    if method.route {
+        cost = route_goal(&cost);
+    }
     let mut config = method.config.clone();
     config.seed = seed;
     config.cost = cost.clone();
@@ -456,6 +463,7 @@ mod tests {
             name: "mppi/small".into(),
             config,
             bank: None,
+            route: false,
         };
         let jobs = (0..trials)
             .map(|trial| Job {

@@ -49,6 +49,38 @@ pub fn scenario_cost_config(scenario: &Scenario, base: PathCostParams) -> CostCo
     cost
 }
 
+/// `cost` with every paper term J split into its goal and obstacle parts (the same J, see
+/// the cost tests) and the goal measured along the route over the costmap (the `goal`
+/// term's `route`): J without the local minima a straight-line goal distance has behind
+/// obstacles. Other terms are kept as they are.
+pub fn route_goal(cost: &CostConfig) -> CostConfig {
+    use crate::cost::terms::{GoalTermConfig, ObstacleTermConfig};
+    let mut terms = Vec::with_capacity(cost.terms.len() + 1);
+    for t in &cost.terms {
+        match t {
+            CostTermConfig::Paper(p) => {
+                terms.push(CostTermConfig::Goal(GoalTermConfig {
+                    weight: p.goal_weight,
+                    weights: p.goal_weights,
+                    terminal_weight: p.terminal_weight,
+                    tolerance: p.goal_tolerance.max(0.0),
+                    heading_tolerance_deg: p.heading_tolerance_deg,
+                    stop_at_goal: true,
+                    include_initial: p.include_initial,
+                    route: true,
+                }));
+                terms.push(CostTermConfig::Obstacle(ObstacleTermConfig {
+                    weight: p.obstacle_weight,
+                    collision_cost: p.collision_cost,
+                    include_initial: p.include_initial,
+                }));
+            }
+            other => terms.push(other.clone()),
+        }
+    }
+    CostConfig { terms }
+}
+
 /// Append the footprint term to `cost` on BARN worlds (unless it already has one).
 fn add_footprint(cost: &mut CostConfig, scenario: &Scenario) {
     let has = cost
@@ -247,4 +279,53 @@ pub fn run_with_picture(
         )?;
     }
     Ok((title, ep))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cost::Cost;
+
+    /// The route cost is J split into goal (with `route`) and obstacle terms with J's
+    /// weights, other terms kept; on a map without obstacles it scores a trajectory like J
+    /// (within the grid's stretch of straight lines).
+    #[test]
+    fn route_goal_splits_j_and_routes_its_goal() {
+        let sc = crate::scenario::dynamic::environment(10, 2, 1.5);
+        let mut cost = scenario_cost_config(&sc, PathCostParams::default());
+        cost.terms
+            .push(CostTermConfig::Footprint(FootprintTermConfig::default()));
+        let routed = route_goal(&cost);
+        let CostTermConfig::Paper(p) = cost.terms[0] else {
+            panic!("J first")
+        };
+        match &routed.terms[..] {
+            [CostTermConfig::Goal(g), CostTermConfig::Obstacle(o), CostTermConfig::Footprint(_)] => {
+                assert!(g.route && g.stop_at_goal);
+                assert_eq!(
+                    (g.weight, g.weights, g.terminal_weight),
+                    (p.goal_weight, p.goal_weights, p.terminal_weight)
+                );
+                assert_eq!((g.tolerance, g.heading_tolerance_deg), (0.5, -1.0));
+                assert_eq!(
+                    (o.weight, o.collision_cost),
+                    (p.obstacle_weight, p.collision_cost)
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+        let cm = Costmap::empty(0.0, 0.0, 0.05, 60, 60)
+            .unwrap()
+            .with_outside(crate::world::OutsidePolicy::Free)
+            .unwrap();
+        let plain = CostConfig::from(p);
+        let goal = [10.0, 1.0, 0.0];
+        let j = plain.build(&cm, &goal).unwrap();
+        let r = route_goal(&plain).build(&cm, &goal).unwrap();
+        assert_eq!(r.names(), ["goal", "obstacle"]);
+        let pts: Vec<_> = (0..16).map(|k| (0.5 + 0.1 * k as f32, 1.0, 0.0)).collect();
+        let tr = crate::cost::terms::test_util::Traj::new(&pts);
+        let (a, b) = (j.evaluate(&tr.view()).cost, r.evaluate(&tr.view()).cost);
+        assert!((b - a).abs() <= 0.08 * a, "{b} vs {a}");
+    }
 }

@@ -51,6 +51,9 @@ pub struct SuiteOptions<'a> {
     /// Bank ablation: also run every CU method with each bank of [`ABLATION_BANKS`] and with
     /// no bank at all ([`ablation_methods`]).
     pub ablation: bool,
+    /// Score every method's goal along the route over the costmap
+    /// ([`crate::experiment::single::route_goal`]); method names end in `/route`.
+    pub route: bool,
 }
 
 /// The bank sources of the bank ablation, besides the run's own `--bank` (the shipped neural
@@ -99,6 +102,7 @@ pub fn ablation_methods(
                 name: format!("{kind}+{src}/{rest}"),
                 config: m.config.clone(),
                 bank: Some(bank),
+                route: m.route,
             });
         }
         let mut plain = m.config.clone();
@@ -111,16 +115,24 @@ pub fn ablation_methods(
             name: format!("{kind}+none/{rest}"),
             config: plain,
             bank: None,
+            route: m.route,
         });
     }
     Ok(out)
 }
 
-/// `ms` followed by their ablation variants when the options ask for them.
+/// `ms` followed by their ablation variants when the options ask for them, all with the
+/// route goal when they ask for it.
 fn with_ablation(o: &SuiteOptions<'_>, mut ms: Vec<Method>) -> Result<Vec<Method>> {
     if o.ablation {
         let extra = ablation_methods(&ms, o.system.as_ref())?;
         ms.extend(extra);
+    }
+    if o.route {
+        for m in &mut ms {
+            m.name.push_str("/route");
+            m.route = true;
+        }
     }
     Ok(ms)
 }
@@ -143,6 +155,7 @@ impl<'a> SuiteOptions<'a> {
             samples: None,
             system: None,
             ablation: false,
+            route: false,
         }
     }
 
@@ -233,6 +246,7 @@ fn methods(
                         name,
                         config: c,
                         bank: b,
+                        route: false,
                     });
                 }
             }

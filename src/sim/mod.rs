@@ -13,7 +13,7 @@ use crate::cost::CostConfig;
 use crate::dynamics::State;
 use crate::error::{Error, Result};
 use crate::scenario::Scenario;
-use crate::world::{Circle, Costmap, InflationParams, RectFootprint};
+use crate::world::{Circle, Costmap, InflationParams, RectFootprint, RouteField};
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 use serde::{Deserialize, Serialize};
@@ -254,6 +254,45 @@ impl Episode {
     }
 }
 
+/// Most cells of the map a route goal plans over ([`memory_route`]): a larger scenario gets
+/// coarser cells instead of more memory.
+pub const MAX_ROUTE_CELLS: usize = 1 << 20;
+
+/// The route field toward `scenario`'s goal over every obstacle revealed so far: a costmap of
+/// the scenario's extent grown by half the sensing window (and holding the start and the
+/// goal), inflated like the local costmap, with unknown space beyond it free. Its cells are
+/// the local costmap's, or coarser where that would exceed [`MAX_ROUTE_CELLS`].
+fn memory_route(scenario: &Scenario, revealed: &[bool], params: &SimParams) -> Result<RouteField> {
+    let m = params.window / 2.0;
+    let [x0, y0, x1, y1] = scenario.extent;
+    let (s, g) = (scenario.start, scenario.goal);
+    let lo = [x0.min(s[0]).min(g[0]) - m, y0.min(s[1]).min(g[1]) - m];
+    let hi = [x1.max(s[0]).max(g[0]) + m, y1.max(s[1]).max(g[1]) + m];
+    let (w, h) = (hi[0] - lo[0], hi[1] - lo[1]);
+    let res = params
+        .costmap_resolution
+        .max((w * h / MAX_ROUTE_CELLS as f64).sqrt());
+    let (cw, ch) = ((w / res).ceil() as usize, (h / res).ceil() as usize);
+    let seen: Vec<Circle> = scenario
+        .circles
+        .iter()
+        .zip(revealed)
+        .filter(|(_, &r)| r)
+        .map(|(c, _)| *c)
+        .collect();
+    let map = Costmap::from_circles(
+        &seen,
+        lo[0],
+        lo[1],
+        res,
+        cw.max(1),
+        ch.max(1),
+        &params.inflation,
+    )?
+    .with_outside(crate::world::OutsidePolicy::Free)?;
+    Ok(RouteField::new(&map, [g[0], g[1]]))
+}
+
 /// Mark the hidden circles of `scenario` whose distance by `dist` is within its reveal
 /// threshold, recording `(index, time)` for each.
 fn reveal_within(
@@ -307,6 +346,8 @@ pub fn run_episode(
     let mut state = scenario.start;
     let mut revealed = vec![scenario.reveal_distance.is_none(); scenario.circles.len()];
     let mut reveals = Vec::new();
+    // The route field of the revealed obstacles and how many there were (see below).
+    let mut memory: Option<(usize, std::sync::Arc<RouteField>)> = None;
     let mut path = Vec::new();
     let mut timings = Vec::new();
     let mut path_length = 0.0;
@@ -383,7 +424,19 @@ pub fn run_episode(
         } else {
             state
         };
-        let goal_cost = plan.build(&costmap, &scenario.goal)?;
+        // A goal measured along the route sees every obstacle revealed so far, not only the
+        // window (circle worlds; a grid world's route runs over the window).
+        let route = if plan.routes() && scenario.grid.is_none() {
+            let seen = revealed.iter().filter(|&&r| r).count();
+            if memory.as_ref().is_none_or(|(n, _)| *n != seen) {
+                let field = memory_route(scenario, &revealed, params)?;
+                memory = Some((seen, std::sync::Arc::new(field)));
+            }
+            memory.as_ref().map(|(_, f)| f.clone())
+        } else {
+            None
+        };
+        let goal_cost = plan.build_routed(&costmap, &scenario.goal, route.as_ref())?;
         let start = Instant::now();
         let command = controller.step(&measured, &Problem::new(&goal_cost))?;
         timings.push(start.elapsed().as_secs_f64() * 1e3);
@@ -656,6 +709,47 @@ mod tests {
         let r: RevealRule = serde_json::from_str("\"reference\"").unwrap();
         assert_eq!(r, RevealRule::Reference);
         assert!(serde_json::from_str::<RevealRule>("\"bumper\"").is_err());
+    }
+
+    /// The route map of a route goal holds the revealed obstacles only, so the route goes
+    /// round a revealed wall and straight through a hidden one; a huge scenario gets coarser
+    /// cells, not more of them.
+    #[test]
+    fn memory_route_sees_revealed_obstacles_only() {
+        let wall = |x: f64| -> Vec<Circle> {
+            (0..13)
+                .map(|k| Circle {
+                    x,
+                    y: -1.2 + 0.2 * k as f64,
+                    r: 0.1,
+                })
+                .collect()
+        };
+        let mut sc = crate::scenario::goal_task([0.0, 0.0, 0.0], [6.0, 0.0, 0.0], 0.3, None, 30.0);
+        sc.circles = [wall(2.0), wall(4.0)].concat();
+        let params = SimParams::default();
+        let mut revealed = vec![false; sc.circles.len()];
+        let open = memory_route(&sc, &revealed, &params).unwrap();
+        assert!(
+            (open.distance(1.0, 0.0) - 5.0).abs() < 0.1,
+            "{}",
+            open.distance(1.0, 0.0)
+        );
+        // Reveal the first wall: from behind it the route is longer than the straight 5 m.
+        for r in revealed.iter_mut().take(13) {
+            *r = true;
+        }
+        let walled = memory_route(&sc, &revealed, &params).unwrap();
+        let d = walled.distance(1.0, 0.0);
+        assert!(d > 5.5, "{d}");
+        // Past the first wall only the hidden second one stands in the way: straight on.
+        assert!((walled.distance(3.0, 0.0) - 3.0).abs() < 0.1);
+        assert_eq!(walled.resolution(), params.costmap_resolution);
+
+        let mut huge = sc.clone();
+        huge.extent = [-5.0e4, -5.0e4, 5.0e4, 5.0e4];
+        let f = memory_route(&huge, &revealed, &params).unwrap();
+        assert!(f.resolution() >= 1.0e5 / (MAX_ROUTE_CELLS as f64).sqrt());
     }
 
     #[test]

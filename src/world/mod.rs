@@ -12,12 +12,14 @@
 
 mod collision;
 mod file;
+mod route;
 
 pub use collision::RectFootprint;
 pub use file::{
     load_circles_csv, load_map_yaml, parse_circles_csv, GridMap, MapMode, MapOptions, World,
     MAX_CIRCLES, MAX_MAP_CELLS, MAX_WINDOW_CELLS,
 };
+pub use route::RouteField;
 
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};

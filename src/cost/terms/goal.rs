@@ -6,7 +6,9 @@ use crate::cost::term::{states_after, Event, Term};
 use crate::cost::{Cost, Eval, GoalCost, GoalWeights, PathCostParams, TrajView};
 use crate::dynamics::State;
 use crate::error::{Error, Result};
+use crate::world::{Costmap, RouteField};
 use serde::{Deserialize, Serialize};
+use std::sync::Arc;
 
 /// TOML of a `goal` term. The defaults are J's goal part.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -26,6 +28,10 @@ pub struct GoalTermConfig {
     pub stop_at_goal: bool,
     /// Also score state 0 (the current pose).
     pub include_initial: bool,
+    /// Measure the position part of the goal norm along the route over the costmap
+    /// ([`RouteField`]: round the obstacles it shows) instead of in a straight line; needs
+    /// `weights.x == weights.y`. Off by default (the paper's J).
+    pub route: bool,
 }
 
 impl Default for GoalTermConfig {
@@ -39,6 +45,7 @@ impl Default for GoalTermConfig {
             heading_tolerance_deg: p.heading_tolerance_deg,
             stop_at_goal: true,
             include_initial: p.include_initial,
+            route: false,
         }
     }
 }
@@ -58,17 +65,26 @@ impl GoalTermConfig {
                 "must be finite and <= 180 (negative = ignore the heading)",
             ));
         }
+        if self.route && self.weights.x != self.weights.y {
+            return Err(Error::config(
+                format!("{field}.route"),
+                "a route distance has no x and y parts: needs weights.x == weights.y",
+            ));
+        }
         Ok(())
     }
 }
 
 /// The goal term: `weight * sum_t C_goal(x_t) + terminal_weight * min_t C_goal(x_t)` over the
-/// scored states, with `C_goal` the weighted norm of [`GoalCost`]. Event: a stop at the first
-/// state within tolerance (if `stop_at_goal`). After a collision at `c` the goal cost freezes:
-/// every later state pays `C_goal(x_c)`, and the terminal minimum runs over states up to `c`.
-#[derive(Debug, Clone, Copy)]
+/// scored states, with `C_goal` the weighted norm of [`GoalCost`] (its position part along
+/// the route with `route`). Event: a stop at the first state within tolerance (if
+/// `stop_at_goal`; a straight-line test either way). After a collision at `c` the goal cost
+/// freezes: every later state pays `C_goal(x_c)`, and the terminal minimum runs over states
+/// up to `c`.
+#[derive(Debug, Clone)]
 pub struct GoalTerm {
     goal: GoalCost,
+    route: Option<Arc<RouteField>>,
     weight: f32,
     terminal: f32,
     stop: bool,
@@ -76,8 +92,40 @@ pub struct GoalTerm {
 }
 
 impl GoalTerm {
-    /// The term for `goal` (x, y, heading); errors on invalid config or a non-finite goal.
+    /// The term for `goal` (x, y, heading); errors on invalid config, a non-finite goal or
+    /// `route` (which needs the costmap: [`GoalTerm::on_map`]).
     pub fn new(goal: &State, cfg: &GoalTermConfig) -> Result<Self> {
+        if cfg.route {
+            return Err(Error::config(
+                "goal.route",
+                "a route goal needs the costmap (GoalTerm::on_map)",
+            ));
+        }
+        Self::build(goal, cfg, None)
+    }
+
+    /// The term for `goal` on `costmap`: with `route`, the route field toward the goal is
+    /// `field` when given (a map larger than the costmap, e.g. every obstacle seen so far,
+    /// computed for this goal), else computed here from `costmap` (once per costmap); without
+    /// `route` as [`GoalTerm::new`].
+    pub fn on_map(
+        costmap: &Costmap,
+        goal: &State,
+        cfg: &GoalTermConfig,
+        field: Option<&Arc<RouteField>>,
+    ) -> Result<Self> {
+        cfg.validate("goal")?;
+        if goal.iter().any(|v| !v.is_finite()) {
+            return Err(Error::Input(format!("goal {goal:?} is not finite")));
+        }
+        let route = cfg.route.then(|| match field {
+            Some(f) => f.clone(),
+            None => Arc::new(RouteField::new(costmap, [goal[0], goal[1]])),
+        });
+        Self::build(goal, cfg, route)
+    }
+
+    fn build(goal: &State, cfg: &GoalTermConfig, route: Option<Arc<RouteField>>) -> Result<Self> {
         cfg.validate("goal")?;
         let params = PathCostParams {
             goal_weights: cfg.weights,
@@ -87,6 +135,7 @@ impl GoalTerm {
         };
         Ok(Self {
             goal: GoalCost::new(goal, &params)?,
+            route,
             weight: cfg.weight as f32,
             terminal: cfg.terminal_weight as f32,
             stop: cfg.stop_at_goal,
@@ -97,6 +146,16 @@ impl GoalTerm {
     /// The goal norm and "reached" test.
     pub fn goal(&self) -> &GoalCost {
         &self.goal
+    }
+
+    /// `C_goal` of state `k` and whether it reached the goal.
+    #[inline]
+    fn eval(&self, t: &TrajView<'_>, k: usize) -> (f32, bool) {
+        let (x, y, c, s) = (t.x[k], t.y[k], t.cos[k], t.sin[k]);
+        match &self.route {
+            None => self.goal.eval(x, y, c, s),
+            Some(f) => self.goal.eval_at_distance(f.distance(x, y), x, y, c, s),
+        }
     }
 }
 
@@ -112,6 +171,7 @@ impl Term for GoalTerm {
         (self.start..t.len())
             .find(|&k| self.goal.eval(t.x[k], t.y[k], t.cos[k], t.sin[k]).1)
             .map(Event::Stop)
+        // (The reached test is the goal norm's, straight-line, with or without a route.)
     }
 
     fn score(&self, t: &TrajView<'_>, collision: Option<usize>) -> f32 {
@@ -120,12 +180,12 @@ impl Term for GoalTerm {
         let mut sum = 0.0f32;
         let mut min = f32::INFINITY;
         for k in self.start..end {
-            let g = self.goal.eval(t.x[k], t.y[k], t.cos[k], t.sin[k]).0;
+            let g = self.eval(t, k).0;
             sum += g;
             min = min.min(g);
         }
         if let Some(c) = collision.filter(|&c| c < n) {
-            let g = self.goal.eval(t.x[c], t.y[c], t.cos[c], t.sin[c]).0;
+            let g = self.eval(t, c).0;
             sum += states_after(n, c, self.start) * g;
         }
         let term = if min.is_finite() { min } else { 0.0 };
@@ -185,6 +245,76 @@ mod tests {
             (c - (9.0 + 8.0 + 3.0 * 8.0 + 2.0 * 8.0)).abs() < 1e-4,
             "{c}"
         );
+    }
+
+    /// With `route` the position part is the route distance: on an empty map it is about
+    /// the straight-line cost, behind a wall it is larger, and the stop is unchanged.
+    #[test]
+    fn route_goal_goes_round_the_map() {
+        let cfg = GoalTermConfig {
+            route: true,
+            ..GoalTermConfig::default()
+        };
+        let goal = [3.5, 0.5, 0.0];
+        let empty = Costmap::empty(0.0, 0.0, 0.05, 80, 60)
+            .unwrap()
+            .with_outside(crate::world::OutsidePolicy::Free)
+            .unwrap();
+        let wall: Vec<crate::world::Circle> = (0..40)
+            .map(|k| crate::world::Circle {
+                x: 2.0,
+                y: 0.05 * k as f64,
+                r: 0.05,
+            })
+            .collect();
+        let walled = Costmap::from_circles(
+            &wall,
+            0.0,
+            0.0,
+            0.05,
+            80,
+            60,
+            &crate::world::InflationParams::default(),
+        )
+        .unwrap();
+        let tr = Traj::line(8, 0.1, 0.5);
+        let plain = GoalTerm::new(&goal, &GoalTermConfig::default()).unwrap();
+        let open = GoalTerm::on_map(&empty, &goal, &cfg, None).unwrap();
+        let round = GoalTerm::on_map(&walled, &goal, &cfg, None).unwrap();
+        // A field given from outside replaces the costmap's own.
+        let field = Arc::new(RouteField::new(&walled, [goal[0], goal[1]]));
+        let given = GoalTerm::on_map(&empty, &goal, &cfg, Some(&field)).unwrap();
+        assert_eq!(
+            given.evaluate(&tr.view()).cost,
+            round.evaluate(&tr.view()).cost
+        );
+        let (p, o, r) = (
+            plain.evaluate(&tr.view()).cost,
+            open.evaluate(&tr.view()).cost,
+            round.evaluate(&tr.view()).cost,
+        );
+        assert!(o >= p * 0.98 && o <= p * 1.09, "{o} vs {p}");
+        assert!(r > 1.5 * p, "{r} vs {p}");
+        let pts: Vec<_> = (0..16).map(|k| (1.0 + 0.25 * k as f32, 0.5, 0.0)).collect();
+        let near = Traj::new(&pts);
+        // The route goal stops where the straight-line goal does.
+        let none = GoalTerm::on_map(&empty, &goal, &GoalTermConfig::default(), None).unwrap();
+        assert_eq!(open.event(&near.view()), none.event(&near.view()));
+        assert!(open.event(&near.view()).is_some());
+        // A route needs the map, and equal x and y weights.
+        assert!(GoalTerm::new(&goal, &cfg).is_err());
+        let bad = GoalTermConfig {
+            weights: GoalWeights {
+                x: 1.0,
+                y: 2.0,
+                heading: 0.0,
+            },
+            ..cfg
+        };
+        let e = GoalTerm::on_map(&empty, &goal, &bad, None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("goal.route"), "{e}");
     }
 
     #[test]
