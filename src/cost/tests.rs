@@ -77,21 +77,8 @@ fn params_strategy() -> impl Strategy<Value = PathCostParams> {
 fn split(p: &PathCostParams) -> CostConfig {
     CostConfig {
         terms: vec![
-            CostTermConfig::Goal(terms::GoalTermConfig {
-                weight: p.goal_weight,
-                weights: p.goal_weights,
-                terminal_weight: p.terminal_weight,
-                tolerance: p.goal_tolerance.max(0.0),
-                heading_tolerance_deg: p.heading_tolerance_deg,
-                stop_at_goal: true,
-                include_initial: p.include_initial,
-                route: false,
-            }),
-            CostTermConfig::Obstacle(terms::ObstacleTermConfig {
-                weight: p.obstacle_weight,
-                collision_cost: p.collision_cost,
-                include_initial: p.include_initial,
-            }),
+            CostTermConfig::Goal(terms::GoalTermConfig::of_paper(p)),
+            CostTermConfig::Obstacle(terms::ObstacleTermConfig::of_paper(p)),
         ],
     }
 }

@@ -60,20 +60,10 @@ pub fn route_goal(cost: &CostConfig) -> CostConfig {
         match t {
             CostTermConfig::Paper(p) => {
                 terms.push(CostTermConfig::Goal(GoalTermConfig {
-                    weight: p.goal_weight,
-                    weights: p.goal_weights,
-                    terminal_weight: p.terminal_weight,
-                    tolerance: p.goal_tolerance.max(0.0),
-                    heading_tolerance_deg: p.heading_tolerance_deg,
-                    stop_at_goal: true,
-                    include_initial: p.include_initial,
                     route: true,
+                    ..GoalTermConfig::of_paper(p)
                 }));
-                terms.push(CostTermConfig::Obstacle(ObstacleTermConfig {
-                    weight: p.obstacle_weight,
-                    collision_cost: p.collision_cost,
-                    include_initial: p.include_initial,
-                }));
+                terms.push(CostTermConfig::Obstacle(ObstacleTermConfig::of_paper(p)));
             }
             other => terms.push(other.clone()),
         }

@@ -203,16 +203,17 @@ pub(super) fn build_arcs(
             let mut row = ci * 512 * samples;
             for (j, &cell) in cells.iter().enumerate() {
                 counter.clear();
-                let own = match exact {
+                let sub;
+                let own: &[State] = match exact {
                     // Without a policy there is one block, so this is the cell's place in L_t.
-                    Some(ex) => {
-                        let i = ci * 512 + j;
-                        ex[starts[i]..starts[i + 1]].to_vec()
+                    Some(ex) => &ex[starts[ci * 512 + j]..starts[ci * 512 + j + 1]],
+                    None => {
+                        sub = ls.samples_of(cell);
+                        &sub
                     }
-                    None => ls.samples_of(cell),
                 };
                 for s in own {
-                    prop.step_all(&s, &mut next);
+                    prop.step_all(s, &mut next);
                     for (a, y) in next.iter().enumerate() {
                         let w = probs.get(row * na + a).copied().unwrap_or(0.0);
                         counter.add(sys.grid.key(y), a, w);

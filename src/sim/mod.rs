@@ -346,7 +346,7 @@ pub fn run_episode(
     let mut state = scenario.start;
     let mut revealed = vec![scenario.reveal_distance.is_none(); scenario.circles.len()];
     let mut reveals = Vec::new();
-    // The route field of the revealed obstacles and how many there were (see below).
+    // The route field of the revealed obstacles and how many reveals it saw (see below).
     let mut memory: Option<(usize, std::sync::Arc<RouteField>)> = None;
     let mut path = Vec::new();
     let mut timings = Vec::new();
@@ -427,7 +427,8 @@ pub fn run_episode(
         // A goal measured along the route sees every obstacle revealed so far, not only the
         // window (circle worlds; a grid world's route runs over the window).
         let route = if plan.routes() && scenario.grid.is_none() {
-            let seen = revealed.iter().filter(|&&r| r).count();
+            // Every reveal is one entry of `reveals` (obstacles shown from the start are not).
+            let seen = reveals.len();
             if memory.as_ref().is_none_or(|(n, _)| *n != seen) {
                 let field = memory_route(scenario, &revealed, params)?;
                 memory = Some((seen, std::sync::Arc::new(field)));

@@ -36,12 +36,22 @@ pub struct GoalTermConfig {
 
 impl Default for GoalTermConfig {
     fn default() -> Self {
-        let p = PathCostParams::default();
+        Self::of_paper(&PathCostParams::default())
+    }
+}
+
+impl GoalTermConfig {
+    /// J's goal part with `p`'s weights and tolerances (a negative position tolerance, J's
+    /// "off", as 0), stopping at the goal, straight-line: with [`ObstacleTermConfig::of_paper`]
+    /// the same cost as J.
+    ///
+    /// [`ObstacleTermConfig::of_paper`]: super::ObstacleTermConfig::of_paper
+    pub fn of_paper(p: &PathCostParams) -> Self {
         Self {
             weight: p.goal_weight,
             weights: p.goal_weights,
             terminal_weight: p.terminal_weight,
-            tolerance: p.goal_tolerance,
+            tolerance: p.goal_tolerance.max(0.0),
             heading_tolerance_deg: p.heading_tolerance_deg,
             stop_at_goal: true,
             include_initial: p.include_initial,
@@ -101,7 +111,7 @@ impl GoalTerm {
                 "a route goal needs the costmap (GoalTerm::on_map)",
             ));
         }
-        Self::build(goal, cfg, None)
+        Self::build(goal, cfg)
     }
 
     /// The term for `goal` on `costmap`: with `route`, the route field toward the goal is
@@ -114,18 +124,17 @@ impl GoalTerm {
         cfg: &GoalTermConfig,
         field: Option<&Arc<RouteField>>,
     ) -> Result<Self> {
-        cfg.validate("goal")?;
-        if goal.iter().any(|v| !v.is_finite()) {
-            return Err(Error::Input(format!("goal {goal:?} is not finite")));
-        }
-        let route = cfg.route.then(|| match field {
+        // The config and the goal are checked before the field is computed.
+        let mut term = Self::build(goal, cfg)?;
+        term.route = cfg.route.then(|| match field {
             Some(f) => f.clone(),
             None => Arc::new(RouteField::new(costmap, [goal[0], goal[1]])),
         });
-        Self::build(goal, cfg, route)
+        Ok(term)
     }
 
-    fn build(goal: &State, cfg: &GoalTermConfig, route: Option<Arc<RouteField>>) -> Result<Self> {
+    /// The straight-line term (`route` is attached by [`GoalTerm::on_map`]).
+    fn build(goal: &State, cfg: &GoalTermConfig) -> Result<Self> {
         cfg.validate("goal")?;
         let params = PathCostParams {
             goal_weights: cfg.weights,
@@ -135,7 +144,7 @@ impl GoalTerm {
         };
         Ok(Self {
             goal: GoalCost::new(goal, &params)?,
-            route,
+            route: None,
             weight: cfg.weight as f32,
             terminal: cfg.terminal_weight as f32,
             stop: cfg.stop_at_goal,
@@ -168,10 +177,10 @@ impl Term for GoalTerm {
         if !self.stop {
             return None;
         }
+        // The reached test is the goal norm's, straight-line, with or without a route.
         (self.start..t.len())
             .find(|&k| self.goal.eval(t.x[k], t.y[k], t.cos[k], t.sin[k]).1)
             .map(Event::Stop)
-        // (The reached test is the goal norm's, straight-line, with or without a route.)
     }
 
     fn score(&self, t: &TrajView<'_>, collision: Option<usize>) -> f32 {

@@ -21,7 +21,14 @@ pub struct ObstacleTermConfig {
 
 impl Default for ObstacleTermConfig {
     fn default() -> Self {
-        let p = PathCostParams::default();
+        Self::of_paper(&PathCostParams::default())
+    }
+}
+
+impl ObstacleTermConfig {
+    /// J's obstacle part with `p`'s weight and collision cost (see
+    /// [`GoalTermConfig::of_paper`](super::GoalTermConfig::of_paper)).
+    pub fn of_paper(p: &PathCostParams) -> Self {
         Self {
             weight: p.obstacle_weight,
             collision_cost: p.collision_cost,
